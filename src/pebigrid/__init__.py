@@ -1,0 +1,60 @@
+"""pebigrid: unstructured PEBI (Voronoi) grids that conform to faults, fractures and wells.
+
+The public API is listed in ``__all__``.  Heavy modules (the numba kernels, plotting, VTK)
+are imported on first use, so ``import pebigrid`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .errors import (
+    ConstraintConflictError,
+    InvalidGeometryError,
+    InvalidGridError,
+    PebigridError,
+    ReadError,
+)
+from .grid import Csr, Geometry, Grid
+
+__version__ = "0.1.0"
+
+# name -> module that defines it (imported lazily on first attribute access)
+_LAZY = {
+    "clipped_pebi_2d": "pebigrid.voronoi.clipped_2d",
+    "triangle_grid": "pebigrid.voronoi.triangles",
+    "pebi": "pebigrid.voronoi.triangles",
+    "quality": "pebigrid.quality",
+    "write": "pebigrid.io",
+    "read": "pebigrid.io",
+    "plot_grid": "pebigrid.plot",
+    "load_example": "pebigrid.examples",
+}
+
+__all__ = [
+    "__version__",
+    "Csr",
+    "Geometry",
+    "Grid",
+    "PebigridError",
+    "InvalidGeometryError",
+    "InvalidGridError",
+    "ConstraintConflictError",
+    "ReadError",
+    *_LAZY,
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    if name == "testing":
+        return importlib.import_module("pebigrid.testing")
+    raise AttributeError(f"module 'pebigrid' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,1 @@
+"""Geometric helpers: grid geometry, polygons and polylines."""

@@ -1,0 +1,281 @@
+"""The central data structure: an immutable, struct-of-arrays polygonal/polyhedral grid.
+
+Conventions (as MRST, but 0-based):
+
+* ``face_nodes`` and ``cell_faces`` are CSR arrays (:class:`Csr`).
+* ``neighbors[f] = (c0, c1)``; ``-1`` means outside the domain.  The unit normal of face
+  ``f`` points from ``c0`` to ``c1``.  In 2D the normal of a face with nodes ``(a, b)`` is
+  ``[dy, -dx]`` of ``b - a``; in 3D it follows the right-hand rule of the cyclic node order.
+* Geometry (face areas, normals, centroids, cell volumes and centroids) is computed on
+  first access, vectorised over the CSR arrays, and cached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InvalidGridError
+
+__all__ = ["Csr", "Geometry", "Grid"]
+
+
+def _frozen(a: ArrayLike, dtype: type) -> NDArray:
+    arr = np.array(a, dtype=dtype, copy=True, order="C")
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Csr:
+    """Compressed sparse rows: row ``i`` is ``indices[indptr[i]:indptr[i + 1]]``.
+
+    Parameters
+    ----------
+    indptr : (num_rows + 1,) array_like of int
+        Row pointers, starting at 0, non-decreasing.
+    indices : (nnz,) array_like of int
+        Column indices of all rows, concatenated.
+
+    Examples
+    --------
+    >>> c = Csr.from_lists([[0, 1], [2, 3, 4]])
+    >>> c.num_rows, c.row(1).tolist(), c.counts.tolist()
+    (2, [2, 3, 4], [2, 3])
+    """
+
+    indptr: NDArray[np.int64]
+    indices: NDArray[np.int64]
+
+    def __post_init__(self) -> None:
+        indptr = _frozen(self.indptr, np.int64)
+        indices = _frozen(self.indices, np.int64)
+        if indptr.ndim != 1 or indptr.size < 1 or indptr[0] != 0:
+            raise InvalidGridError("Csr.indptr must be 1-D and start at 0")
+        if indptr[-1] != indices.size or np.any(np.diff(indptr) < 0):
+            raise InvalidGridError(
+                f"Csr.indptr must be non-decreasing and end at len(indices)={indices.size}, "
+                f"got {indptr[-1]}"
+            )
+        object.__setattr__(self, "indptr", indptr)
+        object.__setattr__(self, "indices", indices)
+
+    @classmethod
+    def from_lists(cls, rows) -> Csr:
+        """Build from a sequence of integer sequences."""
+        rows = [np.asarray(r, dtype=np.int64).ravel() for r in rows]
+        counts = np.array([r.size for r in rows], dtype=np.int64)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        indices = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+        return cls(indptr, indices)
+
+    @classmethod
+    def from_counts(cls, counts: ArrayLike, indices: ArrayLike) -> Csr:
+        """Build from per-row counts and the concatenated indices."""
+        counts = np.asarray(counts, dtype=np.int64)
+        return cls(np.concatenate([[0], np.cumsum(counts)]), indices)
+
+    @property
+    def num_rows(self) -> int:
+        return int(self.indptr.size - 1)
+
+    @property
+    def counts(self) -> NDArray[np.int64]:
+        """Number of entries in each row."""
+        return np.diff(self.indptr)
+
+    @property
+    def row_of_entry(self) -> NDArray[np.int64]:
+        """For each entry of ``indices``, the row it belongs to."""
+        return np.repeat(np.arange(self.num_rows, dtype=np.int64), self.counts)
+
+    def row(self, i: int) -> NDArray[np.int64]:
+        """Entries of row ``i``."""
+        return self.indices[self.indptr[i] : self.indptr[i + 1]]
+
+    def __len__(self) -> int:
+        return self.num_rows
+
+    def __repr__(self) -> str:
+        return f"Csr(num_rows={self.num_rows}, nnz={self.indices.size})"
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """Geometric quantities of a grid, in the grid's own coordinates and units.
+
+    Attributes
+    ----------
+    face_areas : (num_faces,) ndarray of float
+        Length in 2D [m], area in 3D [m^2].
+    face_normals : (num_faces, dim) ndarray of float
+        Unit normals pointing from ``neighbors[:, 0]`` to ``neighbors[:, 1]``.
+    face_centroids : (num_faces, dim) ndarray of float
+    cell_volumes : (num_cells,) ndarray of float
+        Area in 2D [m^2], volume in 3D [m^3].
+    cell_centroids : (num_cells, dim) ndarray of float
+    """
+
+    face_areas: NDArray[np.float64]
+    face_normals: NDArray[np.float64]
+    face_centroids: NDArray[np.float64]
+    cell_volumes: NDArray[np.float64]
+    cell_centroids: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        for name in ("face_areas", "face_normals", "face_centroids", "cell_volumes",
+                     "cell_centroids"):
+            arr = np.asarray(getattr(self, name), dtype=np.float64)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """An unstructured grid of polygonal (2D) or polyhedral (3D) cells.
+
+    All arrays are read-only; operations that change a grid return a new one.
+
+    Parameters
+    ----------
+    nodes : (num_nodes, dim) array_like of float
+        Node coordinates in the user's units and coordinates (never rescaled).
+    face_nodes : Csr
+        Nodes of each face: 2 per face in 2D, cyclically ordered in 3D.
+    cell_faces : Csr
+        Faces of each cell (in 2D, in counter-clockwise order around the cell).
+    neighbors : (num_faces, 2) array_like of int
+        The two cells of each face, ``-1`` outside the domain.
+    sites : (num_cells, dim) array_like of float, optional
+        The generating point of each cell (default: none, stored as NaN).
+    face_constraint, cell_constraint : array_like of int, optional
+        Index in the user's list of the face (fault/fracture) or cell (well) constraint;
+        ``-1`` for none.
+    boundary_segment : (num_faces,) array_like of int, optional
+        For a boundary face, the index of the boundary-polygon edge it lies on; -1 otherwise.
+    site_index : (num_cells,) array_like of int, optional
+        Index, in the sites the user passed, of the site that generated each cell.  A site
+        whose Voronoi cell a non-convex boundary cuts into pieces generates several cells.
+    cell_layer : (num_cells,) array_like of int, optional
+        Layer of each cell in layered (2.5D) grids, -1 otherwise.
+    kind : str
+        Name of the constructor that built the grid (stored as MRST's ``G.type``).
+    """
+
+    nodes: NDArray[np.float64]
+    face_nodes: Csr
+    cell_faces: Csr
+    neighbors: NDArray[np.int64]
+    sites: NDArray[np.float64] | None = None
+    face_constraint: NDArray[np.int64] | None = None
+    cell_constraint: NDArray[np.int64] | None = None
+    boundary_segment: NDArray[np.int64] | None = None
+    site_index: NDArray[np.int64] | None = None
+    cell_layer: NDArray[np.int64] | None = None
+    kind: str = "grid"
+    _info: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        nodes = _frozen(self.nodes, np.float64)
+        if nodes.ndim != 2 or nodes.shape[1] not in (2, 3):
+            raise InvalidGridError(f"nodes must have shape (num_nodes, 2 or 3), got {nodes.shape}")
+        object.__setattr__(self, "nodes", nodes)
+        for name in ("face_nodes", "cell_faces"):
+            if not isinstance(getattr(self, name), Csr):
+                raise InvalidGridError(f"{name} must be a Csr, got {type(getattr(self, name))}")
+        nf = self.face_nodes.num_rows
+        nc = self.cell_faces.num_rows
+        neighbors = _frozen(self.neighbors, np.int64).reshape(-1, 2)
+        if neighbors.shape[0] != nf:
+            raise InvalidGridError(f"neighbors has {neighbors.shape[0]} rows, expected {nf}")
+        object.__setattr__(self, "neighbors", neighbors)
+        dim = nodes.shape[1]
+        if self.sites is None:
+            sites = np.full((nc, dim), np.nan)
+        else:
+            sites = np.asarray(self.sites, dtype=np.float64).reshape(-1, dim)
+        if sites.shape[0] != nc:
+            raise InvalidGridError(f"sites has {sites.shape[0]} rows, expected {nc}")
+        object.__setattr__(self, "sites", _frozen(sites, np.float64))
+        for name, n in (("face_constraint", nf), ("cell_constraint", nc),
+                        ("boundary_segment", nf), ("site_index", nc), ("cell_layer", nc)):
+            value = getattr(self, name)
+            if value is None:
+                value = np.arange(nc) if name == "site_index" else np.full(n, -1)
+            value = _frozen(value, np.int64).ravel()
+            if value.size != n:
+                raise InvalidGridError(f"{name} has {value.size} entries, expected {n}")
+            object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def dim(self) -> int:
+        """Spatial dimension, 2 or 3."""
+        return int(self.nodes.shape[1])
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.nodes.shape[0])
+
+    @property
+    def num_faces(self) -> int:
+        return self.face_nodes.num_rows
+
+    @property
+    def num_cells(self) -> int:
+        return self.cell_faces.num_rows
+
+    @property
+    def boundary_faces(self) -> NDArray[np.int64]:
+        """Indices of faces with a neighbour outside the domain."""
+        return np.flatnonzero((self.neighbors < 0).any(axis=1))
+
+    @property
+    def info(self) -> dict:
+        """Read-only facts the builder recorded (tolerances used, sites dropped, timings)."""
+        return dict(self._info)
+
+    # --------------------------------------------------------------- geometry
+    @cached_property
+    def geometry(self) -> Geometry:
+        """Face and cell geometry, computed vectorised on first access."""
+        from .geometry.grid_geometry import compute_geometry
+
+        return compute_geometry(self)
+
+    # ------------------------------------------------------------- derived
+    @cached_property
+    def cell_nodes(self) -> Csr:
+        """Nodes of each cell; in 2D in counter-clockwise order around the cell."""
+        if self.dim == 2:
+            return _cell_nodes_2d(self)
+        cf = self.cell_faces
+        fn = self.face_nodes
+        cells = []
+        for c in range(self.num_cells):
+            faces = cf.row(c)
+            nodes = np.concatenate([fn.row(f) for f in faces]) if faces.size else []
+            cells.append(np.unique(nodes))
+        return Csr.from_lists(cells)
+
+    def __repr__(self) -> str:
+        return (f"Grid(dim={self.dim}, num_cells={self.num_cells}, num_faces={self.num_faces}, "
+                f"num_nodes={self.num_nodes}, kind={self.kind!r})")
+
+
+def _cell_nodes_2d(g: Grid) -> Csr:
+    """Nodes of each 2D cell, taking for every face the node it starts at in the cell's
+    counter-clockwise traversal (face nodes reversed where the cell is ``neighbors[:, 1]``).
+
+    Assumes ``cell_faces`` lists the faces of each cell in traversal order, as the builders
+    of this package produce.
+    """
+    cf = g.cell_faces
+    faces = cf.indices
+    cell = cf.row_of_entry
+    fn = g.face_nodes.indices.reshape(-1, 2)
+    first = np.where(g.neighbors[faces, 0] == cell, fn[faces, 0], fn[faces, 1])
+    return Csr(cf.indptr, first)
