@@ -1,0 +1,613 @@
+"""Exact clipped 2D Voronoi (PEBI) grids: :func:`clipped_pebi_2d`.
+
+Data flow
+---------
+1. Validate the boundary (:func:`~pebigrid.geometry.polygons.as_boundary`) and the sites;
+   drop sites outside the domain and merge near-duplicates (``duplicate_tol``).
+2. Work in a local frame centred on the domain's bounding box, so map coordinates lose
+   nothing; every tolerance is relative to the bounding-box diagonal ``L``.
+3. Each cell starts as the convex hull of the domain and is clipped by the bisectors of its
+   k nearest sites (numba kernel).  A cell is *certified* when no unused site lies within
+   twice its radius; uncertified cells are completed by the vertex certificate (every
+   vertex must have the cell's site among its nearest sites), adding sites until it holds.
+4. Every vertex is named by the sorted triple of what meets there (sites or hull edges) and
+   computed once from that name, so neighbouring cells share nodes bit for bit.  Vertices
+   where a fourth site is equidistant to within ``snap_tol·L`` (cocircular sites, e.g. a
+   Cartesian lattice) are merged with their neighbours within that distance; the faces
+   they shorten to nothing are removed.
+5. Where the domain is not convex (or has holes), cells that come near a boundary edge off
+   the convex hull are intersected with the domain by GEOS (shapely); the pieces' vertices
+   are unified with the rest by the same tolerance merge, and every piece of a Voronoi cell
+   that the boundary cuts apart becomes a cell of its own, keeping the generating site (so
+   its faces stay on the perpendicular bisectors).
+6. Half-edges are matched into faces; a face's normal points from ``neighbors[:, 0]`` to
+   ``neighbors[:, 1]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ..errors import InvalidGeometryError, PebigridError
+from ..geometry.polygons import as_boundary, as_points
+from ..grid import Csr, Grid
+
+__all__ = ["clipped_pebi_2d"]
+
+_MAXOUT = 24  # vertices stored per cell in the main pass (more: recomputed)
+
+
+class _InternalTopologyError(PebigridError):
+    pass
+
+
+def _components(num: int, pairs_a: np.ndarray, pairs_b: np.ndarray) -> np.ndarray:
+    """Label of the connected component of every id in ``range(num)``."""
+    if pairs_a.size == 0:
+        return np.arange(num)
+    g = coo_matrix((np.ones(pairs_a.size, np.int8), (pairs_a, pairs_b)), shape=(num, num))
+    _, lab = connected_components(g, directed=False)
+    # Renumber so each component is named by its smallest member (deterministic order).
+    first = np.full(lab.max() + 1, num, dtype=np.int64)
+    np.minimum.at(first, lab, np.arange(num))
+    return first[lab]
+
+
+def _encode(keys: np.ndarray, base: int) -> np.ndarray:
+    if base ** 3 < 2 ** 62:
+        return (keys[:, 0] * base + keys[:, 1]) * base + keys[:, 2]
+    return None
+
+
+def _unique_rows(keys: np.ndarray, base: int):
+    enc = _encode(keys, base)
+    if enc is not None:
+        _, first, inv = np.unique(enc, return_index=True, return_inverse=True)
+        return first, inv.ravel()
+    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first, inv.ravel()
+
+
+class _Hull:
+    """The convex hull of the domain in the local frame, and its edges' boundary segments."""
+
+    def __init__(self, boundary, c0):
+        hull = shapely.convex_hull(boundary.polygon)
+        xy = np.asarray(hull.exterior.coords)[:-1]
+        area2 = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        if area2 < 0:
+            xy = xy[::-1]
+        self.xy_global = np.ascontiguousarray(xy)
+        self.xy = np.ascontiguousarray(xy - c0)
+        m = len(xy)
+        # Boundary segment lying exactly on each hull edge, or -1 (a lid over a pocket).
+        seg = {}
+        for b, (p, q) in enumerate(zip(boundary.seg_start, boundary.seg_end)):
+            seg[(tuple(p), tuple(q))] = b
+            seg[(tuple(q), tuple(p))] = b
+        self.segment = np.array(
+            [seg.get((tuple(xy[k]), tuple(xy[(k + 1) % m])), -1) for k in range(m)],
+            dtype=np.int64)
+        self.num = m
+
+
+def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np.ndarray:
+    """Coordinates (local frame) of vertices named by sorted triples of labels.
+
+    A label below ``n`` is a site, ``n + h`` the hull edge ``h``.  Three sites give their
+    circumcentre (computed relative to the lowest-numbered site), two sites and a hull edge
+    the crossing of their bisector with that edge, one site and two hull edges the hull
+    corner itself (exact input coordinates).
+    """
+    a, b, c = keys[:, 0], keys[:, 1], keys[:, 2]
+    out = np.empty((keys.shape[0], 2))
+    t3 = c < n
+    t2 = (b < n) & (c >= n)
+    t1 = b >= n
+    if t3.any():
+        pa = pts[a[t3]]
+        u = pts[b[t3]] - pa
+        v = pts[c[t3]] - pa
+        den = 2.0 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+        uu = np.einsum("ij,ij->i", u, u)
+        vv = np.einsum("ij,ij->i", v, v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[t3, 0] = pa[:, 0] + (v[:, 1] * uu - u[:, 1] * vv) / den
+            out[t3, 1] = pa[:, 1] + (u[:, 0] * vv - v[:, 0] * uu) / den
+    H = hull.xy
+    m = hull.num
+    if t2.any():
+        pa = pts[a[t2]]
+        pb = pts[b[t2]]
+        h = c[t2] - n
+        e = H[(h + 1) % m] - H[h]
+        d = pb - pa
+        mid = 0.5 * (pa + pb)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.einsum("ij,ij->i", mid - H[h], d) / np.einsum("ij,ij->i", e, d)
+        out[t2] = H[h] + t[:, None] * e
+    if t1.any():
+        h1 = b[t1] - n
+        h2 = c[t1] - n
+        corner = np.where(h2 == h1 + 1, h2, np.where((h1 == 0) & (h2 == m - 1), 0, -1))
+        if np.any(corner < 0):
+            raise _InternalTopologyError("a cell vertex joins two non-adjacent hull edges")
+        out[t1] = H[corner]
+    return out
+
+
+def _neighbour_csr(idx: np.ndarray):
+    n, k = idx.shape
+    return np.arange(n + 1, dtype=np.int64) * k, np.ascontiguousarray(idx, dtype=np.int64).ravel()
+
+
+def _run_kernel(cells, pts, nbr_ptr, nbr_idx, hull, n, tol_d, tol_flag, certify, maxout):
+    from . import _kernels as K
+
+    m = cells.size
+    out_nv = np.zeros(m, np.int64)
+    out_lab = np.zeros((m, maxout), np.int64)
+    out_flag = np.zeros((m, maxout), np.bool_)
+    out_status = np.zeros(m, np.int64)
+    out_r2 = np.zeros(m)
+    K.clip_cells(cells, np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]),
+                 nbr_ptr, nbr_idx, np.ascontiguousarray(hull.xy[:, 0]),
+                 np.ascontiguousarray(hull.xy[:, 1]), n, tol_d, tol_flag, certify, maxout,
+                 out_nv, out_lab, out_flag, out_status, out_r2)
+    return out_nv, out_lab, out_flag, out_status, out_r2
+
+
+def _clip_all(pts, tree, hull, n, tol_d, tol_flag, k0):
+    """Clip every cell exactly.  Returns CSR (ptr, labels, flags)."""
+    from . import _kernels as K
+
+    kk = min(k0, n - 1)
+    if kk > 0:
+        _, idx = tree.query(pts, k=kk + 1, workers=-1)
+        idx = idx[:, 1:]
+    else:
+        idx = np.zeros((n, 0), np.int64)
+    cells = np.arange(n, dtype=np.int64)
+    nbr_ptr, nbr_idx = _neighbour_csr(idx)
+    nv, lab, flag, status, _ = _run_kernel(cells, pts, nbr_ptr, nbr_idx, hull, n, tol_d,
+                                           tol_flag, True, _MAXOUT)
+    # Second pass, more neighbours, for cells the security radius did not certify.
+    redo = np.flatnonzero(status != K.STATUS_OK)
+    extra = {}
+    if redo.size:
+        k1 = min(max(4 * k0, 64), n - 1)
+        _, idx1 = tree.query(pts[redo], k=k1 + 1, workers=-1)
+        idx1 = np.ascontiguousarray(idx1[:, 1:])
+        p1, i1 = _neighbour_csr(idx1)
+        nv1, lab1, flag1, st1, _ = _run_kernel(redo, pts, p1, i1, hull, n, tol_d, tol_flag,
+                                               True, _MAXOUT)
+        ok = st1 == K.STATUS_OK
+        nv[redo[ok]] = nv1[ok]
+        lab[redo[ok]] = lab1[ok]
+        flag[redo[ok]] = flag1[ok]
+        status[redo[ok]] = K.STATUS_OK
+        left = ~ok
+        if left.any():
+            extra = _vertex_certify(redo[left], idx1[left], pts, tree, hull, n, tol_d,
+                                    tol_flag)
+    # Assemble CSR, replacing the cells finished by the vertex certificate.
+    counts = np.where(status == K.STATUS_OK, nv, 0)
+    for c, (lc, fc) in extra.items():
+        counts[c] = lc.size
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    mask = np.arange(_MAXOUT)[None, :] < np.where(status == K.STATUS_OK, nv, 0)[:, None]
+    labels = np.empty(ptr[-1], np.int64)
+    flags = np.empty(ptr[-1], np.bool_)
+    okc = status == K.STATUS_OK
+    rows = np.repeat(np.arange(n), counts)
+    sel = okc[rows]
+    labels[sel] = lab[mask]
+    flags[sel] = flag[mask]
+    for c, (lc, fc) in extra.items():
+        labels[ptr[c]:ptr[c + 1]] = lc
+        flags[ptr[c]:ptr[c + 1]] = fc
+    return ptr, labels, flags
+
+
+def _cell_keys(cells_of_vertex, labels, ptr):
+    """Sorted (site, incoming edge label, outgoing edge label) triple of every vertex."""
+    prev = np.arange(labels.size) - 1
+    starts = ptr[:-1][np.diff(ptr) > 0]
+    ends = ptr[1:][np.diff(ptr) > 0] - 1
+    prev[starts] = ends
+    keys = np.column_stack([cells_of_vertex, labels[prev], labels])
+    keys.sort(axis=1)
+    return keys
+
+
+def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
+    """Finish cells by the vertex certificate; returns {cell: (labels, flags)}."""
+    lists = {int(c): list(idx[r]) for r, c in enumerate(cells)}
+    done = {}
+    todo = np.asarray(cells, dtype=np.int64)
+    kq = min(4, n)
+    for _ in range(n + 1):
+        if todo.size == 0:
+            break
+        nbr = [np.asarray(sorted(set(lists[int(c)]),
+                                 key=lambda j, c=int(c): (np.sum((pts[j] - pts[c]) ** 2), j)),
+                          dtype=np.int64) for c in todo]
+        ptr = np.concatenate([[0], np.cumsum([a.size for a in nbr])]).astype(np.int64)
+        flat = np.concatenate(nbr) if nbr else np.zeros(0, np.int64)
+        maxout = hull.num + int(max(a.size for a in nbr)) + 4
+        nv, lab, flag, _, _ = _run_kernel(todo, pts, ptr, flat, hull, n, tol_d, tol_flag,
+                                          False, maxout)
+        vptr = np.concatenate([[0], np.cumsum(nv)])
+        mask = np.arange(maxout)[None, :] < nv[:, None]
+        labels = lab[mask]
+        flags = flag[mask]
+        owner = np.repeat(todo, nv)
+        keys = _cell_keys(owner, labels, vptr)
+        xy = _vertex_coords(keys, pts, hull, n)
+        rv = np.hypot(*(xy - pts[owner]).T)
+        dist, near = tree.query(xy, k=kq, workers=-1)
+        dist = dist.reshape(len(xy), kq)
+        near = near.reshape(len(xy), kq)
+        other = (near != owner[:, None])
+        viol = other & (dist < rv[:, None] - tol_flag)
+        tie = other & (np.abs(dist - rv[:, None]) <= tol_flag) & \
+            (near != keys[:, [0]]) & (near != keys[:, [1]]) & (near != keys[:, [2]])
+        flags = flags | tie.any(axis=1) | (dist[:, -1] <= rv + tol_flag)
+        nxt = []
+        for r, c in enumerate(todo):
+            a, b = vptr[r], vptr[r + 1]
+            v = viol[a:b]
+            if v.any():
+                lists[int(c)].extend(int(j) for j in np.unique(near[a:b][v]))
+                nxt.append(c)
+            else:
+                done[int(c)] = (labels[a:b].copy(), flags[a:b].copy())
+        todo = np.asarray(nxt, dtype=np.int64)
+    if todo.size:
+        raise _InternalTopologyError("vertex certification did not converge")
+    return done
+
+
+def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
+                    snap_tol: float = 1e-10, neighbors: int = 16) -> Grid:
+    """Voronoi (PEBI) grid of ``sites`` clipped to a polygonal ``boundary``.
+
+    Parameters
+    ----------
+    sites : (n, 2) array_like of float [m]
+        Generating points, in any coordinates (map coordinates need no rescaling).
+    boundary : (k, 2) array_like of float [m], or shapely.Polygon
+        Simple polygon, convex or not, either orientation, closed or open ring; a shapely
+        Polygon may have holes.
+    duplicate_tol : float, default 1e-9
+        Sites closer than ``duplicate_tol · L`` (``L`` the diagonal of the boundary's
+        bounding box) are duplicates: the one listed first is kept, the others generate no
+        cell (:attr:`Grid.site_index` tells which site made each cell).
+    snap_tol : float, default 1e-10
+        Vertices within ``snap_tol · L`` of each other where sites are (nearly) cocircular,
+        or where the boundary passes (nearly) through a Voronoi vertex, are merged into one
+        node; faces shorter than that vanish.  A Cartesian lattice therefore gives square
+        cells with four faces.
+    neighbors : int, default 16
+        Nearest sites tried first for each cell (a tuning knob: results do not depend on it).
+
+    Returns
+    -------
+    Grid
+        One cell per kept site, in the order of the input; ``kind="clippedPebi2D"``.
+
+        * Sites outside the boundary (farther than ``snap_tol · L``) are dropped.
+        * Where a non-convex boundary cuts a Voronoi cell into several pieces, each piece
+          becomes a cell of its own with the same generating site, so every face stays on
+          the perpendicular bisector of the two sites it separates (``Grid.site_index``
+          repeats; :func:`pebigrid.quality` counts them as split cells).
+        * ``boundary_segment`` labels each boundary face with the boundary edge it lies
+          on (see :mod:`pebigrid.geometry.polygons` for the numbering).
+        * ``Grid.info`` records the tolerances, dropped and merged sites.
+
+    Raises
+    ------
+    InvalidGeometryError
+        Malformed boundary (fewer than 3 vertices, self-intersecting, NaN/inf), malformed
+        sites, or no site inside the boundary.
+
+    See Also
+    --------
+    MRST ``clippedPebi2D``; unlike it, no rounding to an absolute 1e-6, and exact shared
+    topology at any scale and offset.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> g = clipped_pebi_2d(rng.random((50, 2)), [[0, 0], [1, 0], [1, 1], [0, 1]])
+    >>> g.num_cells, bool(np.isclose(g.geometry.cell_volumes.sum(), 1.0))
+    (50, True)
+    """
+    bnd = as_boundary(boundary)
+    xy = as_points(sites)
+    for name, val in (("duplicate_tol", duplicate_tol), ("snap_tol", snap_tol)):
+        if not (np.isfinite(val) and 0 <= val < 1e-3):
+            raise InvalidGeometryError(f"{name} must lie in [0, 1e-3), got {val!r}")
+    if int(neighbors) < 1:
+        raise InvalidGeometryError(f"neighbors must be >= 1, got {neighbors!r}")
+    L = bnd.diameter
+    x0, y0, x1, y1 = bnd.bounds
+    c0 = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
+    tol = snap_tol * L
+    # Clipping tolerance: far below the snap tolerance, far above round-off.
+    tol_d = min(1e-13 * L, 0.01 * tol) if tol > 0 else 1e-14 * L
+    tol_flag = max(tol, 1e-13 * L)
+
+    # 1. Sites inside the domain (on the boundary counts as inside).
+    inside = shapely.intersects_xy(bnd.polygon, xy[:, 0], xy[:, 1])
+    if not inside.all():
+        out = np.flatnonzero(~inside)
+        dist = shapely.distance(bnd.polygon, shapely.points(xy[out]))
+        inside[out[dist <= tol_flag]] = True
+    kept = np.flatnonzero(inside)
+    if kept.size == 0:
+        raise InvalidGeometryError(
+            f"none of the {len(xy)} sites lies inside the boundary polygon "
+            f"(bounding box {bnd.bounds})")
+    pts = xy[kept] - c0
+    tree = cKDTree(pts)
+    # 2. Near-duplicates: keep the first of every cluster.
+    num_duplicates = 0
+    if duplicate_tol > 0 and pts.shape[0] > 1:
+        pairs = tree.query_pairs(duplicate_tol * L, output_type="ndarray")
+        if pairs.size:
+            comp = _components(len(pts), pairs[:, 0], pairs[:, 1])
+            first = np.flatnonzero(comp == np.arange(len(pts)))
+            num_duplicates = len(pts) - first.size
+            kept = kept[first]
+            pts = pts[first]
+            tree = cKDTree(pts)
+    n = len(pts)
+    hull = _Hull(bnd, c0)
+
+    # 3. Clip every cell exactly (certified).
+    ptr, labels, flags = _clip_all(pts, tree, hull, n, tol_d, tol_flag, int(neighbors))
+    owner = np.repeat(np.arange(n), np.diff(ptr))
+
+    # 4. Name every vertex by its triple and compute it once.
+    keys = _cell_keys(owner, labels, ptr)
+    base = n + hull.num + 1
+    first, vid = _unique_rows(keys, base)
+    vxy = _vertex_coords(keys[first], pts, hull, n)
+    num_v = len(first)
+    vflag = np.zeros(num_v, bool)
+    np.logical_or.at(vflag, vid, flags)
+
+    pair_a = [np.zeros(0, np.int64)]
+    pair_b = [np.zeros(0, np.int64)]
+    fl = np.flatnonzero(vflag)
+    if fl.size > 1 and tol > 0:
+        pr = cKDTree(vxy[fl]).query_pairs(tol, output_type="ndarray")
+        pair_a.append(fl[pr[:, 0]])
+        pair_b.append(fl[pr[:, 1]])
+
+    # Half-edges of every cell: vertex k -> k+1 with label labels[k].
+    nxt = _next_in_rows(ptr)
+    he_a = vid
+    he_b = vid[nxt]
+    he_lab = labels.copy()
+    he_cell = owner
+    is_hull = he_lab >= n
+    lid_label = np.iinfo(np.int64).min
+    seg_of_hull = hull.segment[he_lab[is_hull] - n]
+    he_lab[is_hull] = np.where(seg_of_hull >= 0, -(seg_of_hull + 1), lid_label)
+
+    # 5. Non-convex domains: intersect the cells near off-hull boundary edges with it.
+    on_hull = np.zeros(bnd.num_segments, bool)
+    on_hull[hull.segment[hull.segment >= 0]] = True
+    off = np.flatnonzero(~on_hull)
+    point_xy = [vxy]
+    point_prio = [np.ones(num_v, np.int8)]
+    pieces = None
+    if off.size:
+        from . import _kernels as K
+
+        seg0 = bnd.seg_start - c0
+        seg1 = bnd.seg_end - c0
+        exy = vxy[vid]
+        touch = K.cells_touching_segments(ptr, np.ascontiguousarray(exy[:, 0]),
+                                          np.ascontiguousarray(exy[:, 1]),
+                                          seg0[off, 0].copy(), seg0[off, 1].copy(),
+                                          seg1[off, 0].copy(), seg1[off, 1].copy(),
+                                          10.0 * tol_flag)
+        cand = np.flatnonzero(touch)
+        pieces = _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n,
+                                 tol_flag)
+        point_xy += pieces["points"]
+        point_prio += pieces["priority"]
+        pair_a.append(pieces["pairs"][:, 0])
+        pair_b.append(pieces["pairs"][:, 1])
+        drop = touch[he_cell]
+        he_a, he_b, he_lab, he_cell = he_a[~drop], he_b[~drop], he_lab[~drop], he_cell[~drop]
+    if np.any(he_lab == lid_label):
+        raise _InternalTopologyError("a cell reaches a hull lid but was not clipped")
+
+    # 6. Merge vertices (union-find over every id); representative coordinates chosen by
+    # priority: exact boundary vertex > Voronoi vertex > computed crossing, then lowest id.
+    all_xy = np.vstack(point_xy)
+    prio = np.concatenate(point_prio)
+    num_points = len(all_xy)
+    comp = _components(num_points, np.concatenate(pair_a), np.concatenate(pair_b))
+    order = np.lexsort((np.arange(num_points), -prio, comp))
+    cs = comp[order]
+    cstart = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+    comp_index = np.empty(num_points, np.int64)
+    comp_index[order] = np.repeat(np.arange(cstart.size), np.diff(np.r_[cstart, num_points]))
+    rep = order[cstart][comp_index]
+
+    # 7. Every piece is a grid cell; order cells by site, then piece.
+    if pieces is None:
+        g_cell, ga, gb, glab, gsite = he_cell, rep[he_a], rep[he_b], he_lab, he_cell
+        g_site = np.arange(n)
+    else:
+        untouched = np.unique(he_cell)
+        piece_site = np.concatenate([untouched, pieces["piece_site"]])
+        order_p = np.argsort(piece_site, kind="stable")
+        new_id = np.empty(order_p.size, np.int64)
+        new_id[order_p] = np.arange(order_p.size)
+        g_site = piece_site[order_p]
+        cell_u = new_id[np.searchsorted(untouched, he_cell)]
+        cell_p = new_id[untouched.size + pieces["he_piece"]]
+        g_cell = np.concatenate([cell_u, cell_p])
+        ga = rep[np.concatenate([he_a, pieces["he_a"]])]
+        gb = rep[np.concatenate([he_b, pieces["he_b"]])]
+        glab = np.concatenate([he_lab, pieces["he_label"]])
+        gsite = np.concatenate([he_cell, pieces["piece_site"][pieces["he_piece"]]])
+        srt = np.argsort(g_cell, kind="stable")
+        g_cell, ga, gb, glab, gsite = g_cell[srt], ga[srt], gb[srt], glab[srt], gsite[srt]
+    grid = _assemble(g_cell, ga, gb, glab, gsite, g_site, all_xy, c0, xy, kept)
+    info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,
+                num_sites_input=len(xy), num_sites_outside=int(len(xy) - inside.sum()),
+                num_duplicate_sites=int(num_duplicates),
+                num_split_cells=int(grid.num_cells - np.unique(g_site).size))
+    object.__setattr__(grid, "_info", info)
+    return grid
+
+
+def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, kept):
+    """Match half-edges into faces and build the Grid."""
+    keep = ga != gb
+    g_cell, ga, gb, glab, gsite = g_cell[keep], ga[keep], gb[keep], glab[keep], gsite[keep]
+    num_cells = g_site.size
+    he = np.arange(g_cell.size)
+    interior = glab >= 0
+    if np.any(glab == np.iinfo(np.int64).min):
+        raise _InternalTopologyError("a piece edge lies neither on a cell edge nor the boundary")
+    # Interior: key (site lo, site hi, node lo, node hi)
+    hi_ = he[interior]
+    s0 = np.minimum(gsite[hi_], glab[hi_])
+    s1 = np.maximum(gsite[hi_], glab[hi_])
+    v0 = np.minimum(ga[hi_], gb[hi_])
+    v1 = np.maximum(ga[hi_], gb[hi_])
+    order = np.lexsort((hi_, v1, v0, s1, s0))
+    hs = hi_[order]
+    k = np.column_stack([s0, s1, v0, v1])[order]
+    new = np.r_[True, np.any(k[1:] != k[:-1], axis=1)]
+    grp = np.cumsum(new) - 1
+    cnt = np.bincount(grp)
+    if np.any(cnt != 2):
+        bad = int(np.flatnonzero(cnt != 2)[0])
+        kk = k[np.flatnonzero(grp == bad)[0]]
+        raise _InternalTopologyError(
+            f"unmatched interior face between sites {kk[0]} and {kk[1]} "
+            f"({cnt[bad]} half-edges); please report this input")
+    first = hs[new]
+    second = hs[np.flatnonzero(new) + 1]
+    nf_int = first.size
+    bnd_he = he[~interior]
+    # face ids
+    face_of_he = np.empty(g_cell.size, np.int64)
+    face_of_he[first] = np.arange(nf_int)
+    face_of_he[second] = np.arange(nf_int)
+    face_of_he[bnd_he] = nf_int + np.arange(bnd_he.size)
+    nf = nf_int + bnd_he.size
+    rep_he = np.concatenate([first, bnd_he])
+    neighbors = np.empty((nf, 2), np.int64)
+    neighbors[:nf_int, 0] = g_cell[first]
+    neighbors[:nf_int, 1] = g_cell[second]
+    neighbors[nf_int:, 0] = g_cell[bnd_he]
+    neighbors[nf_int:, 1] = -1
+    fa = ga[rep_he]
+    fb = gb[rep_he]
+    bseg = np.full(nf, -1, np.int64)
+    bseg[nf_int:] = -glab[bnd_he] - 1
+    # compact nodes
+    used, inv = np.unique(np.concatenate([fa, fb]), return_inverse=True)
+    nodes = node_xy_by_id[used] + c0
+    fnodes = inv.reshape(2, -1).T
+    face_nodes = Csr(np.arange(nf + 1, dtype=np.int64) * 2, fnodes.ravel())
+    counts = np.bincount(g_cell, minlength=num_cells)
+    cell_faces = Csr.from_counts(counts, face_of_he)
+    site_index = kept[g_site]
+    return Grid(nodes=nodes, face_nodes=face_nodes, cell_faces=cell_faces,
+                neighbors=neighbors, sites=xy_user[site_index], boundary_segment=bseg,
+                site_index=site_index, kind="clippedPebi2D")
+
+
+def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
+    """Intersect the candidate cells with the domain (GEOS) and label the pieces' edges.
+
+    Point ids continue after the ``len(vxy)`` Voronoi vertices: first the boundary
+    vertices, then every coordinate of every piece ring.  Returns a dict with the new
+    ``points`` and their merge ``priority``, merge ``pairs`` (ids within ``tol``), the site
+    of every piece (``piece_site``) and the half-edges of the pieces in traversal order
+    (``he_piece``, ``he_a``, ``he_b``, ``he_label``: a neighbouring site, or ``-(b + 1)``
+    for boundary segment ``b``).
+    """
+    from . import _kernels as K
+
+    num_v = len(vxy)
+    dom = shapely.transform(bnd.polygon, lambda p: p - c0)
+    shapely.prepare(dom)
+    counts = np.diff(ptr)[cand]
+    rows = _rows_of(ptr, cand)
+    polys = shapely.polygons(shapely.linearrings(vxy[vid[rows]], indices=np.repeat(
+        np.arange(cand.size), counts)))
+    inter = shapely.intersection(polys, dom)
+    parts, part_src = shapely.get_parts(inter, return_index=True)
+    keep = (shapely.get_type_id(parts) == 3) & (shapely.area(parts) > tol * tol)
+    parts, part_src = parts[keep], part_src[keep]
+    rings, ring_part = shapely.get_rings(parts, return_index=True)
+    coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[ring_of[1:] != ring_of[:-1], True]  # each ring's closing vertex
+    coords, ring_of = coords[~last], ring_of[~last]
+    rptr = np.concatenate([[0], np.cumsum(np.bincount(ring_of, minlength=len(rings)))])
+    # Orientation: exterior rings counter-clockwise, holes clockwise.
+    nxt = _next_in_rows(rptr)
+    x, y = coords[:, 0], coords[:, 1]
+    a2 = np.bincount(ring_of, weights=x * y[nxt] - x[nxt] * y, minlength=len(rings))
+    is_ext = np.r_[True, ring_part[1:] != ring_part[:-1]]
+    idx = np.arange(len(coords))
+    for r in np.flatnonzero(np.where(is_ext, a2 < 0, a2 > 0)):
+        idx[rptr[r]:rptr[r + 1]] = idx[rptr[r]:rptr[r + 1]][::-1]
+    coords = coords[idx]
+    piece_of_pt = ring_part[ring_of]
+    cell_of_pt = cand[part_src[piece_of_pt]]
+    erow = _rows_of(ptr, cell_of_pt)
+    eptr = np.concatenate([[0], np.cumsum(np.diff(ptr)[cell_of_pt])])
+    exy = vxy[vid[erow]]
+    lab = K.label_piece_edges(coords[:, 0].copy(), coords[:, 1].copy(),
+                              coords[nxt, 0].copy(), coords[nxt, 1].copy(), eptr,
+                              exy[:, 0].copy(), exy[:, 1].copy(), labels[erow].copy(),
+                              seg0[:, 0].copy(), seg0[:, 1].copy(), seg1[:, 0].copy(),
+                              seg1[:, 1].copy(), 2.0 * tol)
+    if np.any(lab >= n):
+        raise _InternalTopologyError("a piece of a cell has an edge on a hull lid")
+    bid = num_v + np.arange(len(seg0))
+    pid = num_v + len(seg0) + np.arange(len(coords))
+    cv = np.unique(vid[rows])
+    allp = np.vstack([vxy[cv], seg0, coords])
+    ids = np.concatenate([cv, bid, pid])
+    pr = cKDTree(allp).query_pairs(tol, output_type="ndarray")
+    return dict(points=[seg0, coords],
+                priority=[np.full(len(seg0), 2, np.int8), np.zeros(len(coords), np.int8)],
+                pairs=ids[pr].reshape(-1, 2),
+                piece_site=cand[part_src],
+                he_piece=piece_of_pt, he_a=pid, he_b=pid[nxt], he_label=lab)
+
+
+def _rows_of(ptr: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Entry indices of the CSR rows ``rows``, concatenated (vectorised)."""
+    counts = np.diff(ptr)[rows]
+    starts = np.repeat(ptr[rows], counts)
+    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return starts + within
+
+
+def _next_in_rows(ptr: np.ndarray) -> np.ndarray:
+    """Index of the next entry in the same row, cyclically."""
+    nxt = np.arange(ptr[-1]) + 1
+    nonempty = np.diff(ptr) > 0
+    nxt[ptr[1:][nonempty] - 1] = ptr[:-1][nonempty]
+    return nxt
