@@ -24,9 +24,25 @@ __all__ = ["Csr", "Geometry", "Grid"]
 
 
 def _frozen(a: ArrayLike, dtype: type) -> NDArray:
+    """A read-only C-contiguous array of ``dtype``.
+
+    Writeable input is copied, so the caller cannot change a grid afterwards; input that is
+    already read-only with the right dtype and layout (how builders hand over the arrays
+    they made) is taken as it is.
+    """
+    if isinstance(a, np.ndarray) and not a.flags.writeable and a.dtype == dtype \
+            and a.flags.c_contiguous:
+        return a
     arr = np.array(a, dtype=dtype, copy=True, order="C")
     arr.flags.writeable = False
     return arr
+
+
+def read_only(*arrays: np.ndarray) -> None:
+    """Mark arrays read-only in place, so :class:`Grid` and :class:`Csr` take them without
+    copying (for builders that hand over arrays they no longer touch)."""
+    for a in arrays:
+        a.flags.writeable = False
 
 
 @dataclass(frozen=True, eq=False)

@@ -296,3 +296,402 @@ def _dist_seg(px, py, ax, ay, bx, by):
     dx = px - ax - t * ux
     dy = py - ay - t * uy
     return np.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def bucket_sites(sx, sy, x0, y0, inv_bs, nbx, nby):
+    """Counting sort of the sites into a uniform ``nbx`` x ``nby`` grid of buckets.
+
+    Returns ``(ptr, order)``: the sites of bucket ``b = by * nbx + bx`` are
+    ``order[ptr[b]:ptr[b + 1]]``, in increasing site index.
+    """
+    n = sx.size
+    nb = nbx * nby
+    key = np.empty(n, np.int64)
+    cnt = np.zeros(nb + 1, np.int64)
+    for i in range(n):
+        bx = min(max(int((sx[i] - x0) * inv_bs), 0), nbx - 1)
+        by = min(max(int((sy[i] - y0) * inv_bs), 0), nby - 1)
+        key[i] = by * nbx + bx
+        cnt[key[i] + 1] += 1
+    for b in range(nb):
+        cnt[b + 1] += cnt[b]
+    fill = cnt[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[key[i]]] = i
+        fill[key[i]] += 1
+    return cnt, order
+
+
+@njit(cache=True, inline="always")
+def _clip_by(i, j, sx, sy, xi, yi, px, py, lab, qx, qy, ql, nv, cur, tol_d):
+    dx = sx[j] - xi
+    dy = sy[j] - yi
+    if cur == 0:
+        m = _clip(px, py, lab, nv, qx, qy, ql, dx, dy, j, tol_d)
+    else:
+        m = _clip(qx, qy, ql, nv, px, py, lab, dx, dy, j, tol_d)
+    return m
+
+
+@njit(cache=True, inline="always")
+def _radius2(px, py, nv):
+    r2 = 0.0
+    for k in range(nv):
+        r2 = max(r2, px[k] * px[k] + py[k] * py[k])
+    return r2
+
+
+@njit(cache=True, inline="always")
+def _clip2(X, Y, Lb, src, nv, dx, dy, j, tol_d):
+    """:func:`_clip` on the double buffer ``X[src], Y[src], Lb[src]`` -> row ``1 - src``.
+
+    Returns the new count, or ``-nv`` when nothing is cut (the polygon stays in ``src``).
+    """
+    dst = 1 - src
+    c = 0.5 * (dx * dx + dy * dy)
+    dn = np.sqrt(dx * dx + dy * dy)
+    eps = tol_d * dn
+    any_out = False
+    for k in range(nv):
+        if X[src, k] * dx + Y[src, k] * dy - c > eps:
+            any_out = True
+            break
+    if not any_out:
+        return -nv
+    m = 0
+    for k in range(nv):
+        k1 = k + 1 if k + 1 < nv else 0
+        x0 = X[src, k]
+        y0 = Y[src, k]
+        x1 = X[src, k1]
+        y1 = Y[src, k1]
+        f0 = x0 * dx + y0 * dy - c
+        f1 = x1 * dx + y1 * dy - c
+        s0 = 1 if f0 > eps else (-1 if f0 < -eps else 0)
+        s1 = 1 if f1 > eps else (-1 if f1 < -eps else 0)
+        if s0 <= 0:
+            X[dst, m] = x0
+            Y[dst, m] = y0
+            if s1 > 0:
+                if s0 == 0:
+                    Lb[dst, m] = j
+                    m += 1
+                else:
+                    Lb[dst, m] = Lb[src, k]
+                    m += 1
+                    t = f0 / (f0 - f1)
+                    X[dst, m] = x0 + t * (x1 - x0)
+                    Y[dst, m] = y0 + t * (y1 - y0)
+                    Lb[dst, m] = j
+                    m += 1
+            else:
+                Lb[dst, m] = Lb[src, k]
+                m += 1
+        elif s1 < 0:
+            t = f0 / (f0 - f1)
+            X[dst, m] = x0 + t * (x1 - x0)
+            Y[dst, m] = y0 + t * (y1 - y0)
+            Lb[dst, m] = Lb[src, k]
+            m += 1
+    return m
+
+
+@njit(cache=True, parallel=True)
+def clip_cells_grid(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
+                    tol_d, tol_flag, maxout, cap, out_nv, out_lab, out_flag, out_status):
+    """Clip every cell, finding neighbours ring by ring in a uniform bucket grid.
+
+    Buckets are visited in Chebyshev rings around the site's bucket; before ring ``r`` the
+    cell is certified (``STATUS_OK``) if the nearest point of that ring lies farther than
+    twice the cell's radius.  Sites of rings 0 and 1 are clipped nearest first.  Outputs as
+    :func:`clip_cells` (row ``c`` for site ``cells[c]``); a cell with more than ``maxout``
+    vertices, or whose clipping needs more than ``cap`` working vertices or more than
+    ``cap`` sites in rings 0-1, gets ``STATUS_OVERFLOW`` (retry with a larger ``cap``).
+    """
+    chunk = 256
+    nchunk = (cells.size + chunk - 1) // chunk
+    for ch in prange(nchunk):
+        X = np.empty((2, cap))
+        Y = np.empty((2, cap))
+        Lb = np.empty((2, cap), np.int64)
+        near = np.empty(cap, np.int64)
+        nd = np.empty(cap)
+        for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
+            _grid_cell(c, cells[c], sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x,
+                       hull_y, tol_d, tol_flag, maxout, out_nv, out_lab, out_flag,
+                       out_status, X, Y, Lb, near, nd)
+    return 0
+
+
+@njit(cache=True)
+def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
+               tol_flag, maxout, out_nv, out_lab, out_flag, out_status, X, Y, Lb, near, nd):
+    n = sx.size
+    nh = hull_x.size
+    cap = X.shape[1]
+    xi = sx[i]
+    yi = sy[i]
+    bx = min(max(int((xi - x0) / bs), 0), nbx - 1)
+    by = min(max(int((yi - y0) / bs), 0), nby - 1)
+    out_nv[c] = 0
+    if nh + 2 > cap:
+        out_status[c] = STATUS_OVERFLOW
+        return
+    for k in range(nh):
+        X[0, k] = hull_x[k] - xi
+        Y[0, k] = hull_y[k] - yi
+        Lb[0, k] = n + k
+    nv = nh
+    cur = 0
+    # Rings 0 and 1, sorted nearest first (insertion sort: a few dozen sites).
+    cnt = 0
+    for yy in range(max(by - 1, 0), min(by + 2, nby)):
+        for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+            b = yy * nbx + xx
+            for t in range(bptr[b], bptr[b + 1]):
+                j = border[t]
+                if j == i:
+                    continue
+                if cnt == cap:
+                    out_status[c] = STATUS_OVERFLOW
+                    return
+                ddx = sx[j] - xi
+                ddy = sy[j] - yi
+                d2 = ddx * ddx + ddy * ddy
+                p = cnt
+                while p > 0 and (nd[p - 1] > d2 or (nd[p - 1] == d2 and near[p - 1] > j)):
+                    nd[p] = nd[p - 1]
+                    near[p] = near[p - 1]
+                    p -= 1
+                nd[p] = d2
+                near[p] = j
+                cnt += 1
+    r2 = 0.0
+    for k in range(nv):
+        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
+    for t in range(cnt):
+        if nd[t] > 4.0 * r2:
+            break
+        if nv + 2 > cap:
+            out_status[c] = STATUS_OVERFLOW
+            return
+        j = near[t]
+        m = _clip2(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+        if m > 0:
+            nv = m
+            cur = 1 - cur
+            r2 = 0.0
+            for k in range(nv):
+                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+    status = STATUS_UNCERTIFIED
+    r = 2
+    maxr = max(nbx, nby)
+    slack = 0.0
+    while True:
+        # Distance from the site to the inner edge of ring r (sides beyond the grid hold
+        # no sites).
+        dl = xi - (x0 + (bx - r + 1) * bs) if bx - r >= 0 else np.inf
+        dr = (x0 + (bx + r) * bs) - xi if bx + r < nbx else np.inf
+        dd = yi - (y0 + (by - r + 1) * bs) if by - r >= 0 else np.inf
+        du = (y0 + (by + r) * bs) - yi if by + r < nby else np.inf
+        mind = min(min(dl, dr), min(dd, du))
+        slack = 4.0 * tol_flag * (np.sqrt(r2) + tol_flag)
+        if mind * mind > 4.0 * r2 + slack:
+            status = STATUS_OK
+            break
+        if r > maxr:
+            status = STATUS_OK  # every bucket visited
+            break
+        for yy in range(max(by - r, 0), min(by + r + 1, nby)):
+            step = 1 if (yy == by - r or yy == by + r) else 2 * r
+            for xx in range(bx - r, bx + r + 1, step):
+                if xx < 0 or xx >= nbx:
+                    continue
+                b = yy * nbx + xx
+                for t in range(bptr[b], bptr[b + 1]):
+                    j = border[t]
+                    if nv + 2 > cap:
+                        out_status[c] = STATUS_OVERFLOW
+                        return
+                    m = _clip2(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+                    if m > 0:
+                        nv = m
+                        cur = 1 - cur
+                        r2 = 0.0
+                        for k in range(nv):
+                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+        r += 1
+    out_nv[c] = nv
+    if nv > maxout:
+        out_status[c] = STATUS_OVERFLOW
+        return
+    out_status[c] = status
+    # Degeneracy flags: a vertex within tol_flag of the bisector of a fourth site (only
+    # sites within 2R can be), or of a hull corner on its hull edge.
+    rlast = r
+    lim = 4.0 * r2 + slack
+    for k in range(nv):
+        out_lab[c, k] = Lb[cur, k]
+        out_flag[c, k] = False
+    for yy in range(max(by - rlast + 1, 0), min(by + rlast, nby)):
+        for xx in range(max(bx - rlast + 1, 0), min(bx + rlast, nbx)):
+            b = yy * nbx + xx
+            for t in range(bptr[b], bptr[b + 1]):
+                j = border[t]
+                if j == i:
+                    continue
+                dx = sx[j] - xi
+                dy = sy[j] - yi
+                d2 = dx * dx + dy * dy
+                if d2 > lim:
+                    continue
+                dn = np.sqrt(d2)
+                half = 0.5 * d2
+                for k in range(nv):
+                    if out_flag[c, k]:
+                        continue
+                    a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
+                    if j == a or j == Lb[cur, k]:
+                        continue
+                    if abs(X[cur, k] * dx + Y[cur, k] * dy - half) <= tol_flag * dn:
+                        out_flag[c, k] = True
+    for k in range(nv):
+        a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
+        b2 = Lb[cur, k]
+        if not out_flag[c, k] and (a >= n) != (b2 >= n):
+            h = (a if a >= n else b2) - n
+            for hv in (h, h + 1 if h + 1 < nh else 0):
+                ex = X[cur, k] - (hull_x[hv] - xi)
+                ey = Y[cur, k] - (hull_y[hv] - yi)
+                if ex * ex + ey * ey <= tol_flag * tol_flag:
+                    out_flag[c, k] = True
+
+
+@njit(cache=True)
+def _grow(px, py, lab, qx, qy, ql):
+    """Double the capacity of both polygon buffers, keeping their contents."""
+    m = px.size
+    out = (np.empty(2 * m), np.empty(2 * m), np.empty(2 * m, np.int64),
+           np.empty(2 * m), np.empty(2 * m), np.empty(2 * m, np.int64))
+    out[0][:m] = px
+    out[1][:m] = py
+    out[2][:m] = lab
+    out[3][:m] = qx
+    out[4][:m] = qy
+    out[5][:m] = ql
+    return out
+
+
+@njit(cache=True, parallel=True)
+def vertex_owner(ptr, labels, owner_site, n):
+    """Find, for every cell vertex, the occurrence that names it globally.
+
+    Vertex ``e`` of cell ``i`` joins the edges labelled ``labels[prev(e)]`` and
+    ``labels[e]``; with ``m`` the lowest site of that triple, the vertex belongs to cell
+    ``m``, where the same triple appears.  Returns ``ref`` with ``ref[e] = e`` for owned
+    occurrences (and for any whose owner lacks the triple, a degeneracy the tolerance
+    merge resolves) and the owner's occurrence otherwise.
+    """
+    ne = labels.size
+    ref = np.empty(ne, np.int64)
+    for e in prange(ne):
+        i = owner_site[e]
+        s = ptr[i]
+        z = ptr[i + 1]
+        a = labels[e - 1] if e > s else labels[z - 1]
+        b = labels[e]
+        m = min(i, min(a, b))
+        ref[e] = e
+        if m == i:
+            continue
+        o1 = i
+        o2 = b if m == a else a
+        s2 = ptr[m]
+        z2 = ptr[m + 1]
+        for e2 in range(s2, z2):
+            a2 = labels[e2 - 1] if e2 > s2 else labels[z2 - 1]
+            b2 = labels[e2]
+            if (a2 == o1 and b2 == o2) or (a2 == o2 and b2 == o1):
+                ref[e] = e2
+                break
+    return ref
+
+
+@njit(cache=True, parallel=True)
+def match_twins(cell_ptr, he_site, he_lab, he_a, he_b, site_ptr, site_cells):
+    """Twin of every half-edge: the half-edge of the neighbouring cell with the same nodes
+    in the opposite direction.  ``-1`` for boundary half-edges (``he_lab < 0``), ``-2``
+    where no twin exists (inconsistent topology)."""
+    nh = he_lab.size
+    twin = np.empty(nh, np.int64)
+    for h in prange(nh):
+        j = he_lab[h]
+        twin[h] = -1
+        if j < 0:
+            continue
+        twin[h] = -2
+        i = he_site[h]
+        for t in range(site_ptr[j], site_ptr[j + 1]):
+            c2 = site_cells[t]
+            for h2 in range(cell_ptr[c2], cell_ptr[c2 + 1]):
+                if he_lab[h2] == i and he_a[h2] == he_b[h] and he_b[h2] == he_a[h]:
+                    twin[h] = h2
+                    break
+            if twin[h] >= 0:
+                break
+    return twin
+
+
+@njit(cache=True)
+def close_pairs(sx, sy, bptr, border, x0, y0, bs, nbx, nby, r):
+    """Pairs ``(i, j)``, ``i < j``, of sites at most ``r`` apart (``r`` below the bucket
+    size, so the 3 x 3 buckets around a site hold every candidate)."""
+    n = sx.size
+    r2 = r * r
+    cnt = 0
+    for pas in range(2):
+        if pas == 1:
+            out = np.empty((cnt, 2), np.int64)
+            cnt = 0
+        for i in range(n):
+            bx = min(max(int((sx[i] - x0) / bs), 0), nbx - 1)
+            by = min(max(int((sy[i] - y0) / bs), 0), nby - 1)
+            for yy in range(max(by - 1, 0), min(by + 2, nby)):
+                for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+                    b = yy * nbx + xx
+                    for t in range(bptr[b], bptr[b + 1]):
+                        j = border[t]
+                        if j <= i:
+                            continue
+                        dx = sx[j] - sx[i]
+                        dy = sy[j] - sy[i]
+                        if dx * dx + dy * dy <= r2:
+                            if pas == 1:
+                                out[cnt, 0] = i
+                                out[cnt, 1] = j
+                            cnt += 1
+    return out
+
+
+@njit(cache=True, parallel=True)
+def permute_rows(ptr, idx, order, new_ptr):
+    """Entries of CSR rows ``order[0], order[1], ...`` concatenated (``new_ptr`` their
+    pointers)."""
+    out = np.empty(idx.size, idx.dtype)
+    for r in prange(order.size):
+        s = ptr[order[r]]
+        for t in range(new_ptr[r + 1] - new_ptr[r]):
+            out[new_ptr[r] + t] = idx[s + t]
+    return out
+
+
+@njit(cache=True, parallel=True)
+def renumber(a, new_of_old):
+    """In place: every non-negative entry ``v`` of the 2-D array ``a`` becomes
+    ``new_of_old[v]``."""
+    for r in prange(a.shape[0]):
+        for c in range(a.shape[1]):
+            if a[r, c] >= 0:
+                a[r, c] = new_of_old[a[r, c]]

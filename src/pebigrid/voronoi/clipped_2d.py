@@ -35,11 +35,11 @@ from scipy.spatial import cKDTree
 
 from ..errors import InvalidGeometryError, PebigridError
 from ..geometry.polygons import as_boundary, as_points
-from ..grid import Csr, Grid
+from ..grid import Csr, Grid, read_only
 
 __all__ = ["clipped_pebi_2d"]
 
-_MAXOUT = 24  # vertices stored per cell in the main pass (more: recomputed)
+_MAXOUT = 16  # vertices stored per cell in the main pass (more: recomputed)
 
 
 class _InternalTopologyError(PebigridError):
@@ -162,10 +162,78 @@ def _run_kernel(cells, pts, nbr_ptr, nbr_idx, hull, n, tol_d, tol_flag, certify,
     return out_nv, out_lab, out_flag, out_status, out_r2
 
 
-def _clip_all(pts, tree, hull, n, tol_d, tol_flag, k0):
-    """Clip every cell exactly.  Returns CSR (ptr, labels, flags)."""
+class _Buckets:
+    """A uniform grid of buckets over the hull's bounding box, about two sites a bucket."""
+
+    def __init__(self, pts, hull):
+        from . import _kernels as K
+
+        n = len(pts)
+        lo = hull.xy.min(axis=0)
+        span = np.maximum(hull.xy.max(axis=0) - lo, 1e-300)
+        bs = float(np.sqrt(2.0 * span[0] * span[1] / n)) if n > 1 else float(span.max())
+        bs = max(bs, float(span.max()) / 4096.0)
+        self.nbx = int(min(np.ceil(span[0] / bs), 4096)) or 1
+        self.nby = int(min(np.ceil(span[1] / bs), 4096)) or 1
+        self.bs = float(max(span[0] / self.nbx, span[1] / self.nby)) * (1.0 + 1e-12)
+        self.x0, self.y0 = float(lo[0]), float(lo[1])
+        self.sx = np.ascontiguousarray(pts[:, 0])
+        self.sy = np.ascontiguousarray(pts[:, 1])
+        self.ptr, self.order = K.bucket_sites(self.sx, self.sy, self.x0, self.y0,
+                                              1.0 / self.bs, self.nbx, self.nby)
+
+    @property
+    def clustered(self) -> bool:
+        """True when some bucket holds so many sites that k-nearest search pays."""
+        return bool(np.diff(self.ptr).max() > 64)
+
+    def args(self):
+        return (self.ptr, self.order, self.x0, self.y0, self.bs, self.nbx, self.nby)
+
+
+def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
+    """Clip every cell exactly.  Returns CSR ``(ptr, labels, flags)`` of cell vertices.
+
+    Uniformly spread sites go through the bucket-grid kernel; strongly clustered ones
+    (a bucket holding more than 64 sites) through k-nearest neighbours and certificates.
+    """
     from . import _kernels as K
 
+    sx, sy = buckets.sx, buckets.sy
+    bptr, border, x0, y0, bs, nbx, nby = buckets.args()
+    lo = (x0, y0)
+    if not buckets.clustered:
+        hx = np.ascontiguousarray(hull.xy[:, 0])
+        hy = np.ascontiguousarray(hull.xy[:, 1])
+        cap = hull.num + 128
+        nv = np.zeros(n, np.int64)
+        lab = np.zeros((n, _MAXOUT), np.int64)
+        flag = np.zeros((n, _MAXOUT), np.bool_)
+        status = np.zeros(n, np.int64)
+        K.clip_cells_grid(border, sx, sy, bptr, border, lo[0], lo[1], bs, nbx, nby, hx, hy,
+                          tol_d, tol_flag, _MAXOUT, cap, nv, lab, flag, status)
+        if not np.array_equal(border, np.arange(n)):  # rows back to site order
+            inv = np.empty(n, np.int64)
+            inv[border] = np.arange(n)
+            nv, lab, flag, status = nv[inv], lab[inv], flag[inv], status[inv]
+        extra = {}
+        over = np.flatnonzero(status == K.STATUS_OVERFLOW)
+        while over.size:
+            cap *= 4
+            m = min(cap, max(int(nv[over].max()), _MAXOUT))
+            nv1 = np.zeros(over.size, np.int64)
+            lab1 = np.zeros((over.size, m), np.int64)
+            flag1 = np.zeros((over.size, m), np.bool_)
+            st1 = np.zeros(over.size, np.int64)
+            K.clip_cells_grid(over, sx, sy, bptr, border, lo[0], lo[1], bs, nbx, nby, hx, hy,
+                              tol_d, tol_flag, m, cap, nv1, lab1, flag1, st1)
+            done = st1 == K.STATUS_OK
+            for r in np.flatnonzero(done):
+                extra[int(over[r])] = (lab1[r, :nv1[r]].copy(), flag1[r, :nv1[r]].copy())
+            over = over[~done]
+        return _to_csr(n, nv, lab, flag, status, extra)
+
+    tree = cKDTree(pts)
     kk = min(k0, n - 1)
     if kk > 0:
         _, idx = tree.query(pts, k=kk + 1, workers=-1)
@@ -195,17 +263,22 @@ def _clip_all(pts, tree, hull, n, tol_d, tol_flag, k0):
         if left.any():
             extra = _vertex_certify(redo[left], idx1[left], pts, tree, hull, n, tol_d,
                                     tol_flag)
-    # Assemble CSR, replacing the cells finished by the vertex certificate.
-    counts = np.where(status == K.STATUS_OK, nv, 0)
-    for c, (lc, fc) in extra.items():
+    return _to_csr(n, nv, lab, flag, status, extra)
+
+
+def _to_csr(n, nv, lab, flag, status, extra):
+    """Per-cell fixed-width kernel output (plus ragged replacements) to CSR."""
+    from . import _kernels as K
+
+    okc = status == K.STATUS_OK
+    counts = np.where(okc, nv, 0)
+    for c, (lc, _) in extra.items():
         counts[c] = lc.size
     ptr = np.concatenate([[0], np.cumsum(counts)])
-    mask = np.arange(_MAXOUT)[None, :] < np.where(status == K.STATUS_OK, nv, 0)[:, None]
+    mask = np.arange(lab.shape[1])[None, :] < np.where(okc, nv, 0)[:, None]
     labels = np.empty(ptr[-1], np.int64)
     flags = np.empty(ptr[-1], np.bool_)
-    okc = status == K.STATUS_OK
-    rows = np.repeat(np.arange(n), counts)
-    sel = okc[rows]
+    sel = okc[np.repeat(np.arange(n), counts)]
     labels[sel] = lab[mask]
     flags[sel] = flag[mask]
     for c, (lc, fc) in extra.items():
@@ -214,13 +287,16 @@ def _clip_all(pts, tree, hull, n, tol_d, tol_flag, k0):
     return ptr, labels, flags
 
 
-def _cell_keys(cells_of_vertex, labels, ptr):
-    """Sorted (site, incoming edge label, outgoing edge label) triple of every vertex."""
+def _cell_keys(cells_of_vertex, labels, ptr, rows=None):
+    """Sorted (site, incoming edge label, outgoing edge label) triple of vertices ``rows``
+    (default: all)."""
     prev = np.arange(labels.size) - 1
     starts = ptr[:-1][np.diff(ptr) > 0]
     ends = ptr[1:][np.diff(ptr) > 0] - 1
     prev[starts] = ends
-    keys = np.column_stack([cells_of_vertex, labels[prev], labels])
+    if rows is None:
+        rows = np.arange(labels.size)
+    keys = np.column_stack([cells_of_vertex[rows], labels[prev[rows]], labels[rows]])
     keys.sort(axis=1)
     return keys
 
@@ -274,7 +350,7 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
 
 
 def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
-                    snap_tol: float = 1e-10, neighbors: int = 16) -> Grid:
+                    snap_tol: float = 1e-12, neighbors: int = 16) -> Grid:
     """Voronoi (PEBI) grid of ``sites`` clipped to a polygonal ``boundary``.
 
     Parameters
@@ -288,7 +364,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         Sites closer than ``duplicate_tol · L`` (``L`` the diagonal of the boundary's
         bounding box) are duplicates: the one listed first is kept, the others generate no
         cell (:attr:`Grid.site_index` tells which site made each cell).
-    snap_tol : float, default 1e-10
+    snap_tol : float, default 1e-12
         Vertices within ``snap_tol · L`` of each other where sites are (nearly) cocircular,
         or where the boundary passes (nearly) through a Voronoi vertex, are merged into one
         node; faces shorter than that vanish.  A Cartesian lattice therefore gives square
@@ -356,33 +432,50 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
             f"none of the {len(xy)} sites lies inside the boundary polygon "
             f"(bounding box {bnd.bounds})")
     pts = xy[kept] - c0
-    tree = cKDTree(pts)
-    # 2. Near-duplicates: keep the first of every cluster.
+    hull = _Hull(bnd, c0)
+    # Work in bucket order (spatially coherent memory access); cells are put back in the
+    # order of the input at the end.
+    buckets = _Buckets(pts, hull)
+    kept, pts = kept[buckets.order], pts[buckets.order]
+    buckets = _Buckets(pts, hull)
+    # 2. Near-duplicates: keep the first (lowest input index) of every cluster.
     num_duplicates = 0
     if duplicate_tol > 0 and pts.shape[0] > 1:
-        pairs = tree.query_pairs(duplicate_tol * L, output_type="ndarray")
+        r = duplicate_tol * L
+        if r < buckets.bs and not buckets.clustered:
+            from . import _kernels as K
+
+            pairs = K.close_pairs(buckets.sx, buckets.sy, *buckets.args(), r)
+        else:
+            pairs = cKDTree(pts).query_pairs(r, output_type="ndarray")
         if pairs.size:
+            # name clusters by their lowest input index
             comp = _components(len(pts), pairs[:, 0], pairs[:, 1])
-            first = np.flatnonzero(comp == np.arange(len(pts)))
+            low = np.full(len(pts), np.iinfo(np.int64).max)
+            np.minimum.at(low, comp, kept)
+            first = np.flatnonzero(kept == low[comp])
             num_duplicates = len(pts) - first.size
-            kept = kept[first]
-            pts = pts[first]
-            tree = cKDTree(pts)
+            kept, pts = kept[first], pts[first]
+            buckets = _Buckets(pts, hull)
     n = len(pts)
-    hull = _Hull(bnd, c0)
 
     # 3. Clip every cell exactly (certified).
-    ptr, labels, flags = _clip_all(pts, tree, hull, n, tol_d, tol_flag, int(neighbors))
+    ptr, labels, flags = _clip_all(pts, buckets, hull, n, tol_d, tol_flag, int(neighbors))
     owner = np.repeat(np.arange(n), np.diff(ptr))
 
     # 4. Name every vertex by its triple and compute it once.
-    keys = _cell_keys(owner, labels, ptr)
-    base = n + hull.num + 1
-    first, vid = _unique_rows(keys, base)
-    vxy = _vertex_coords(keys[first], pts, hull, n)
-    num_v = len(first)
+    from . import _kernels as K
+
+    ref = K.vertex_owner(ptr, labels, owner, n)
+    owned = ref == np.arange(ref.size)
+    new_id = np.cumsum(owned) - 1
+    vid = new_id[ref]
+    own_rows = np.flatnonzero(owned)
+    keys = _cell_keys(owner, labels, ptr, own_rows)
+    vxy = _vertex_coords(keys, pts, hull, n)
+    num_v = own_rows.size
     vflag = np.zeros(num_v, bool)
-    np.logical_or.at(vflag, vid, flags)
+    vflag[vid[flags]] = True
 
     pair_a = [np.zeros(0, np.int64)]
     pair_b = [np.zeros(0, np.int64)]
@@ -435,16 +528,21 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
 
     # 6. Merge vertices (union-find over every id); representative coordinates chosen by
     # priority: exact boundary vertex > Voronoi vertex > computed crossing, then lowest id.
-    all_xy = np.vstack(point_xy)
-    prio = np.concatenate(point_prio)
+    all_xy = np.vstack(point_xy) if len(point_xy) > 1 else vxy
     num_points = len(all_xy)
-    comp = _components(num_points, np.concatenate(pair_a), np.concatenate(pair_b))
-    order = np.lexsort((np.arange(num_points), -prio, comp))
-    cs = comp[order]
-    cstart = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-    comp_index = np.empty(num_points, np.int64)
-    comp_index[order] = np.repeat(np.arange(cstart.size), np.diff(np.r_[cstart, num_points]))
-    rep = order[cstart][comp_index]
+    pa = np.concatenate(pair_a)
+    pb = np.concatenate(pair_b)
+    rep = np.arange(num_points)
+    if pa.size:
+        prio = np.concatenate(point_prio)
+        comp = _components(num_points, pa, pb)
+        members = np.flatnonzero(comp != np.arange(num_points))
+        grouped = np.unique(np.concatenate([members, comp[members]]))
+        order = grouped[np.lexsort((grouped, -prio[grouped], comp[grouped]))]
+        cs = comp[order]
+        cstart = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+        best = order[cstart]
+        rep[order] = np.repeat(best, np.diff(np.r_[cstart, order.size]))
 
     # 7. Every piece is a grid cell; order cells by site, then piece.
     if pieces is None:
@@ -470,68 +568,72 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,
                 num_sites_input=len(xy), num_sites_outside=int(len(xy) - inside.sum()),
                 num_duplicate_sites=int(num_duplicates),
-                num_split_cells=int(grid.num_cells - np.unique(g_site).size))
+                num_split_cells=int(np.count_nonzero(g_site[1:] == g_site[:-1])))
     object.__setattr__(grid, "_info", info)
     return grid
 
 
 def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, kept):
-    """Match half-edges into faces and build the Grid."""
+    """Match half-edges (grouped by grid cell, in traversal order) into faces; build Grid.
+
+    ``glab`` is the neighbouring site of an interior half-edge or ``-(b + 1)`` for
+    boundary segment ``b``; ``gsite`` the site of the half-edge's cell, ``g_site`` the site
+    of every grid cell.
+    """
+    from . import _kernels as K
+
     keep = ga != gb
-    g_cell, ga, gb, glab, gsite = g_cell[keep], ga[keep], gb[keep], glab[keep], gsite[keep]
-    num_cells = g_site.size
-    he = np.arange(g_cell.size)
-    interior = glab >= 0
+    if not keep.all():
+        g_cell, ga, gb, glab, gsite = g_cell[keep], ga[keep], gb[keep], glab[keep], gsite[keep]
     if np.any(glab == np.iinfo(np.int64).min):
         raise _InternalTopologyError("a piece edge lies neither on a cell edge nor the boundary")
-    # Interior: key (site lo, site hi, node lo, node hi)
-    hi_ = he[interior]
-    s0 = np.minimum(gsite[hi_], glab[hi_])
-    s1 = np.maximum(gsite[hi_], glab[hi_])
-    v0 = np.minimum(ga[hi_], gb[hi_])
-    v1 = np.maximum(ga[hi_], gb[hi_])
-    order = np.lexsort((hi_, v1, v0, s1, s0))
-    hs = hi_[order]
-    k = np.column_stack([s0, s1, v0, v1])[order]
-    new = np.r_[True, np.any(k[1:] != k[:-1], axis=1)]
-    grp = np.cumsum(new) - 1
-    cnt = np.bincount(grp)
-    if np.any(cnt != 2):
-        bad = int(np.flatnonzero(cnt != 2)[0])
-        kk = k[np.flatnonzero(grp == bad)[0]]
-        raise _InternalTopologyError(
-            f"unmatched interior face between sites {kk[0]} and {kk[1]} "
-            f"({cnt[bad]} half-edges); please report this input")
-    first = hs[new]
-    second = hs[np.flatnonzero(new) + 1]
-    nf_int = first.size
-    bnd_he = he[~interior]
-    # face ids
-    face_of_he = np.empty(g_cell.size, np.int64)
-    face_of_he[first] = np.arange(nf_int)
-    face_of_he[second] = np.arange(nf_int)
-    face_of_he[bnd_he] = nf_int + np.arange(bnd_he.size)
-    nf = nf_int + bnd_he.size
-    rep_he = np.concatenate([first, bnd_he])
-    neighbors = np.empty((nf, 2), np.int64)
-    neighbors[:nf_int, 0] = g_cell[first]
-    neighbors[:nf_int, 1] = g_cell[second]
-    neighbors[nf_int:, 0] = g_cell[bnd_he]
-    neighbors[nf_int:, 1] = -1
-    fa = ga[rep_he]
-    fb = gb[rep_he]
-    bseg = np.full(nf, -1, np.int64)
-    bseg[nf_int:] = -glab[bnd_he] - 1
-    # compact nodes
-    used, inv = np.unique(np.concatenate([fa, fb]), return_inverse=True)
-    nodes = node_xy_by_id[used] + c0
-    fnodes = inv.reshape(2, -1).T
-    face_nodes = Csr(np.arange(nf + 1, dtype=np.int64) * 2, fnodes.ravel())
+    num_cells = g_site.size
     counts = np.bincount(g_cell, minlength=num_cells)
-    cell_faces = Csr.from_counts(counts, face_of_he)
+    cell_ptr = np.concatenate([[0], np.cumsum(counts)])
+    site_order = np.argsort(g_site, kind="stable")
+    site_ptr = np.concatenate([[0], np.cumsum(np.bincount(g_site, minlength=len(kept)))])
+    twin = K.match_twins(cell_ptr, gsite, glab, ga, gb, site_ptr, site_order)
+    if np.any(twin == -2):
+        h = int(np.flatnonzero(twin == -2)[0])
+        raise _InternalTopologyError(
+            f"unmatched interior face between sites {kept[gsite[h]]} and {kept[glab[h]]}; "
+            "please report this input")
+    he = np.arange(twin.size)
+    rep_mask = (twin < 0) | (twin > he)
+    face_of_he = np.empty(twin.size, np.int64)
+    face_of_he[rep_mask] = np.arange(int(rep_mask.sum()))
+    inner = twin >= 0
+    face_of_he[inner & ~rep_mask] = face_of_he[twin[inner & ~rep_mask]]
+    reps = he[rep_mask]
+    nf = reps.size
+    neighbors = np.empty((nf, 2), np.int64)
+    neighbors[:, 0] = g_cell[reps]
+    t = twin[reps]
+    neighbors[:, 1] = np.where(t >= 0, g_cell[np.maximum(t, 0)], -1)
+    bseg = np.where(t >= 0, -1, -glab[reps] - 1)
+    used = np.zeros(len(node_xy_by_id), bool)
+    used[ga[reps]] = True
+    used[gb[reps]] = True
+    new_node = np.cumsum(used) - 1
+    nodes = node_xy_by_id[used] + c0
+    fnodes = np.empty((nf, 2), np.int64)
+    fnodes[:, 0] = new_node[ga[reps]]
+    fnodes[:, 1] = new_node[gb[reps]]
+    # Cells in the order of the input sites (pieces of one site stay in piece order).
     site_index = kept[g_site]
-    return Grid(nodes=nodes, face_nodes=face_nodes, cell_faces=cell_faces,
-                neighbors=neighbors, sites=xy_user[site_index], boundary_segment=bseg,
+    cell_order = np.argsort(site_index, kind="stable")
+    new_cell = np.empty(num_cells, np.int64)
+    new_cell[cell_order] = np.arange(num_cells)
+    cf_ptr = np.concatenate([[0], np.cumsum(counts[cell_order])])
+    cf_idx = K.permute_rows(cell_ptr, face_of_he, cell_order, cf_ptr)
+    K.renumber(neighbors, new_cell)
+    site_index = site_index[cell_order]
+    sites = xy_user[site_index]
+    fn_ptr = np.arange(nf + 1, dtype=np.int64) * 2
+    fn_idx = fnodes.ravel()
+    read_only(nodes, neighbors, cf_idx, cf_ptr, site_index, sites, fn_ptr, fn_idx, bseg)
+    return Grid(nodes=nodes, face_nodes=Csr(fn_ptr, fn_idx), cell_faces=Csr(cf_ptr, cf_idx),
+                neighbors=neighbors, sites=sites, boundary_segment=bseg,
                 site_index=site_index, kind="clippedPebi2D")
 
 
