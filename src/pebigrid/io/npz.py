@@ -1,0 +1,68 @@
+"""NumPy ``.npz`` archive: a plain dump of every Grid array (exact, fast, numpy only).
+
+The archive holds the arrays named in :data:`pebigrid.io._common.GRID_ARRAYS`
+(``nodes``, ``face_nodes_indptr``, ``face_nodes_indices``, ``cell_faces_indptr``,
+``cell_faces_indices``, ``neighbors``, ``sites``, ``face_constraint``, ``cell_constraint``,
+``boundary_segment``, ``site_index``, ``cell_layer``) with their Grid dtypes, plus ``kind``
+(a 0-d unicode array) and ``pebigrid_npz_version`` (a 0-d int64, currently 1).  It is
+written uncompressed and read without pickle.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+
+import numpy as np
+
+from ..errors import ReadError
+from ..grid import Grid
+from ._common import GRID_ARRAYS, check_readable, grid_arrays, grid_from_arrays
+
+__all__ = ["read", "write"]
+
+FORMAT_VERSION = 1
+
+
+def write(grid: Grid, path: str | os.PathLike) -> None:
+    """Write every array of ``grid`` to the ``.npz`` archive ``path``.
+
+    Parameters
+    ----------
+    grid : Grid
+    path : str or os.PathLike
+        Written as given (no ``.npz`` is appended).
+    """
+    arrays = grid_arrays(grid)
+    arrays["kind"] = np.array(grid.kind)
+    arrays["pebigrid_npz_version"] = np.array(FORMAT_VERSION, dtype=np.int64)
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def read(path: str | os.PathLike) -> Grid:
+    """Read a Grid from a ``.npz`` archive written by :func:`write`.
+
+    Raises
+    ------
+    ReadError
+        If the file is missing, not a NumPy archive, or lacks one of the Grid arrays.
+    """
+    p = check_readable(path)
+    prefix = f"cannot read {str(p)!r} as a pebigrid .npz archive"
+    try:
+        data = np.load(p, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ReadError(f"{prefix}: expected a zip archive of arrays, got a single array")
+        with data:
+            names = set(data.files)
+            missing = sorted((set(GRID_ARRAYS) | {"kind"}) - names)
+            if missing:
+                raise ReadError(f"{prefix}: missing arrays {', '.join(missing)}")
+            arrays = {name: data[name] for name in GRID_ARRAYS}
+            kind = str(data["kind"])
+    except ReadError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as err:
+        raise ReadError(f"{prefix}: corrupt or truncated file ({err})") from err
+    return grid_from_arrays(arrays, kind, p, " as a pebigrid .npz archive")

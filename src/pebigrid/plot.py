@@ -1,0 +1,189 @@
+"""Pictures of grids with matplotlib (imported on first use; install ``pebigrid[plot]``).
+
+:func:`plot_grid` draws a 2D grid into an Axes: cells as one ``PolyCollection``, faces as
+one ``LineCollection``, faces on face constraints (faults, fractures) as a second, thicker
+``LineCollection``, and cells on cell constraints (wells) filled in their own colour.  The
+artists carry labels (``"cells"``, ``"faces"``, ``"face_constraints"``,
+``"cell_constraints"``, ``"sites"``) so that they can be found again, e.g. in tests.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .errors import PebigridError
+from .grid import Grid
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+
+__all__ = ["plot_grid", "save_grid_png"]
+
+
+def plot_grid(
+    G: Grid,
+    ax: Axes | None = None,
+    *,
+    cell_values: ArrayLike | None = None,
+    show_sites: bool = False,
+    face_color: Any = "white",
+    edge_color: Any = "0.35",
+    constraint_color: Any = "crimson",
+    well_color: Any = "royalblue",
+    linewidth: float = 0.6,
+    cmap: Any = None,
+    colorbar: bool = True,
+    title: str | None = None,
+) -> Axes:
+    """Draw a 2D grid: cells, faces, face constraints and cell constraints.
+
+    Parameters
+    ----------
+    G : Grid
+        A 2D grid.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; by default a new pyplot figure (use :func:`save_grid_png`, or pass an
+        Axes of a ``matplotlib.figure.Figure``, to stay clear of pyplot).
+    cell_values : (num_cells,) array_like of float, optional
+        A cell field to colour the cells with (NaN cells are left blank), with a colorbar.
+        Cells on cell constraints are then outlined in ``well_color`` instead of filled.
+    show_sites : bool
+        Mark the generating point of each cell (cells without a site are skipped).
+    face_color : matplotlib color
+        Fill of the cells when ``cell_values`` is not given.
+    edge_color : matplotlib color
+        Colour of the faces.
+    constraint_color : matplotlib color
+        Colour of the faces with ``face_constraint >= 0``, drawn 3x thicker.
+    well_color : matplotlib color
+        Fill of the cells with ``cell_constraint >= 0``.
+    linewidth : float [points]
+        Width of the faces.
+    cmap : matplotlib colormap or name, optional
+        Colormap of ``cell_values``.
+    colorbar : bool
+        Add a colorbar for ``cell_values``.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn into, with equal aspect ratio and limits set to the grid's extent.
+
+    Raises
+    ------
+    NotImplementedError
+        For 3D grids (pictures of 3D grids are planned).
+    PebigridError
+        If ``cell_values`` does not have one value per cell.
+
+    Notes
+    -----
+    Cell polygons come from :attr:`Grid.cell_nodes`, which expects the faces of each 2D
+    cell in counter-clockwise order, as the builders give them.
+
+    Examples
+    --------
+    >>> from matplotlib.figure import Figure
+    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> ax = plot_grid(cartesian_grid_2d((3, 2), (3.0, 2.0)), Figure().add_subplot())
+    >>> [c.get_label() for c in ax.collections]
+    ['cells', 'faces', 'face_constraints']
+    """
+    if not isinstance(G, Grid):
+        raise TypeError(f"plot_grid expects a pebigrid.Grid, got {type(G).__name__}")
+    if G.dim != 2:
+        raise NotImplementedError(
+            f"plot_grid draws 2D grids only, got a {G.dim}D grid; pictures of 3D grids are "
+            f"not implemented yet (write a .vtu with pebigrid.write and open it in ParaView)")
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots()
+
+    values = None
+    if cell_values is not None:
+        values = np.asarray(cell_values, dtype=np.float64).ravel()
+        if values.size != G.num_cells:
+            raise PebigridError(f"cell_values must have one value per cell ({G.num_cells}), "
+                                f"got {values.size}")
+
+    cn = G.cell_nodes
+    polygons = np.split(G.nodes[cn.indices], cn.indptr[1:-1])
+    wells = G.cell_constraint >= 0
+    cells = PolyCollection(polygons, edgecolors="none", label="cells", zorder=1)
+    if values is None:
+        colors = np.tile(np.asarray(_rgba(face_color)), (G.num_cells, 1))
+        colors[wells] = _rgba(well_color)
+        cells.set_facecolor(colors)
+    else:
+        cells.set_array(np.ma.masked_invalid(values))
+        if cmap is not None:
+            cells.set_cmap(cmap)
+    ax.add_collection(cells)
+
+    segments = G.nodes[G.face_nodes.indices.reshape(-1, 2)]
+    on_constraint = G.face_constraint >= 0
+    ax.add_collection(LineCollection(segments[~on_constraint], colors=edge_color,
+                                     linewidths=linewidth, label="faces", zorder=2))
+    ax.add_collection(LineCollection(segments[on_constraint], colors=constraint_color,
+                                     linewidths=3 * linewidth, label="face_constraints",
+                                     zorder=4))
+    if values is not None and wells.any():
+        ax.add_collection(PolyCollection([polygons[i] for i in np.flatnonzero(wells)],
+                                         facecolors="none", edgecolors=well_color,
+                                         linewidths=2 * linewidth, label="cell_constraints",
+                                         zorder=3))
+    if show_sites:
+        ok = np.isfinite(G.sites).all(axis=1)
+        ax.scatter(G.sites[ok, 0], G.sites[ok, 1], s=4, c=edge_color, label="sites",
+                   zorder=5)
+    if values is not None and colorbar:
+        ax.figure.colorbar(cells, ax=ax)
+
+    lo = G.nodes.min(axis=0) if G.num_nodes else np.zeros(2)
+    hi = G.nodes.max(axis=0) if G.num_nodes else np.ones(2)
+    pad = 0.02 * np.maximum(hi - lo, np.finfo(float).tiny)
+    ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+    ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+    ax.set_aspect("equal")
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def _rgba(color: Any) -> tuple[float, float, float, float]:
+    from matplotlib.colors import to_rgba
+
+    return to_rgba(color)
+
+
+def save_grid_png(G: Grid, path: str | os.PathLike, *, dpi: float = 150,
+                  figsize: tuple[float, float] = (8.0, 6.0), **kw: Any) -> None:
+    """Draw a 2D grid with :func:`plot_grid` and save it as a PNG, headless.
+
+    Uses the Agg canvas on a ``matplotlib.figure.Figure`` of its own, so it works without a
+    display and leaves pyplot's state (current figure, backend) untouched.
+
+    Parameters
+    ----------
+    G : Grid
+    path : str or os.PathLike
+    dpi : float
+    figsize : (2,) tuple of float [inches]
+    **kw
+        Passed to :func:`plot_grid`.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    plot_grid(G, fig.add_subplot(), **kw)
+    fig.savefig(os.fspath(path), dpi=dpi, format="png")
