@@ -17,6 +17,7 @@ from .errors import (
     ReadError,
 )
 from .grid import Csr, Geometry, Grid
+from .quality import quality  # eager: the function shadows its module's name
 
 __version__ = "0.1.0"
 
@@ -25,11 +26,14 @@ _LAZY = {
     "clipped_pebi_2d": "pebigrid.voronoi.clipped_2d",
     "triangle_grid": "pebigrid.voronoi.triangles",
     "pebi": "pebigrid.voronoi.triangles",
-    "quality": "pebigrid.quality",
     "write": "pebigrid.io",
     "read": "pebigrid.io",
     "plot_grid": "pebigrid.plot",
+    "save_grid_png": "pebigrid.plot",
+    "cartesian_grid_2d": "pebigrid.structured",
+    "cartesian_grid_3d": "pebigrid.structured",
     "load_example": "pebigrid.examples",
+    "list_examples": "pebigrid.examples",
 }
 
 __all__ = [
@@ -42,6 +46,7 @@ __all__ = [
     "InvalidGridError",
     "ConstraintConflictError",
     "ReadError",
+    "quality",
     *_LAZY,
 ]
 

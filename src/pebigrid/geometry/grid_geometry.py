@@ -23,17 +23,6 @@ def _row_sum(values: np.ndarray, rows: np.ndarray, num_rows: int) -> np.ndarray:
                             for k in range(values.shape[1])])
 
 
-def _face_geometry_2d(g: Grid):
-    fn = g.face_nodes.indices.reshape(-1, 2)
-    a = g.nodes[fn[:, 0]]
-    b = g.nodes[fn[:, 1]]
-    d = b - a
-    length = np.hypot(d[:, 0], d[:, 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        normals = np.column_stack([d[:, 1], -d[:, 0]]) / length[:, None]
-    return length, normals, 0.5 * (a + b)
-
-
 def _face_geometry_3d(g: Grid):
     fn = g.face_nodes
     counts = fn.counts
@@ -75,8 +64,8 @@ def compute_geometry(g: Grid) -> Geometry:
 
     Notes
     -----
-    In 2D a cell is split into triangles from the mean of its face centroids to each face;
-    in 3D into tetrahedra from the mean of its face centroids to each fan triangle of each
+    In 2D the shoelace formula over the faces, oriented outward from the cell and taken
+    relative to the cell's first node (a compiled loop); in 3D cells are split into tetrahedra from the mean of its face centroids to each fan triangle of each
     face.  Both are exact for any polygon/polyhedron that is star-shaped with respect to
     that point and remain correct (signed areas cancel) otherwise.
     """
@@ -89,17 +78,11 @@ def compute_geometry(g: Grid) -> Geometry:
     nc = g.num_cells
 
     if g.dim == 2:
-        length, normals, fcent = _face_geometry_2d(g)
-        ref = _row_sum(fcent[faces], cell_of, nc) / counts
-        r = ref[cell_of]
-        # Triangle (ref, a, b) with the face oriented outward from the cell.
-        n_out = normals[faces] * sign[:, None]
-        tri_area = 0.5 * length[faces] * np.einsum("ij,ij->i", fcent[faces] - r, n_out)
+        from ._kernels import cell_geometry_2d, face_geometry_2d
+
         fn = g.face_nodes.indices.reshape(-1, 2)
-        tri_cent = (r + g.nodes[fn[faces, 0]] + g.nodes[fn[faces, 1]]) / 3.0
-        vol = _row_sum(tri_area, cell_of, nc)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cent = _row_sum(tri_cent * tri_area[:, None], cell_of, nc) / vol[:, None]
+        length, normals, fcent = face_geometry_2d(fn, g.nodes)
+        vol, cent = cell_geometry_2d(cf.indptr, cf.indices, nb, fn, g.nodes)
         return Geometry(length, normals, fcent, vol, cent)
 
     area, normals, fcent, (face_of, x, x_next, c, tri_vec, tri_cent) = _face_geometry_3d(g)

@@ -568,9 +568,15 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,
                 num_sites_input=len(xy), num_sites_outside=int(len(xy) - inside.sum()),
                 num_duplicate_sites=int(num_duplicates),
-                num_split_cells=int(np.count_nonzero(g_site[1:] == g_site[:-1])))
+                num_split_cells=_num_shared(g_site))
     object.__setattr__(grid, "_info", info)
     return grid
+
+
+def _num_shared(g_site: np.ndarray) -> int:
+    """Number of cells whose site generates other cells too (pieces of a cut cell)."""
+    cnt = np.bincount(g_site)
+    return int(cnt[cnt > 1].sum())
 
 
 def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, kept):

@@ -1,0 +1,499 @@
+"""Invariant checks for grids: the assertions every test of the project stands on.
+
+:func:`assert_valid_grid` raises :class:`~pebigrid.errors.InvalidGridError` naming the first
+check that fails, a few offending indices and their values.  The metrics themselves live in
+:mod:`pebigrid.quality`.
+"""
+
+from __future__ import annotations
+
+from typing import NoReturn
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidGridError
+from .grid import Csr, Grid
+from .quality import (
+    DUPLICATE_NODE_RTOL,
+    _cell_face_entries,
+    _index_range_problem,
+    _next_in_row,
+    _relative_max_error,
+    _tpfa_pressure,
+    cell_closure_errors,
+    duplicate_nodes,
+    face_bisector_offsets,
+    face_orthogonality_angles,
+)
+
+__all__ = ["assert_valid_grid", "example_grid_2d"]
+
+_EPS = float(np.finfo(np.float64).eps)
+#: Round-off allowance: multiples of eps * (largest coordinate magnitude) / (local length).
+_ROUNDOFF = 100.0 * _EPS
+_SHOW = 5
+
+
+def _fail(check: str, detail: str) -> NoReturn:
+    raise InvalidGridError(f"{check}: {detail}")
+
+
+def _listing(kind: str, idx: NDArray, values: NDArray | None = None, *,
+             lowest_first: bool = False) -> str:
+    """``"cell 3 (0.0012), cell 7 (0.0004) and 5 more"``, worst (largest) first."""
+    idx = np.asarray(idx)
+    if values is not None:
+        values = np.asarray(values, dtype=float)
+        key = np.nan_to_num(values, nan=-np.inf if lowest_first else np.inf)
+        order = np.argsort(key if lowest_first else -key, kind="stable")
+        idx, values = idx[order], values[order]
+        items = [f"{kind} {i} ({v:.3g})" for i, v in zip(idx[:_SHOW], values[:_SHOW])]
+    else:
+        items = [f"{kind} {i}" for i in idx[:_SHOW]]
+    more = f" and {idx.size - _SHOW} more" if idx.size > _SHOW else ""
+    return ", ".join(items) + more
+
+
+# --------------------------------------------------------------------------- topology
+def _check_arrays(g: Grid) -> None:
+    bad = np.flatnonzero(~np.isfinite(g.nodes).all(axis=1))
+    if bad.size:
+        _fail("arrays", f"{bad.size} nodes have non-finite coordinates: {_listing('node', bad)}")
+
+
+def _check_index_ranges(g: Grid) -> None:
+    problem = _index_range_problem(g)
+    if problem is not None:
+        _fail(*problem)
+
+
+def _check_neighbors(g: Grid) -> None:
+    nb = g.neighbors
+    both = np.flatnonzero((nb < 0).all(axis=1))
+    if both.size:
+        _fail("neighbors", f"{both.size} faces have -1 on both sides: {_listing('face', both)}")
+    same = np.flatnonzero(nb[:, 0] == nb[:, 1])
+    if same.size:
+        shown = ", ".join(f"face {f} (cell {nb[f, 0]})" for f in same[:_SHOW])
+        _fail("neighbors", f"{same.size} faces have the same cell on both sides: {shown}")
+
+
+def _check_cell_face_consistency(g: Grid) -> None:
+    nf = max(g.num_faces, 1)
+    cells, faces, _ = _cell_face_entries(g)
+    listed, counts = np.unique(cells * nf + faces, return_counts=True)
+    twice = listed[counts > 1]
+    if twice.size:
+        shown = ", ".join(f"cell {k // nf} lists face {k % nf}" for k in twice[:_SHOW])
+        _fail("cell-face consistency", f"{twice.size} faces are listed twice by a cell: {shown}")
+    side_face, side = np.nonzero(g.neighbors >= 0)
+    declared = np.unique(g.neighbors[side_face, side] * nf + side_face)
+    missing = np.setdiff1d(declared, listed, assume_unique=True)
+    if missing.size:
+        shown = ", ".join(f"face {k % nf} names cell {k // nf}, which does not list it"
+                          for k in missing[:_SHOW])
+        _fail("cell-face consistency",
+              f"{missing.size} (cell, face) pairs of `neighbors` are missing from cell_faces: "
+              f"{shown}")
+    extra = np.setdiff1d(listed, declared, assume_unique=True)
+    if extra.size:
+        nb = g.neighbors
+        shown = ", ".join(f"cell {k // nf} lists face {k % nf} with neighbors "
+                          f"{tuple(int(c) for c in nb[k % nf])}" for k in extra[:_SHOW])
+        _fail("cell-face consistency",
+              f"{extra.size} cell_faces entries name a face whose neighbors do not include the "
+              f"cell: {shown}")
+
+
+def _check_face_nodes(g: Grid) -> None:
+    fn = g.face_nodes
+    counts = fn.counts
+    if g.dim == 2:
+        bad = np.flatnonzero(counts != 2)
+        if bad.size:
+            _fail("face nodes", f"2D faces need exactly 2 nodes; {bad.size} faces do not: "
+                  f"{_listing('face', bad, counts[bad])}")
+    else:
+        bad = np.flatnonzero(counts < 3)
+        if bad.size:
+            _fail("face nodes", f"3D faces need at least 3 nodes; {bad.size} faces have fewer: "
+                  f"{_listing('face', bad, counts[bad])}")
+    face_of = fn.row_of_entry
+    order = np.lexsort((fn.indices, face_of))
+    sf, sn = face_of[order], fn.indices[order]
+    rep = np.flatnonzero((sf[1:] == sf[:-1]) & (sn[1:] == sn[:-1]))
+    if rep.size:
+        faces = np.unique(sf[rep])
+        shown = ", ".join(f"face {sf[i]} (node {sn[i]})" for i in rep[:_SHOW])
+        _fail("face nodes", f"{faces.size} faces repeat a node: {shown}")
+
+
+def _check_cell_face_counts(g: Grid) -> None:
+    counts = g.cell_faces.counts
+    bad = np.flatnonzero(counts < g.dim + 1)
+    if bad.size:
+        _fail("cell faces", f"a {g.dim}D cell needs at least {g.dim + 1} faces; {bad.size} cells "
+              f"have fewer: {_listing('cell', bad, counts[bad])}")
+
+
+def _check_degenerate_faces(g: Grid, diam: float) -> None:
+    size = g.geometry.face_areas ** (1.0 / (g.dim - 1))
+    bad = np.flatnonzero(~(size > DUPLICATE_NODE_RTOL * diam))
+    if bad.size:
+        word = "length" if g.dim == 2 else "area"
+        _fail("degenerate faces", f"{bad.size} faces have zero {word} (below 1e-12 of the "
+              f"bounding-box diameter {diam:.6g}): "
+              f"{_listing('face', bad, g.geometry.face_areas[bad])}")
+
+
+def _check_duplicate_nodes(g: Grid, diam: float) -> None:
+    pairs = duplicate_nodes(g)
+    if pairs.size:
+        shown = ", ".join(f"nodes {i} and {j} at {tuple(float(x) for x in g.nodes[i])}"
+                          for i, j in pairs[:_SHOW])
+        _fail("duplicate nodes", f"{pairs.shape[0]} node pairs are closer than 1e-12 of the "
+              f"bounding-box diameter {diam:.6g}: {shown}")
+
+
+def _paired_groups(cell, key1, key2, flag, face):
+    """Group entries by (cell, key1, key2); each group must have 2 entries, 1 flagged."""
+    order = np.lexsort((key2, key1, cell))
+    cell, key1, key2, flag, face = (a[order] for a in (cell, key1, key2, flag, face))
+    n = cell.size
+    new = np.ones(n, dtype=bool)
+    new[1:] = (cell[1:] != cell[:-1]) | (key1[1:] != key1[:-1]) | (key2[1:] != key2[:-1])
+    start = np.flatnonzero(new)
+    count = np.diff(np.append(start, n))
+    flagged = np.add.reduceat(flag.astype(np.int64), start) if n else start
+    bad = np.flatnonzero((count != 2) | (flagged != 1))
+    in_bad = np.repeat((count != 2) | (flagged != 1), count)
+    involved = np.bincount(face[in_bad]) if in_bad.any() else np.zeros(1, np.int64)
+    culprit = (int(involved.argmax()), int(involved.max()))
+    details = []
+    for b in bad[:_SHOW]:  # only to write the message
+        s = start[b]
+        members = ", ".join(str(f) for f in face[s:s + count[b]])
+        details.append((int(cell[s]), int(key1[s]), int(key2[s]), int(count[b]),
+                        int(flagged[b]), members))
+    return bad.size, details, culprit
+
+
+def _check_closed_surfaces(g: Grid) -> None:
+    """Every cell's outward-oriented faces form closed loops (2D) or a closed surface (3D)."""
+    cells, faces, sign = _cell_face_entries(g)
+    if g.dim == 2:
+        fn = g.face_nodes.indices.reshape(-1, 2)
+        start = np.where(sign > 0, fn[faces, 0], fn[faces, 1])
+        end = np.where(sign > 0, fn[faces, 1], fn[faces, 0])
+        nbad, details, (worst, times) = _paired_groups(
+            np.concatenate([cells, cells]), np.concatenate([start, end]),
+            np.zeros(2 * cells.size, dtype=np.int64),
+            np.concatenate([np.ones(cells.size, bool), np.zeros(cells.size, bool)]),
+            np.concatenate([faces, faces]))
+        if nbad:
+            shown = "; ".join(
+                f"cell {c}: node {k} lies on {cnt} of its faces (faces {m})" if cnt != 2 else
+                f"cell {c}: node {k} starts {fl} of its 2 outward-oriented faces (faces {m})"
+                for c, k, _, cnt, fl, m in details)
+            _fail("closed cells", f"{nbad} (cell, node) pairs break the rule that each node of a "
+                  f"cell ends one outward-oriented face and starts another: {shown}"
+                  f"{' ...' if nbad > _SHOW else ''}; face {worst} is involved {times} times "
+                  f"(reversed node order, swapped neighbors or a missing face?)")
+        return
+    fnc = g.face_nodes
+    nxt = _next_in_row(fnc.indptr)
+    nedge = fnc.counts[faces]
+    entry = np.repeat(np.arange(faces.size), nedge)
+    within = np.arange(entry.size) - np.repeat(np.cumsum(nedge) - nedge, nedge)
+    k = np.repeat(fnc.indptr[faces], nedge) + within
+    a, b = fnc.indices[k], fnc.indices[nxt[k]]
+    inward = sign[entry] < 0
+    a, b = np.where(inward, b, a), np.where(inward, a, b)
+    nbad, details, (worst, times) = _paired_groups(
+        cells[entry], np.minimum(a, b), np.maximum(a, b), a < b, faces[entry])
+    if nbad:
+        shown = "; ".join(
+            f"cell {c}: edge ({lo}, {hi}) lies on {cnt} of its faces (faces {m})" if cnt != 2 else
+            f"cell {c}: edge ({lo}, {hi}) is traversed in the same direction by faces {m}"
+            for c, lo, hi, cnt, _, m in details)
+        _fail("closed cells", f"{nbad} (cell, edge) pairs break the rule that each edge of a "
+              f"cell joins two of its faces, traversed in opposite directions: {shown}"
+              f"{' ...' if nbad > _SHOW else ''}; face {worst} is involved {times} times "
+              f"(reversed node order, swapped neighbors or a missing face?)")
+
+
+def _check_face_order_2d(g: Grid) -> None:
+    """In 2D, consecutive faces of a cell's row in cell_faces must chain counter-clockwise."""
+    cells, faces, sign = _cell_face_entries(g)
+    fn = g.face_nodes.indices.reshape(-1, 2)
+    start = np.where(sign > 0, fn[faces, 0], fn[faces, 1])
+    end = np.where(sign > 0, fn[faces, 1], fn[faces, 0])
+    nxt = _next_in_row(g.cell_faces.indptr)
+    bad = np.flatnonzero(end != start[nxt])
+    if bad.size:
+        shown = ", ".join(f"cell {cells[e]}: face {faces[e]} ends at node {end[e]} but the next "
+                          f"face {faces[nxt[e]]} starts at node {start[nxt[e]]}"
+                          for e in bad[:_SHOW])
+        _fail("2D face order", f"cell_faces must list the faces of a 2D cell in "
+              f"counter-clockwise order; {np.unique(cells[bad]).size} cells do not: {shown}")
+
+
+# --------------------------------------------------------------------------- geometry
+def _check_closure(g: Grid, rtol: float, xmax: float) -> None:
+    err = cell_closure_errors(g)
+    cells, faces, _ = _cell_face_entries(g)
+    total = np.bincount(cells, weights=g.geometry.face_areas[faces], minlength=g.num_cells)
+    length = (total / np.maximum(g.cell_faces.counts, 1)) ** (1.0 / (g.dim - 1))
+    with np.errstate(divide="ignore"):
+        tol = 10.0 * rtol + _ROUNDOFF * xmax / length
+    bad = np.flatnonzero(~(err <= tol))
+    if bad.size:
+        _fail("closure", f"{bad.size} cells are not closed (|sum of outward area vectors| / "
+              f"sum of face areas > {10 * rtol:.3g}): {_listing('cell', bad, err[bad])}")
+
+
+def _check_volumes(g: Grid) -> None:
+    vol = g.geometry.cell_volumes
+    bad = np.flatnonzero(~(vol > 0))
+    if bad.size:
+        _fail("positive volumes", f"{bad.size} cells have nonpositive volume: "
+              f"{_listing('cell', bad, vol[bad], lowest_first=True)}")
+
+
+def _check_domain_measure(g: Grid, domain_measure: float, rtol: float, xmax: float) -> None:
+    total = float(g.geometry.cell_volumes.sum())
+    rel = abs(total - domain_measure) / abs(domain_measure)
+    h = (abs(domain_measure) / max(g.num_cells, 1)) ** (1.0 / g.dim)
+    if not rel <= rtol + _ROUNDOFF * xmax / h:
+        _fail("domain measure", f"cell volumes sum to {total:.12g}, the domain measures "
+              f"{domain_measure:.12g} (relative error {rel:.3g} > {rtol:.3g})")
+
+
+# --------------------------------------------------------------------------- PEBI
+def _check_sites(g: Grid, diam: float) -> None:
+    bad = np.flatnonzero(~np.isfinite(g.sites).all(axis=1))
+    if bad.size:
+        _fail("sites", f"{bad.size} cells have no finite site (pebi=True needs sites): "
+              f"{_listing('cell', bad)}")
+    nb = g.neighbors
+    f = np.flatnonzero((nb >= 0).all(axis=1))
+    dist = np.linalg.norm(g.sites[nb[f, 1]] - g.sites[nb[f, 0]], axis=1)
+    bad = f[~(dist > DUPLICATE_NODE_RTOL * diam)]
+    if bad.size:
+        shown = ", ".join(f"face {i} (cells {nb[i, 0]}, {nb[i, 1]})" for i in bad[:_SHOW])
+        _fail("sites", f"{bad.size} interior faces join two cells with coincident sites: {shown}")
+
+
+def _check_orthogonality(g: Grid, rtol: float) -> None:
+    angle = face_orthogonality_angles(g)
+    f = np.flatnonzero((g.neighbors >= 0).all(axis=1))
+    dev = 2.0 * np.sin(0.5 * angle[f]) ** 2  # 1 - cos(angle), without cancellation
+    bad = np.flatnonzero(~(dev <= rtol))
+    if bad.size:
+        _fail("orthogonality", f"{bad.size} interior faces are not orthogonal to their "
+              f"site-to-site vector (1 - cos(angle) > {rtol:.3g}; angle in rad shown): "
+              f"{_listing('face', f[bad], angle[f[bad]])}")
+
+
+def _check_bisector(g: Grid, rtol: float, xmax: float) -> None:
+    offset = face_bisector_offsets(g)
+    nb = g.neighbors
+    f = np.flatnonzero((nb >= 0).all(axis=1))
+    dist = np.linalg.norm(g.sites[nb[f, 1]] - g.sites[nb[f, 0]], axis=1)
+    tol = rtol + _ROUNDOFF * xmax / dist
+    bad = np.flatnonzero(~(offset[f] <= tol))
+    if bad.size:
+        _fail("bisector", f"{bad.size} interior faces are off the perpendicular bisector of their "
+              f"sites (offset / site distance > {rtol:.3g}): "
+              f"{_listing('face', f[bad], offset[f[bad]])}")
+
+
+def _check_tpfa(g: Grid, tol: float) -> None:
+    p, exact = _tpfa_pressure(g, "sites", None)
+    err = _relative_max_error(p, exact)
+    if not err <= tol:
+        span = float(exact.max() - exact.min()) or 1.0
+        cell_err = np.abs(p - exact) / span
+        bad = np.flatnonzero(~(cell_err <= tol))
+        _fail("TPFA", f"a two-point-flux solve between the sites misses the linear field "
+              f"p = g.x by {err:.3g} (relative, > {tol:.3g}) in {bad.size} cells: "
+              f"{_listing('cell', bad, cell_err[bad])}")
+
+
+# --------------------------------------------------------------------------- public
+def assert_valid_grid(
+    G: Grid,
+    *,
+    domain_measure: float | None = None,
+    pebi: bool = True,
+    rtol: float = 1e-9,
+    tpfa_tol: float = 1e-8,
+    check_tpfa: bool = True,
+) -> None:
+    """Check the invariants of a grid; raise on the first one that fails.
+
+    The checks run in the order below; the error names the check, a few offending
+    nodes/faces/cells (worst first where a value is shown) and their values.  Every
+    tolerance is relative (to a cell's face-area sum, a site distance, the bounding-box
+    diameter or the domain measure), so a grid shifted by 1e6 and scaled by 1e4 passes
+    exactly as the unit-box grid does.  Where floating-point cancellation grows with the
+    distance from the origin, an allowance of ``100 eps |x|_max / h`` (``h`` the local length
+    scale) is added; it is far below ``rtol`` for any sensible grid.
+
+    1. **arrays** -- node coordinates are finite.
+    2. **index ranges** -- face nodes in ``[0, num_nodes)``, cell faces in
+       ``[0, num_faces)``, neighbors in ``[-1, num_cells)``.
+    3. **neighbors** -- no face has ``-1`` on both sides or the same cell on both sides.
+    4. **cell-face consistency** -- ``cell_faces`` and ``neighbors`` describe the same
+       incidences: each interior face is listed by exactly its two cells, each boundary face
+       by its one cell, no cell lists a face twice.
+    5. **face nodes** -- exactly 2 nodes per face in 2D, at least 3 in 3D; no node repeated
+       within a face.
+    6. **cell faces** -- at least ``dim + 1`` faces per cell.
+    7. **degenerate faces** -- face length (2D) or square root of the area (3D) above
+       1e-12 bounding-box diameters.
+    8. **duplicate nodes** -- no two nodes closer than 1e-12 bounding-box diameters
+       (:func:`pebigrid.quality.duplicate_nodes`).
+    9. **closed cells** -- with every face oriented outward from the cell, in 2D each node of
+       a cell ends exactly one of its faces and starts exactly one; in 3D each edge of a
+       cell lies on exactly two of its faces, traversed in opposite directions.  Catches a
+       face with reversed node order and cells with missing faces.
+    10. **2D face order** (2D only) -- ``cell_faces`` lists each cell's faces
+        counter-clockwise, each face starting where the previous one ends (what
+        :attr:`Grid.cell_nodes` relies on).
+    11. **closure** -- ``|sum_f s A_f n_f| / sum_f A_f <= 10 rtol`` for every cell
+        (:func:`pebigrid.quality.cell_closure_errors`).
+    12. **positive volumes** -- every cell volume ``> 0``.
+    13. **domain measure** (if ``domain_measure`` is given) -- the cell volumes sum to it
+        within ``rtol`` relative.
+
+    With ``pebi=True`` (grids whose faces are Voronoi faces of their sites):
+
+    14. **sites** -- every cell has a finite site; no interior face joins two cells with
+        coincident sites (e.g. two pieces of one split cell).
+    15. **orthogonality** -- for every interior face, ``1 - cos(angle) <= rtol`` between the
+        site-to-site vector ``sites[c1] - sites[c0]`` and the unit normal (signed: sites on
+        the wrong sides give ``1 - cos ~ 2``).  ``1 - cos`` rather than the angle keeps
+        faces much shorter than their site distance, whose normals carry larger round-off,
+        from failing; an angle above about ``sqrt(2 rtol)`` fails, and the TPFA check below
+        is the sharp test of consistency.
+    16. **bisector** -- the face centroid's distance from the perpendicular bisector of the
+        two sites, over the site distance, ``<= rtol``.
+    17. **TPFA** (if ``check_tpfa``) -- a two-point-flux solve of ``-div(grad p) = 0``
+        between the sites, with ``p = g . x`` fixed in the cells that touch the boundary,
+        reproduces ``p`` to ``tpfa_tol`` relative to the range of ``g . x``
+        (:func:`pebigrid.quality.tpfa_linear_pressure_error`, ``g = (1, 0.37[, 0.23])``).
+
+    Parameters
+    ----------
+    G : Grid
+    domain_measure : float, optional
+        Area (2D) or volume (3D) of the domain [m^2 or m^3].
+    pebi : bool, default True
+        Also check sites, orthogonality, bisector and (if ``check_tpfa``) the TPFA solve.
+    rtol : float, default 1e-9
+        Relative tolerance of the geometric checks (closure uses ``10 rtol``).
+    tpfa_tol : float, default 1e-8
+        Tolerance of the relative max error of the site TPFA solve.
+    check_tpfa : bool, default True
+        Run the TPFA check (only with ``pebi=True``).
+
+    Raises
+    ------
+    InvalidGridError
+        ``"<check>: <what failed, offending indices and values>"``.
+
+    See Also
+    --------
+    pebigrid.quality.quality : the same metrics as a report.
+
+    Examples
+    --------
+    >>> G = example_grid_2d()
+    >>> assert_valid_grid(G, domain_measure=12.0)
+    >>> assert_valid_grid(G, domain_measure=13.0)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    pebigrid.errors.InvalidGridError: domain measure: cell volumes sum to 12, the domain ...
+    """
+    _check_arrays(G)
+    _check_index_ranges(G)
+    _check_neighbors(G)
+    _check_cell_face_consistency(G)
+    _check_face_nodes(G)
+    _check_cell_face_counts(G)
+    diam = float(np.linalg.norm(G.nodes.max(axis=0) - G.nodes.min(axis=0))) if G.num_nodes else 0.0
+    xmax = float(np.abs(G.nodes).max()) if G.num_nodes else 0.0
+    _check_degenerate_faces(G, diam)
+    _check_duplicate_nodes(G, diam)
+    _check_closed_surfaces(G)
+    if G.dim == 2:
+        _check_face_order_2d(G)
+    _check_closure(G, rtol, xmax)
+    _check_volumes(G)
+    if domain_measure is not None:
+        if not float(domain_measure) > 0:
+            raise ValueError(f"domain_measure must be positive, got {domain_measure!r}")
+        _check_domain_measure(G, float(domain_measure), rtol, xmax)
+    if not pebi:
+        return
+    _check_sites(G, diam)
+    _check_orthogonality(G, rtol)
+    _check_bisector(G, rtol, xmax)
+    if check_tpfa:
+        _check_tpfa(G, tpfa_tol)
+
+
+def example_grid_2d(nx: int = 4, ny: int = 3) -> Grid:
+    """A small Cartesian PEBI grid of unit squares, for examples and doctests.
+
+    Parameters
+    ----------
+    nx, ny : int
+        Number of cells along x and y; the domain is ``[0, nx] x [0, ny]``.
+
+    Returns
+    -------
+    Grid
+        Sites at the cell centres; cells numbered row by row from the lower left; faces
+        listed counter-clockwise (bottom, right, top, left).  For real grids use the
+        builders in :mod:`pebigrid`.
+
+    Examples
+    --------
+    >>> G = example_grid_2d()
+    >>> G.num_cells, G.num_faces, G.num_nodes
+    (12, 31, 20)
+    """
+    i, j = np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="xy")
+    nodes = np.column_stack([i.ravel(), j.ravel()]).astype(float)
+
+    def node(a, b):
+        return b * (nx + 1) + a
+
+    def cell(a, b):
+        inside = (a >= 0) & (a < nx) & (b >= 0) & (b < ny)
+        return np.where(inside, b * nx + a, -1)
+
+    # Horizontal faces y = b, x in [a, a+1]: normal (0, -1), from the cell above to below.
+    ha, hb = (m.ravel() for m in np.meshgrid(np.arange(nx), np.arange(ny + 1), indexing="xy"))
+    h_nodes = np.column_stack([node(ha, hb), node(ha + 1, hb)])
+    h_nb = np.column_stack([cell(ha, hb), cell(ha, hb - 1)])
+    # Vertical faces x = a, y in [b, b+1]: normal (1, 0), from the left cell to the right.
+    va, vb = (m.ravel() for m in np.meshgrid(np.arange(nx + 1), np.arange(ny), indexing="xy"))
+    v_nodes = np.column_stack([node(va, vb), node(va, vb + 1)])
+    v_nb = np.column_stack([cell(va - 1, vb), cell(va, vb)])
+    nh = ha.size
+    ca, cb = (m.ravel() for m in np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy"))
+    faces = np.column_stack([cb * nx + ca, nh + cb * (nx + 1) + ca + 1,
+                             (cb + 1) * nx + ca, nh + cb * (nx + 1) + ca])
+    return Grid(
+        nodes=nodes,
+        face_nodes=Csr.from_counts(np.full(nh + va.size, 2),
+                                   np.vstack([h_nodes, v_nodes]).ravel()),
+        cell_faces=Csr.from_counts(np.full(ca.size, 4), faces.ravel()),
+        neighbors=np.vstack([h_nb, v_nb]),
+        sites=np.column_stack([ca + 0.5, cb + 0.5]),
+        kind="example_grid_2d",
+    )
