@@ -285,11 +285,16 @@ def _check_sites(g: Grid, diam: float) -> None:
         _fail("sites", f"{bad.size} interior faces join two cells with coincident sites: {shown}")
 
 
-def _check_orthogonality(g: Grid, rtol: float) -> None:
+def _check_orthogonality(g: Grid, rtol: float, xmax: float) -> None:
     angle = face_orthogonality_angles(g)
     f = np.flatnonzero((g.neighbors >= 0).all(axis=1))
     dev = 2.0 * np.sin(0.5 * angle[f]) ** 2  # 1 - cos(angle), without cancellation
-    bad = np.flatnonzero(~(dev <= rtol))
+    # Round-off: node and site coordinates are known to ~eps*|x|, which turns a face of
+    # length l by ~eps*|x|/l and the site vector by ~eps*|x|/d.
+    length = g.geometry.face_areas[f] ** (1.0 / (g.dim - 1))
+    dist = np.linalg.norm(g.sites[g.neighbors[f, 1]] - g.sites[g.neighbors[f, 0]], axis=1)
+    slack = _ROUNDOFF * xmax * (1.0 / length + 1.0 / dist)
+    bad = np.flatnonzero(~(dev <= rtol + 0.5 * slack * slack + slack * np.sqrt(2 * rtol)))
     if bad.size:
         _fail("orthogonality", f"{bad.size} interior faces are not orthogonal to their "
               f"site-to-site vector (1 - cos(angle) > {rtol:.3g}; angle in rad shown): "
@@ -301,7 +306,10 @@ def _check_bisector(g: Grid, rtol: float, xmax: float) -> None:
     nb = g.neighbors
     f = np.flatnonzero((nb >= 0).all(axis=1))
     dist = np.linalg.norm(g.sites[nb[f, 1]] - g.sites[nb[f, 0]], axis=1)
-    tol = rtol + _ROUNDOFF * xmax / dist
+    # Round-off: the bisector's direction is known to ~eps*|x|/dist, which moves a point
+    # of the face half a face length away by that angle times the distance.
+    length = g.geometry.face_areas[f] ** (1.0 / (g.dim - 1))
+    tol = rtol + _ROUNDOFF * xmax * (1.0 + length / dist) / dist
     bad = np.flatnonzero(~(offset[f] <= tol))
     if bad.size:
         _fail("bisector", f"{bad.size} interior faces are off the perpendicular bisector of their "
@@ -439,7 +447,7 @@ def assert_valid_grid(
     if not pebi:
         return
     _check_sites(G, diam)
-    _check_orthogonality(G, rtol)
+    _check_orthogonality(G, rtol, xmax)
     _check_bisector(G, rtol, xmax)
     if check_tpfa:
         _check_tpfa(G, tpfa_tol)

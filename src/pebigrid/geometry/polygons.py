@@ -163,6 +163,11 @@ def as_boundary(boundary) -> Boundary:
     for k, r in enumerate(rings):
         ring_poly = shapely.Polygon(r)
         what = "boundary polygon" if k == 0 else f"boundary hole {k - 1}"
+        d = r - r[0]
+        span = np.abs(d).max()
+        if np.abs(d[:, 0, None] * d[None, :, 1] - d[:, 1, None] * d[None, :, 0]).max() \
+                <= 1e-14 * span * span:
+            raise InvalidGeometryError(f"{what} has zero area (its vertices are collinear)")
         if not ring_poly.is_valid:
             raise InvalidGeometryError(_explain(ring_poly, what))
         if not ring_poly.area > 0:

@@ -367,7 +367,9 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     snap_tol : float, default 1e-12
         Vertices within ``snap_tol · L`` of each other where sites are (nearly) cocircular,
         or where the boundary passes (nearly) through a Voronoi vertex, are merged into one
-        node; faces shorter than that vanish.  A Cartesian lattice therefore gives square
+        node; faces shorter than that vanish.  The distance never goes below 16 units in
+        the last place of the largest boundary coordinate, since shorter faces cannot be
+        represented in map coordinates.  A Cartesian lattice therefore gives square
         cells with four faces.
     neighbors : int, default 16
         Nearest sites tried first for each cell (a tuning knob: results do not depend on it).
@@ -415,7 +417,10 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     L = bnd.diameter
     x0, y0, x1, y1 = bnd.bounds
     c0 = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
-    tol = snap_tol * L
+    # Faces shorter than a few units in the last place of the coordinates cannot be
+    # represented in the output (map coordinates): the snap distance never goes below that.
+    ulp_floor = 16.0 * np.finfo(float).eps * float(np.abs(bnd.seg_start).max())
+    tol = max(snap_tol * L, ulp_floor) if snap_tol > 0 else 0.0
     # Clipping tolerance: far below the snap tolerance, far above round-off.
     tol_d = min(1e-13 * L, 0.01 * tol) if tol > 0 else 1e-14 * L
     tol_flag = max(tol, 1e-13 * L)
@@ -666,6 +671,14 @@ def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
     parts, part_src = shapely.get_parts(inter, return_index=True)
     keep = (shapely.get_type_id(parts) == 3) & (shapely.area(parts) > tol * tol)
     parts, part_src = parts[keep], part_src[keep]
+    # Canonical order, independent of how GEOS happens to start rings and list parts (so
+    # the same grid in map coordinates is numbered the same): pieces of a cell by their
+    # lowest-leftmost vertex, each ring starting there.
+    if parts.size:
+        ext = shapely.get_coordinates(shapely.get_exterior_ring(parts), return_index=True)
+        first = _lexmin_per_row(ext[0], ext[1], parts.size)
+        order = np.lexsort((first[:, 1], first[:, 0], part_src))
+        parts, part_src = parts[order], part_src[order]
     rings, ring_part = shapely.get_rings(parts, return_index=True)
     coords, ring_of = shapely.get_coordinates(rings, return_index=True)
     last = np.r_[ring_of[1:] != ring_of[:-1], True]  # each ring's closing vertex
@@ -680,6 +693,10 @@ def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
     for r in np.flatnonzero(np.where(is_ext, a2 < 0, a2 > 0)):
         idx[rptr[r]:rptr[r + 1]] = idx[rptr[r]:rptr[r + 1]][::-1]
     coords = coords[idx]
+    lo = _lexmin_index(coords, ring_of, len(rings))
+    length = np.diff(rptr)[ring_of]
+    start = rptr[:-1][ring_of]
+    coords = coords[start + (np.arange(len(coords)) - start + lo[ring_of] - start) % length]
     piece_of_pt = ring_part[ring_of]
     cell_of_pt = cand[part_src[piece_of_pt]]
     erow = _rows_of(ptr, cell_of_pt)
@@ -703,6 +720,20 @@ def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
                 pairs=ids[pr].reshape(-1, 2),
                 piece_site=cand[part_src],
                 he_piece=piece_of_pt, he_a=pid, he_b=pid[nxt], he_label=lab)
+
+
+def _lexmin_index(xy: np.ndarray, row: np.ndarray, num_rows: int) -> np.ndarray:
+    """Index of the lowest-leftmost (smallest x, then y) point of every row."""
+    order = np.lexsort((xy[:, 1], xy[:, 0], row))
+    first = np.r_[True, row[order][1:] != row[order][:-1]]
+    out = np.full(num_rows, -1, np.int64)
+    out[row[order][first]] = order[first]
+    return out
+
+
+def _lexmin_per_row(xy: np.ndarray, row: np.ndarray, num_rows: int) -> np.ndarray:
+    """The lowest-leftmost point of every row."""
+    return xy[_lexmin_index(xy, row, num_rows)]
 
 
 def _rows_of(ptr: np.ndarray, rows: np.ndarray) -> np.ndarray:
