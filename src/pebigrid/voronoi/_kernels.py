@@ -695,3 +695,62 @@ def renumber(a, new_of_old):
         for c in range(a.shape[1]):
             if a[r, c] >= 0:
                 a[r, c] = new_of_old[a[r, c]]
+
+
+@njit(cache=True)
+def splice_pieces(ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, pa, pb, plab, rep):
+    """Half-edges of all grid cells in order of site, then piece.
+
+    Sites with ``touch`` False keep their kernel cell (half-edges ``ptr[s]:ptr[s+1]``);
+    the others are replaced by their pieces (``piece_site`` ascending, half-edges
+    ``piece_ptr[k]:piece_ptr[k+1]`` of ``pa, pb, plab``).  Point ids go through ``rep``.
+    Returns ``(cell_ptr, cell_site, ga, gb, glab, gsite)``.
+    """
+    n = ptr.size - 1
+    npc = piece_site.size
+    ncell = 0
+    nhe = 0
+    k = 0
+    for s in range(n):
+        if not touch[s]:
+            ncell += 1
+            nhe += ptr[s + 1] - ptr[s]
+        else:
+            while k < npc and piece_site[k] == s:
+                ncell += 1
+                nhe += piece_ptr[k + 1] - piece_ptr[k]
+                k += 1
+    cell_ptr = np.empty(ncell + 1, np.int64)
+    cell_site = np.empty(ncell, np.int64)
+    ga = np.empty(nhe, np.int64)
+    gb = np.empty(nhe, np.int64)
+    glab = np.empty(nhe, np.int64)
+    gsite = np.empty(nhe, np.int64)
+    c = 0
+    h = 0
+    k = 0
+    cell_ptr[0] = 0
+    for s in range(n):
+        if not touch[s]:
+            for e in range(ptr[s], ptr[s + 1]):
+                ga[h] = rep[he_a[e]]
+                gb[h] = rep[he_b[e]]
+                glab[h] = he_lab[e]
+                gsite[h] = s
+                h += 1
+            cell_site[c] = s
+            c += 1
+            cell_ptr[c] = h
+        else:
+            while k < npc and piece_site[k] == s:
+                for e in range(piece_ptr[k], piece_ptr[k + 1]):
+                    ga[h] = rep[pa[e]]
+                    gb[h] = rep[pb[e]]
+                    glab[h] = plab[e]
+                    gsite[h] = s
+                    h += 1
+                cell_site[c] = s
+                c += 1
+                cell_ptr[c] = h
+                k += 1
+    return cell_ptr, cell_site, ga, gb, glab, gsite

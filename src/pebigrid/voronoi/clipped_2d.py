@@ -495,7 +495,6 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     he_a = vid
     he_b = vid[nxt]
     he_lab = labels.copy()
-    he_cell = owner
     is_hull = he_lab >= n
     lid_label = np.iinfo(np.int64).min
     seg_of_hull = hull.segment[he_lab[is_hull] - n]
@@ -508,6 +507,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     point_xy = [vxy]
     point_prio = [np.ones(num_v, np.int8)]
     pieces = None
+    touch = np.zeros(n, bool)
     if off.size:
         from . import _kernels as K
 
@@ -526,9 +526,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         point_prio += pieces["priority"]
         pair_a.append(pieces["pairs"][:, 0])
         pair_b.append(pieces["pairs"][:, 1])
-        drop = touch[he_cell]
-        he_a, he_b, he_lab, he_cell = he_a[~drop], he_b[~drop], he_lab[~drop], he_cell[~drop]
-    if np.any(he_lab == lid_label):
+    if np.any(he_lab[np.repeat(~touch, np.diff(ptr))] == lid_label):
         raise _InternalTopologyError("a cell reaches a hull lid but was not clipped")
 
     # 6. Merge vertices (union-find over every id); representative coordinates chosen by
@@ -551,24 +549,17 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
 
     # 7. Every piece is a grid cell; order cells by site, then piece.
     if pieces is None:
-        g_cell, ga, gb, glab, gsite = he_cell, rep[he_a], rep[he_b], he_lab, he_cell
-        g_site = np.arange(n)
+        piece_site = np.zeros(0, np.int64)
+        piece_ptr = np.zeros(1, np.int64)
+        p_a = p_b = p_lab = np.zeros(0, np.int64)
     else:
-        untouched = np.unique(he_cell)
-        piece_site = np.concatenate([untouched, pieces["piece_site"]])
-        order_p = np.argsort(piece_site, kind="stable")
-        new_id = np.empty(order_p.size, np.int64)
-        new_id[order_p] = np.arange(order_p.size)
-        g_site = piece_site[order_p]
-        cell_u = new_id[np.searchsorted(untouched, he_cell)]
-        cell_p = new_id[untouched.size + pieces["he_piece"]]
-        g_cell = np.concatenate([cell_u, cell_p])
-        ga = rep[np.concatenate([he_a, pieces["he_a"]])]
-        gb = rep[np.concatenate([he_b, pieces["he_b"]])]
-        glab = np.concatenate([he_lab, pieces["he_label"]])
-        gsite = np.concatenate([he_cell, pieces["piece_site"][pieces["he_piece"]]])
-        srt = np.argsort(g_cell, kind="stable")
-        g_cell, ga, gb, glab, gsite = g_cell[srt], ga[srt], gb[srt], glab[srt], gsite[srt]
+        piece_site = pieces["piece_site"]
+        piece_ptr = np.concatenate([[0], np.cumsum(np.bincount(pieces["he_piece"],
+                                                               minlength=piece_site.size))])
+        p_a, p_b, p_lab = pieces["he_a"], pieces["he_b"], pieces["he_label"]
+    cell_ptr, g_site, ga, gb, glab, gsite = K.splice_pieces(
+        ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, p_a, p_b, p_lab, rep)
+    g_cell = np.repeat(np.arange(g_site.size), np.diff(cell_ptr))
     grid = _assemble(g_cell, ga, gb, glab, gsite, g_site, all_xy, c0, xy, kept)
     info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,
                 num_sites_input=len(xy), num_sites_outside=int(len(xy) - inside.sum()),

@@ -1,0 +1,335 @@
+"""The command line, the bundled examples, the light import, and the README's commands."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pebigrid
+from pebigrid import PebigridError
+from pebigrid.cli import main
+from pebigrid.examples import demo_grid, list_examples, load_example
+from pebigrid.geometry.polygons import as_boundary
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+CI_RUN = ROOT / ".ci" / "run"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+HEAVY = ("numba", "matplotlib", "vtk")
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``python -m pebigrid ARGS`` in a subprocess, as a user would run ``pebigrid ARGS``."""
+    return subprocess.run([sys.executable, "-m", "pebigrid", *args], check=False, cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+
+
+def heavy_modules_after(code: str) -> list[str]:
+    """Top-level heavy modules loaded after running ``code`` in a fresh interpreter."""
+    probe = (f"import sys\n{code}\n"
+             f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r}))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1].replace("'", '"'))
+
+
+def assert_one_line_error(err: str, *fragments: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+# ----------------------------------------------------------------------- light import
+def test_import_pebigrid_loads_no_heavy_module():
+    assert heavy_modules_after("import pebigrid") == []
+
+
+def test_help_loads_no_heavy_module():
+    code = ("import contextlib, io\nfrom pebigrid.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['--help']) == 0\n    assert main(['demo', '--help']) == 0")
+    assert heavy_modules_after(code) == []
+
+
+def test_lazy_names_resolve():
+    for name in ("load_example", "list_examples", "cartesian_grid_2d", "cartesian_grid_3d",
+                 "save_grid_png", "clipped_pebi_2d", "write", "read", "plot_grid"):
+        assert name in pebigrid.__all__
+        assert callable(getattr(pebigrid, name))
+
+
+# ------------------------------------------------------------------- version and help
+def test_version():
+    r = run_cli("--version")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == f"pebigrid {pebigrid.__version__}"
+
+
+@pytest.mark.parametrize("args", [("--help",), ("-h",), ("demo", "--help")])
+def test_help(args):
+    r = run_cli(*args)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("usage: pebigrid")
+    assert "demo" in r.stdout
+    assert r.stderr == ""
+
+
+def test_no_command_prints_usage_and_exits_2(capsys):
+    assert main([]) == 2
+    assert "usage: pebigrid" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- demo
+def test_demo_writes_grid_and_picture(tmp_path, capsys):
+    out, png = tmp_path / "g.vtu", tmp_path / "g.png"
+    assert main(["demo", "branets", "-o", str(out), "--plot", str(png), "--cells", "300"]) == 0
+    report = capsys.readouterr().out
+    expected = demo_grid("branets", 300, seed=0)
+    back = pebigrid.read(out)
+    assert back.num_cells == expected.num_cells
+    assert 0 < back.num_cells < 300  # the sites outside the boundary were dropped
+    np.testing.assert_array_equal(back.nodes, expected.nodes)
+    np.testing.assert_array_equal(back.neighbors, expected.neighbors)
+    assert f"cells {back.num_cells}," in report
+    assert f"faces {back.num_faces}," in report
+    assert str(out) in report and str(png) in report
+    assert png.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_demo_defaults_write_name_vtu_and_png(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo", "--cells", "200", "-q"]) == 0
+    assert pebigrid.read(tmp_path / "branets.vtu").num_cells == \
+        demo_grid("branets", 200).num_cells
+    assert (tmp_path / "branets.png").read_bytes()[:8] == PNG_MAGIC
+
+
+@pytest.mark.parametrize("suffix", [".mat", ".npz"])
+def test_demo_format_by_extension(tmp_path, capsys, suffix):
+    out = tmp_path / f"grid{suffix}"
+    assert main(["demo", "fractures", "-o", str(out), "--no-plot", "--cells", "150",
+                 "--seed", "3", "-q"]) == 0
+    assert capsys.readouterr().out == ""  # -q
+    assert pebigrid.read(out).num_cells == 150  # a box: every site is kept
+    assert list(tmp_path.iterdir()) == [out]
+
+
+def test_demo_grid_is_reproducible_per_seed():
+    a = demo_grid("fractures", 50, seed=1)
+    b = demo_grid("fractures", 50, seed=2)
+    assert a.num_cells == b.num_cells == 50
+    assert not np.allclose(a.sites, b.sites)
+    np.testing.assert_array_equal(demo_grid("fractures", 50, seed=1).sites, a.sites)
+
+
+def test_demo_unknown_name_exits_2_with_one_line(tmp_path):
+    r = run_cli("demo", "nowhere", cwd=tmp_path)
+    assert r.returncode == 2
+    assert_one_line_error(r.stderr, "unknown example 'nowhere'", *list_examples())
+    assert r.stdout == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--cells", "0"], "--cells: expected a positive integer, got '0'"),
+    (["--cells", "many"], "--cells: expected a positive integer, got 'many'"),
+    (["--seed", "x"], "--seed"),
+    (["-o", "grid.xyz"], "cannot choose a file format for 'grid.xyz'"),
+    (["-o", "no/such/folder/grid.vtu"], "folder 'no/such/folder' does not exist"),
+    (["--plot", "a.png", "--no-plot"], "not allowed with argument"),
+    (["--bogus"], "unrecognized arguments: --bogus"),
+])
+def test_demo_bad_input_exits_2_before_any_work(tmp_path, monkeypatch, capsys, args,
+                                                fragment):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("pebigrid.examples.demo_grid", _must_not_run)
+    assert main(["demo", *args]) == 2
+    assert_one_line_error(capsys.readouterr().err, fragment)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _must_not_run(*args, **kwargs):
+    raise AssertionError("the grid was built although the input was bad")
+
+
+def _boom(*args, **kwargs):
+    raise RuntimeError("boom\nsecond line")
+
+
+def test_internal_error_exits_1_with_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
+    assert main(["demo", "--no-plot"]) == 1
+    assert_one_line_error(capsys.readouterr().err, "internal error", "RuntimeError: boom",
+                          "--debug")
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_debug_shows_traceback(tmp_path, monkeypatch, capsys, where):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
+    args = ["--debug", "demo", "--no-plot"] if where == "before" else \
+        ["demo", "--no-plot", "--debug"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err
+    assert err.strip().splitlines()[-1].startswith("pebigrid: internal error: RuntimeError")
+
+
+def test_debug_shows_traceback_for_bad_input(capsys):
+    assert main(["demo", "nowhere", "--debug"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "PebigridError" in err
+
+
+# ------------------------------------------------------------------------- examples
+def test_list_examples():
+    assert list_examples() == ["branets", "fractures", "geothermal"]
+    assert pebigrid.list_examples() == list_examples()
+
+
+def _raw(name: str) -> dict:
+    stem = load_example(name)["dataset"]
+    text = resources.files("pebigrid").joinpath("data", f"{stem}.json").read_text("utf-8")
+    return json.loads(text)
+
+
+@pytest.mark.parametrize("name", ["branets", "fractures", "geothermal"])
+def test_load_example(name):
+    ex = load_example(name)
+    raw = _raw(name)
+    assert ex["name"] == name
+    assert ex["dataset"] == raw["name"]
+    assert ex["origin"] == raw["origin"] and "MRST" in ex["origin"]
+    assert ex["description"] == raw["description"] and ex["units"] == raw["units"]
+    b = ex["boundary"]
+    assert b.dtype == np.float64 and b.ndim == 2 and b.shape[1] == 2
+    assert as_boundary(b).area > 0  # a valid simple polygon
+    for key in ("faults", "wells", "fractures"):
+        lines = ex[key]
+        assert len(lines) == len(raw.get(key, []))
+        for line, stored in zip(lines, raw.get(key, []), strict=True):
+            assert line.dtype == np.float64 and line.shape[1] == 2
+            np.testing.assert_array_equal(line, np.asarray(stored, dtype=float))
+    if "boundary" in raw:
+        np.testing.assert_array_equal(b, np.asarray(raw["boundary"]))
+        assert ex["domain"] is None
+    else:
+        w, h = raw["domain"]
+        np.testing.assert_array_equal(ex["domain"], [w, h])
+        np.testing.assert_array_equal(b, [[0, 0], [w, 0], [w, h], [0, h]])
+    # the dataset's own name, any case, names the same example
+    assert load_example(raw["name"].upper())["name"] == name
+
+
+def test_load_example_contents():
+    branets = load_example("branets")
+    assert branets["boundary"].shape == (41, 2) and len(branets["faults"]) == 21
+    geo = load_example("geothermal")
+    assert geo["boundary"].shape == (100, 2) and len(geo["faults"]) == 3
+    assert [w.shape for w in geo["wells"]] == [(1, 2)] * 8
+    fr = load_example("fractures")
+    assert len(fr["fractures"]) == 51 and all(f.shape == (2, 2) for f in fr["fractures"])
+
+
+def test_load_example_returns_fresh_copies():
+    a = load_example("branets")
+    a["boundary"][0] = 0.0
+    a["faults"].clear()
+    b = load_example("branets")
+    assert b["boundary"][0, 0] != 0.0 and len(b["faults"]) == 21
+
+
+@pytest.mark.parametrize("name", ["nowhere", "", 3])
+def test_unknown_example(name):
+    with pytest.raises(PebigridError) as info:
+        load_example(name)
+    assert isinstance(info.value, ValueError)
+    if isinstance(name, str):
+        assert all(n in str(info.value) for n in list_examples())
+
+
+def test_demo_grid_rejects_bad_site_count():
+    for bad in (0, -5, 2.5, True):
+        with pytest.raises(PebigridError, match="num_sites"):
+            demo_grid("branets", bad)
+
+
+def test_data_licence_files_ship_with_package():
+    data = resources.files("pebigrid").joinpath("data")
+    notice = data.joinpath("LICENSE-GPL-3.0.txt").read_text("utf-8")
+    assert "https://www.gnu.org/licenses/gpl-3.0.html" in notice and "MRST" in notice
+    assert "SINTEF-AppliedCompSci/MRST" in data.joinpath("README.md").read_text("utf-8")
+
+
+# --------------------------------------------------------------------------- README
+def _code_blocks(text: str) -> list[tuple[str, str, int]]:
+    """(language, body, line number of the opening fence) of every fenced block."""
+    blocks = []
+    for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, flags=re.M | re.S):
+        blocks.append((m.group(1), m.group(2), text[:m.start()].count("\n") + 1))
+    return blocks
+
+
+def readme_setup_commands() -> list[str]:
+    lang, body, line = _code_blocks(README.read_text("utf-8"))[0]
+    assert lang in ("sh", "bash", "console", "shell")
+    assert line <= 20, "the set-up commands must be on the README's first screen"
+    return [ln.strip() for ln in body.splitlines()
+            if ln.strip() and not ln.strip().startswith("#")]
+
+
+def test_readme_first_block_is_exactly_install_demo_and_tests():
+    commands = readme_setup_commands()
+    assert len(commands) == 2, commands
+    install, tests = commands
+    assert install.startswith("pip install ") and "pebigrid demo" in install
+    assert tests == "python -m pytest -q"
+
+
+def test_readme_demo_command_runs_as_written(tmp_path):
+    install = readme_setup_commands()[0]
+    part = next(p.strip() for p in install.split("&&") if p.strip().startswith("pebigrid "))
+    argv = shlex.split(part)[1:]
+    r = run_cli(*argv, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / argv[argv.index("-o") + 1]
+    png = tmp_path / argv[argv.index("--plot") + 1]
+    assert pebigrid.read(out).num_cells > 0
+    assert png.read_bytes()[:8] == PNG_MAGIC
+    assert f"wrote {out.name}" in r.stdout and f"wrote {png.name}" in r.stdout
+
+
+def test_ci_runs_exactly_the_readme_commands():
+    lines = [ln.strip() for ln in CI_RUN.read_text("utf-8").splitlines()]
+    steps = [ln.removesuffix(" || exit") for ln in lines
+             if ln and not ln.startswith("#")]
+    commands = readme_setup_commands()
+    assert steps[-len(commands):] == commands  # last, so pytest's summary ends the log
+    assert CI_RUN.stat().st_mode & 0o111, ".ci/run must be executable"
+
+
+def test_readme_python_quickstart_runs(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib")
+    blocks = [body for lang, body, _ in _code_blocks(README.read_text("utf-8"))
+              if lang == "python"]
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    for body in blocks:
+        exec(compile(body, str(README), "exec"), {"__name__": "readme"})
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("Grid(dim=2, num_cells=")
+    assert float(printed[1]) == pytest.approx(8.0, rel=1e-12)
+    assert printed[2] == "(41, 2) 21"
+    for name in ("grid.vtu", "grid.mat", "grid.png"):
+        assert (tmp_path / name).stat().st_size > 0
