@@ -185,10 +185,10 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
     return 0
 
 
-@njit(cache=True)
-def cells_touching_segments(vptr, vx, vy, seg_x0, seg_y0, seg_x1, seg_y1, tol):
-    """For convex cells (vertices ``v*[vptr[c]:vptr[c+1]]``, counter-clockwise), whether
-    each comes within ``tol`` of any of the segments ``(x0, y0)-(x1, y1)``.
+@njit(cache=True, parallel=True)
+def cells_touching_segments(vptr, vid, px, py, seg_x0, seg_y0, seg_x1, seg_y1, tol):
+    """For convex cells (vertices ``p*[vid[vptr[c]:vptr[c+1]]]``, counter-clockwise),
+    whether each comes within ``tol`` of any of the segments ``(x0, y0)-(x1, y1)``.
 
     Conservative: a cell separated from a segment by less than ``tol`` counts as touching.
     """
@@ -199,13 +199,23 @@ def cells_touching_segments(vptr, vx, vy, seg_x0, seg_y0, seg_x1, seg_y1, tol):
     sxmax = np.maximum(seg_x0, seg_x1) + tol
     symin = np.minimum(seg_y0, seg_y1) - tol
     symax = np.maximum(seg_y0, seg_y1) + tol
-    for c in range(ncell):
+    for c in prange(ncell):
         a = vptr[c]
         b = vptr[c + 1]
-        xmin = vx[a:b].min()
-        xmax = vx[a:b].max()
-        ymin = vy[a:b].min()
-        ymax = vy[a:b].max()
+        m = b - a
+        vx = np.empty(m)
+        vy = np.empty(m)
+        for k in range(m):
+            vx[k] = px[vid[a + k]]
+            vy[k] = py[vid[a + k]]
+        a = 0
+        b = m
+        if m == 0:
+            continue
+        xmin = vx.min()
+        xmax = vx.max()
+        ymin = vy.min()
+        ymax = vy.max()
         for s in range(nseg):
             if sxmin[s] > xmax or sxmax[s] < xmin or symin[s] > ymax or symax[s] < ymin:
                 continue

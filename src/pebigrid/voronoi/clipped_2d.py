@@ -207,7 +207,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
         hy = np.ascontiguousarray(hull.xy[:, 1])
         cap = hull.num + 128
         nv = np.zeros(n, np.int64)
-        lab = np.zeros((n, _MAXOUT), np.int64)
+        lab = np.zeros((n, _MAXOUT), np.int32 if n + hull.num < 2**31 else np.int64)
         flag = np.zeros((n, _MAXOUT), np.bool_)
         status = np.zeros(n, np.int64)
         K.clip_cells_grid(border, sx, sy, bptr, border, lo[0], lo[1], bs, nbx, nby, hx, hy,
@@ -473,12 +473,14 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
 
     ref = K.vertex_owner(ptr, labels, owner, n)
     owned = ref == np.arange(ref.size)
-    new_id = np.cumsum(owned) - 1
-    vid = new_id[ref]
+    vid = np.cumsum(owned) - 1
+    vid = vid[ref]
+    del ref
     own_rows = np.flatnonzero(owned)
-    keys = _cell_keys(owner, labels, ptr, own_rows)
-    vxy = _vertex_coords(keys, pts, hull, n)
+    del owned
+    vxy = _vertex_coords(_cell_keys(owner, labels, ptr, own_rows), pts, hull, n)
     num_v = own_rows.size
+    del own_rows, owner
     vflag = np.zeros(num_v, bool)
     vflag[vid[flags]] = True
 
@@ -494,6 +496,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     nxt = _next_in_rows(ptr)
     he_a = vid
     he_b = vid[nxt]
+    del nxt
     he_lab = labels.copy()
     is_hull = he_lab >= n
     lid_label = np.iinfo(np.int64).min
@@ -513,9 +516,8 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
 
         seg0 = bnd.seg_start - c0
         seg1 = bnd.seg_end - c0
-        exy = vxy[vid]
-        touch = K.cells_touching_segments(ptr, np.ascontiguousarray(exy[:, 0]),
-                                          np.ascontiguousarray(exy[:, 1]),
+        touch = K.cells_touching_segments(ptr, vid, np.ascontiguousarray(vxy[:, 0]),
+                                          np.ascontiguousarray(vxy[:, 1]),
                                           seg0[off, 0].copy(), seg0[off, 1].copy(),
                                           seg1[off, 0].copy(), seg1[off, 1].copy(),
                                           10.0 * tol_flag)
@@ -529,6 +531,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     if np.any(he_lab[np.repeat(~touch, np.diff(ptr))] == lid_label):
         raise _InternalTopologyError("a cell reaches a hull lid but was not clipped")
 
+    del labels, flags, vid
     # 6. Merge vertices (union-find over every id); representative coordinates chosen by
     # priority: exact boundary vertex > Voronoi vertex > computed crossing, then lowest id.
     all_xy = np.vstack(point_xy) if len(point_xy) > 1 else vxy
@@ -559,6 +562,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         p_a, p_b, p_lab = pieces["he_a"], pieces["he_b"], pieces["he_label"]
     cell_ptr, g_site, ga, gb, glab, gsite = K.splice_pieces(
         ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, p_a, p_b, p_lab, rep)
+    del he_a, he_b, he_lab, pieces, rep
     g_cell = np.repeat(np.arange(g_site.size), np.diff(cell_ptr))
     grid = _assemble(g_cell, ga, gb, glab, gsite, g_site, all_xy, c0, xy, kept)
     info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,

@@ -31,7 +31,7 @@ from ..errors import InvalidGeometryError
 from ..geometry.polygons import as_points
 from ..grid import Csr, Grid, read_only
 
-__all__ = ["triangle_grid", "pebi"]
+__all__ = ["pebi", "triangle_grid"]
 
 #: Triangles whose height is below this times ``L`` are degenerate (``triangle_grid``).
 _DEGENERATE_RTOL = 1e-12
@@ -204,10 +204,14 @@ def triangle_grid(points: ArrayLike, triangles: ArrayLike | None = None) -> Grid
         ``kind="triangleGrid"``.
 
         * ``nodes`` are ``points`` (all of them, also points no triangle uses).
-        * Cell ``t`` is triangle ``t``; its faces are listed counter-clockwise.
+        * Cell ``t`` is ``triangles[t]``.  Delaunay triangles are numbered canonically
+          (sorted by their vertex indices), so the grid does not depend on Qhull's order
+          and a shifted or scaled copy of the points gives the same numbering.  The
+          faces of each cell are listed counter-clockwise.
         * One face per triangle edge, numbered by the sorted pair of its node indices.
-          Interior faces point from ``neighbors[:, 0]`` to ``neighbors[:, 1]``; boundary
-          faces have their triangle in column 0 and ``-1`` in column 1, normal outward.
+          An interior face has the triangle with the smaller index in column 0 and its
+          normal points from ``neighbors[:, 0]`` to ``neighbors[:, 1]``; boundary faces
+          have their triangle in column 0 and ``-1`` in column 1, normal outward.
         * ``sites`` are the triangle centroids (a triangle grid has no generating points;
           MRST's ``triangleGrid`` stores none).
         * The boundary of the domain is the polygon of the boundary faces, and each
@@ -227,8 +231,8 @@ def triangle_grid(points: ArrayLike, triangles: ArrayLike | None = None) -> Grid
     See Also
     --------
     pebi : the dual PEBI grid of a triangle grid.
-    MRST ``triangleGrid``; unlike it, indices are 0-based and the Delaunay triangulation
-    is computed when ``triangles`` is omitted (MRST calls ``delaunay`` itself then too).
+    MRST ``triangleGrid``; indices are 0-based here.  As there, ``triangles`` may be
+    omitted (the chapter's ``triangleGrid(sites)``).
 
     Examples
     --------
@@ -253,6 +257,13 @@ def triangle_grid(points: ArrayLike, triangles: ArrayLike | None = None) -> Grid
         _check_duplicates(xy, np.unique(tris))
         what = "triangle"
     tris = _orient(local, tris, L, what)
+    if triangles is None:
+        # Qhull's order depends on round-off; number the triangles canonically instead
+        # (each starting at its smallest vertex, sorted), so that shifted or scaled copies
+        # of the points give the same grid.
+        r = np.argmin(tris, axis=1)
+        tris = tris[np.arange(tris.shape[0])[:, None], (r[:, None] + np.arange(3)) % 3]
+        tris = tris[np.lexsort((tris[:, 2], tris[:, 1], tris[:, 0]))]
     he_edge, first, second = _edges(tris, xy.shape[0])
     a = tris.ravel()
     b = tris[:, [1, 2, 0]].ravel()
@@ -297,13 +308,16 @@ def _triangles_of(g: Grid) -> NDArray[np.int64]:
     a, b = f0[:, 0], f0[:, 1]
     c = np.where((f1[:, 0] != a) & (f1[:, 0] != b), f1[:, 0], f1[:, 1])
     tris = np.column_stack([a, b, c])
-    ok = (a != b) & (c != a) & (c != b)
-    keys = []
-    for fk in (f0, f1, f2):
-        ok &= ((fk[:, :, None] == tris[:, None, :]).any(axis=2)).all(axis=1)
-        ok &= fk[:, 0] != fk[:, 1]
-        keys.append(np.minimum(fk[:, 0], fk[:, 1]) * g.num_nodes + np.maximum(fk[:, 0], fk[:, 1]))
-    ok &= (keys[0] != keys[1]) & (keys[1] != keys[2]) & (keys[2] != keys[0])
+    nn = np.int64(g.num_nodes)
+
+    def keys(p: NDArray, q: NDArray) -> NDArray:
+        return np.where(p == q, -1, np.minimum(p, q) * nn + np.maximum(p, q))
+
+    # A triangle: the three faces are the three distinct edges of (a, b, c).
+    k_faces = np.sort(np.column_stack([keys(f[:, 0], f[:, 1]) for f in (f0, f1, f2)]), axis=1)
+    k_tri = np.sort(np.column_stack([keys(a, b), keys(b, c), keys(c, a)]), axis=1)
+    ok = (k_faces == k_tri).all(axis=1) & (k_tri[:, 0] >= 0)
+    ok &= (k_tri[:, 0] != k_tri[:, 1]) & (k_tri[:, 1] != k_tri[:, 2])
     if not ok.all():
         k = int(np.flatnonzero(~ok)[0])
         raise InvalidGeometryError(
@@ -517,8 +531,9 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     nv = int(vid.max()) + 1
     mids = 0.5 * (xy[pb] + xy[qb])
     vcnt = np.bincount(vid[:m], minlength=nv).astype(np.float64)
-    vxy = np.column_stack([np.bincount(vid[:m], weights=centre[:, k], minlength=nv)
-                           for k in range(2)])
+    vxy = np.empty((nv, 2), dtype=np.float64)
+    for k in range(2):
+        vxy[:, k] = np.bincount(vid[:m], weights=centre[:, k], minlength=nv)
     with np.errstate(invalid="ignore", divide="ignore"):
         vxy /= vcnt[:, None]
     vxy[vid[m:m + nb]] = mids
@@ -575,12 +590,11 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
         raise InvalidGeometryError(
             f"node {i} at {_fmt(xy[i])} joins {nstart[i]} separate fans of triangles; "
             f"each node needs a single fan around it (no pinch points)")
-    by_node = np.argsort(a, kind="stable")
     ncorner = np.bincount(a, minlength=n)
-    ptr = np.concatenate([[0], np.cumsum(ncorner)])
     is_start = bstart.copy()
-    interior_node = nstart == 0
-    is_start[by_node[ptr[:-1][interior_node]]] = True
+    min_corner = np.full(n, 3 * m, dtype=np.int64)
+    np.minimum.at(min_corner, a, corner)
+    is_start[min_corner[nstart == 0]] = True
     tail = (nxt < 0) | is_start[np.maximum(nxt, 0)]
     rank = _list_rank(np.where(tail, -1, nxt))
     start_c = np.flatnonzero(is_start)
@@ -592,19 +606,19 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
         raise InvalidGeometryError(
             f"the triangles around node {i} at {_fmt(xy[i])} do not form a single fan; "
             f"each node needs a single fan around it (no pinch points)")
-    order = np.lexsort((-rank, a))
+    # Position of every corner in the list of corners sorted by node, then by fan order.
+    corner_ptr = np.concatenate([[0], np.cumsum(ncorner)])
+    pos = corner_ptr[a] + (ncorner[a] - 1 - rank)
     ein = he_edge[hin]
     ein_b = twin[hin] < 0
-    eout = he_edge
-    slots = np.column_stack([
-        np.where(bstart, f_bp[eout], -1),
-        np.where(bstart, f_b2[eout], -1),
-        np.where(ein_b, f_b2[ein], f_d[ein]),
-        np.where(ein_b, f_bq[ein], -1),
-    ])[order]
+    slots = np.empty((3 * m, 4), dtype=np.int64)
+    slots[pos, 0] = np.where(bstart, f_bp[he_edge], -1)
+    slots[pos, 1] = np.where(bstart, f_b2[he_edge], -1)
+    slots[pos, 2] = np.where(ein_b, f_b2[ein], f_d[ein])
+    slots[pos, 3] = np.where(ein_b, f_bq[ein], -1)
     valid = slots >= 0
     cf_idx = slots[valid]
-    cf_cnt = np.bincount(a[order], weights=valid.sum(axis=1), minlength=n).astype(np.int64)
+    cf_cnt = np.bincount(a, weights=valid[pos].sum(axis=1), minlength=n).astype(np.int64)
     cf_ptr = np.concatenate([[0], np.cumsum(cf_cnt)])
 
     nf = face_nodes.shape[0]
