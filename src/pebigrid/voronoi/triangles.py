@@ -523,13 +523,15 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     bid = np.full(n, -1, dtype=np.int64)
     bid[bnodes] = m + nb + np.arange(bnodes.size)
     num = m + nb + bnodes.size
-    zero_i = h[h0] + h[h1] <= tol
-    zero_b = h[hb] <= tol
+    mids = 0.5 * (xy[pb] + xy[qb])
+    # Zero length by the angles, or by the coordinates as stored (they can differ by
+    # round-off of the user's frame near the tolerance).
+    zero_i = (h[h0] + h[h1] <= tol) | (np.hypot(*(centre[h0 // 3] - centre[h1 // 3]).T) <= tol)
+    zero_b = (h[hb] <= tol) | (np.hypot(*(centre[hb // 3] - mids).T) <= tol)
     pa = np.concatenate([h0[zero_i] // 3, hb[zero_b] // 3])
     pz = np.concatenate([h1[zero_i] // 3, m + np.flatnonzero(zero_b)])
     vid = _merge(num, pa, pz)
     nv = int(vid.max()) + 1
-    mids = 0.5 * (xy[pb] + xy[qb])
     vcnt = np.bincount(vid[:m], minlength=nv).astype(np.float64)
     vxy = np.empty((nv, 2), dtype=np.float64)
     for k in range(2):
