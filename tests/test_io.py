@@ -617,3 +617,53 @@ def test_mrst_errors(tmp_path):
     savemat(tmp_path / "frac.mat", {"G": G})
     with pytest.raises(ReadError, match="must hold integers"):
         pebigrid.read(tmp_path / "frac.mat")
+
+
+# ----------------------------------------------------- real clipped grids through every format
+def _clipped_grids():
+    import shapely
+
+    import pebigrid
+
+    rng = np.random.default_rng(7)
+    bnd = pebigrid.load_example("branets")["boundary"]
+    x0, y0, x1, y1 = shapely.Polygon(bnd).bounds
+    sites = np.column_stack([rng.uniform(x0, x1, 1500), rng.uniform(y0, y1, 1500)])
+    comb = [[0.0, 0.0], [5.0, 0.0], [5.0, 3.0]]
+    for k in range(5, 0, -1):
+        comb += [[k - 0.3, 3.0], [k - 0.3, 0.5], [k - 0.7, 0.5], [k - 0.7, 3.0]]
+    comb = np.array(comb[:-1] + [[0.0, 3.0]])
+    return [pebigrid.clipped_pebi_2d(sites * 1e3 + 5e5, bnd * 1e3 + 5e5),
+            pebigrid.clipped_pebi_2d(rng.random((30, 2)) * [5, 3], comb)]
+
+
+@pytest.mark.parametrize("ext", [".vtu", ".mat", ".npz"])
+def test_clipped_grids_round_trip(tmp_path, ext):
+    import pebigrid
+
+    for k, g in enumerate(_clipped_grids()):
+        path = tmp_path / f"g{k}{ext}"
+        pebigrid.write(g, path)
+        back = pebigrid.read(path)
+        for name in ("nodes", "neighbors", "sites", "boundary_segment", "site_index",
+                     "face_constraint", "cell_constraint"):
+            assert np.array_equal(getattr(back, name), getattr(g, name)), name
+        assert np.array_equal(back.cell_faces.indices, g.cell_faces.indices)
+        np.testing.assert_array_equal(back.geometry.cell_volumes, g.geometry.cell_volumes)
+
+
+def test_vtk_reads_clipped_grids_with_split_cells(tmp_path):
+    vtk = pytest.importorskip("vtk")
+    import pebigrid
+
+    for k, g in enumerate(_clipped_grids()):
+        path = tmp_path / f"g{k}.vtu"
+        pebigrid.write(g, path)
+        reader = vtk.vtkXMLUnstructuredGridReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        ug = reader.GetOutput()
+        assert ug.GetNumberOfCells() == g.num_cells
+        assert ug.GetNumberOfPoints() == g.num_nodes
+        sizes = [ug.GetCell(c).GetNumberOfPoints() for c in range(g.num_cells)]
+        assert sizes == g.cell_faces.counts.tolist()

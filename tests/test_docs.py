@@ -1,0 +1,28 @@
+"""The API reference and the changelog stay current."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pebigrid
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_api_reference_is_up_to_date():
+    spec = importlib.util.spec_from_file_location("build_api", ROOT / "docs" / "build_api.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert (ROOT / "docs" / "api.md").read_text() == mod.build(), \
+        "docs/api.md is stale: run `python docs/build_api.py`"
+
+
+def test_every_public_name_is_documented_and_in_the_changelog():
+    api = (ROOT / "docs" / "api.md").read_text()
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    for name in pebigrid.__all__:
+        if name.startswith("__") or name.endswith("Error") or name in ("Csr", "Geometry"):
+            continue
+        assert f"pebigrid.{name}" in api, name
+        assert name in changelog, f"{name} is not mentioned in CHANGELOG.md"
