@@ -1,0 +1,423 @@
+"""High-level builders: PEBI grids that conform to faults, fractures and wells.
+
+``composite_pebi_grid_2d`` fills the domain with a Cartesian background (optionally refined
+around wells by quadtree levels); ``pebi_grid_2d`` with an unstructured background smoothed
+by DistMesh.  Both place constraint sites first (:func:`~pebigrid.sites.face_sites.
+surface_sites_2d`, :func:`~pebigrid.sites.cell_sites.line_sites_2d`), drop background sites
+that would break conformity, build the clipped PEBI grid, label its faces and cells, and
+verify that every 1D cell of every face constraint became a face — raising
+:class:`~pebigrid.errors.ConstraintConflictError` otherwise, never returning a grid that
+silently lost conformity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial import cKDTree
+
+from .errors import ConstraintConflictError, InvalidGeometryError
+from .geometry.polygons import as_boundary, rectangle
+from .grid import Grid
+
+__all__ = ["composite_pebi_grid_2d", "pebi_grid_2d"]
+
+
+def _domain(domain_size, boundary):
+    if boundary is None:
+        if domain_size is None:
+            raise InvalidGeometryError("give domain_size=(width, height) or boundary=polygon")
+        size = np.asarray(domain_size, dtype=float).ravel()
+        if size.shape != (2,) or not np.all(np.isfinite(size) & (size > 0)):
+            raise InvalidGeometryError(
+                f"domain_size must be (width, height) with positive entries, got {domain_size!r}")
+        return as_boundary(rectangle(size[0], size[1]))
+    if domain_size is not None:
+        raise InvalidGeometryError("give either domain_size or boundary, not both")
+    return as_boundary(boundary)
+
+
+def _cell_size(cell_size, bnd, per_axis: bool):
+    h = np.asarray(cell_size, dtype=float).ravel()
+    if h.size == 1:
+        h = np.repeat(h, 2)
+    if h.shape != (2,) or not per_axis and h[0] != h[1]:
+        raise InvalidGeometryError(
+            f"cell_size must be a scalar{' or (dx, dy)' if per_axis else ''}, got {cell_size!r}")
+    if not np.all(np.isfinite(h) & (h > 0)):
+        raise InvalidGeometryError(f"cell_size must be positive, got {cell_size!r}")
+    x0, y0, x1, y1 = bnd.bounds
+    if np.any(h > [x1 - x0, y1 - y0]):
+        raise InvalidGeometryError(
+            f"cell_size {tuple(h)} is larger than the domain ({x1 - x0:.6g} x {y1 - y0:.6g})")
+    return h
+
+
+def _check_factor(name, value, lo=0.0, hi=np.inf, lo_open=True, hi_open=False):
+    v = float(value)
+    ok = np.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        raise InvalidGeometryError(f"{name} must lie in {'(' if lo_open else '['}{lo}, "
+                                   f"{hi}{')' if hi_open else ']'}, got {value!r}")
+    return v
+
+
+class _Constraints:
+    """Face and cell constraint sites, with everything needed to label the grid."""
+
+    def __init__(self, bnd, face_constraints, cell_constraints, h_fc, h_cc, *,
+                 circle_factor, interpolate_fc, interpolate_cc, prot_layer, prot_d,
+                 fc_size_function=None, cc_size_function=None):
+        from .sites.cell_sites import line_sites_2d
+        from .sites.conflicts import conflict_mask
+        from .sites.face_sites import surface_sites_2d
+
+        self.num_faces = len(face_constraints)
+        self.num_cells = len(cell_constraints)
+        self.fs = None
+        if self.num_faces:
+            self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
+                                       interpolate=interpolate_fc, boundary=bnd.polygon,
+                                       size_function=fc_size_function)
+        self.cs = None
+        if self.num_cells:
+            cs = line_sites_2d(cell_constraints, h_cc, prot_layer=prot_layer, prot_d=prot_d,
+                               interpolate=interpolate_cc, size_function=cc_size_function)
+            import shapely
+
+            inside = shapely.intersects_xy(bnd.polygon, cs.sites[:, 0], cs.sites[:, 1])
+            for c in range(self.num_cells):
+                if not inside[cs.site_constraint == c].any():
+                    raise InvalidGeometryError(
+                        f"cell constraint {c} lies entirely outside the domain")
+            keep = inside.copy()
+            pkeep = shapely.intersects_xy(bnd.polygon, cs.protection[:, 0],
+                                          cs.protection[:, 1]) if len(cs.protection) else \
+                np.zeros(0, bool)
+            if self.fs is not None:
+                # Face conformity first: well sites inside fault circles are dropped (the
+                # fault's own cells carry the well there; see well_cells).
+                keep &= ~conflict_mask(cs.sites, self.fs.vertices, self.fs.radii)
+                if len(cs.protection):
+                    pkeep &= ~conflict_mask(cs.protection, self.fs.vertices, self.fs.radii)
+            if len(cs.protection):
+                # protection sites must not crowd the well sites of another path
+                d, j = cKDTree(cs.sites[keep]).query(cs.protection)
+                pkeep &= d >= 0.5 * cs.protection_spacing
+            self.cell_sites = cs.sites[keep]
+            self.cell_spacing = cs.spacing[keep]
+            self.cell_owner = cs.site_constraint[keep]
+            self.prot_sites = cs.protection[pkeep]
+            self.prot_spacing = cs.protection_spacing[pkeep]
+            self.cs = cs
+        else:
+            self.cell_sites = np.zeros((0, 2))
+            self.cell_spacing = np.zeros(0)
+            self.cell_owner = np.zeros(0, np.int64)
+            self.prot_sites = np.zeros((0, 2))
+            self.prot_spacing = np.zeros(0)
+        self.face_sites = self.fs.sites if self.fs is not None else np.zeros((0, 2))
+        self.fixed = np.vstack([self.face_sites, self.cell_sites, self.prot_sites])
+
+    def remove_background_conflicts(self, bg, h_bg):
+        """Background sites that keep every constraint conformal and do not crowd it."""
+        from .sites.conflicts import conflict_mask
+
+        keep = np.ones(len(bg), bool)
+        if self.fs is not None:
+            keep &= ~conflict_mask(bg, self.fs.vertices, self.fs.radii)
+            d, _ = cKDTree(self.face_sites).query(bg)
+            keep &= d > 0.5 * h_bg
+        if len(self.cell_sites):
+            keep &= ~conflict_mask(bg, self.cell_sites, self.cell_spacing)
+        if len(self.prot_sites):
+            keep &= ~conflict_mask(bg, self.prot_sites, 0.75 * self.prot_spacing)
+        return bg[keep]
+
+    def grid(self, bg, bnd, kind):
+        """Clipped PEBI grid of constraint and background sites, labelled and verified."""
+        from .voronoi.clipped_2d import clipped_pebi_2d
+
+        sites = np.vstack([self.fixed, bg])
+        g = clipped_pebi_2d(sites, bnd.polygon)
+        nfs = len(self.face_sites)
+        ncs = len(self.cell_sites)
+        cell_of_site = np.full(len(sites), -1, np.int64)
+        first = np.r_[True, g.site_index[1:] != g.site_index[:-1]]
+        cell_of_site[g.site_index[first]] = np.flatnonzero(first)
+        face_label = np.full(g.num_faces, -1, np.int64)
+        if self.fs is not None:
+            face_label = self._label_faces(g, cell_of_site)
+        cell_label = np.full(g.num_cells, -1, np.int64)
+        cells = cell_of_site[nfs:nfs + ncs]
+        ok = cells >= 0
+        cell_label[cells[ok]] = self.cell_owner[ok]
+        info = dict(g.info)
+        info.update(num_face_sites=nfs, num_cell_sites=ncs,
+                    num_protection_sites=len(self.prot_sites), num_background_sites=len(bg))
+        if self.fs is not None:
+            info["face_refinements"] = self.fs.refinements
+        out = Grid(nodes=g.nodes, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
+                   neighbors=g.neighbors, sites=g.sites, face_constraint=face_label,
+                   cell_constraint=cell_label, boundary_segment=g.boundary_segment,
+                   site_index=g.site_index, kind=kind, _info=info)
+        if self.num_cells:
+            info["well_cells"] = self._well_cells(out)
+        return out
+
+    def _label_faces(self, g, cell_of_site):
+        fs = self.fs
+        a = cell_of_site[fs.pairs[:, 0]]
+        b = cell_of_site[fs.pairs[:, 1]]
+        lost = np.flatnonzero((a < 0) | (b < 0))
+        nb = g.neighbors
+        interior = (nb >= 0).all(axis=1)
+        n = max(g.num_cells, 1)
+        key = np.where(interior, np.minimum(nb[:, 0], nb[:, 1]) * n +
+                       np.maximum(nb[:, 0], nb[:, 1]), -1)
+        order = np.argsort(key)
+        pk = np.minimum(a, b) * n + np.maximum(a, b)
+        pos = np.searchsorted(key[order], pk)
+        pos = np.clip(pos, 0, len(order) - 1)
+        face = order[pos]
+        found = (key[face] == pk) & (a >= 0) & (b >= 0)
+        # the face must be the 1D cell itself
+        fn = g.face_nodes.indices.reshape(-1, 2)
+        seg = fs.vertices[fs.segments]
+        scale = float(np.hypot(*np.ptp(g.nodes, axis=0)))
+        tol = 1e-9 * scale + 64 * np.finfo(float).eps * float(np.abs(g.nodes).max())
+        x = g.nodes[fn[face]]
+        err = np.minimum(np.abs(x - seg).max(axis=(1, 2)), np.abs(x[:, ::-1] - seg).max(axis=(1, 2)))
+        good = found & (err <= tol)
+        if not good.all():
+            s = int(np.flatnonzero(~good)[0])
+            p = seg[s].mean(axis=0)
+            why = "a site of its pair was dropped" if s in set(lost.tolist()) else \
+                "its two sites are not neighbours" if not found[s] else \
+                f"the face is off the 1D cell by {err[s]:.3g}"
+            raise ConstraintConflictError(
+                f"face constraint {int(fs.segment_constraint[s])} lost conformity near "
+                f"({p[0]:.6g}, {p[1]:.6g}): {why}")
+        label = np.full(g.num_faces, -1, np.int64)
+        label[face] = fs.segment_constraint
+        return label
+
+    def _well_cells(self, g):
+        """Ordered cells along every well path (the cells a well model perforates)."""
+        try:
+            from .testing import path_cells_2d
+        except ImportError:  # pragma: no cover - fallback while the walker is missing
+            path_cells_2d = None
+        out = []
+        for c, path in enumerate(self.cs_paths):
+            if path_cells_2d is not None and len(path) > 1:
+                out.append(np.asarray(path_cells_2d(g, path), dtype=np.int64))
+            else:
+                out.append(np.flatnonzero(g.cell_constraint == c))
+        return out
+
+
+def _lattice(bnd, h, offset=0.5):
+    x0, y0, x1, y1 = bnd.bounds
+    xs = x0 + (np.arange(int(np.ceil((x1 - x0) / h[0] - 1e-9))) + offset) * h[0]
+    ys = y0 + (np.arange(int(np.ceil((y1 - y0) / h[1] - 1e-9))) + offset) * h[1]
+    X, Y = np.meshgrid(xs, ys)
+    return np.column_stack([X.ravel(), Y.ravel()])
+
+
+def _quadtree_refine(points, h, targets, levels, steps):
+    """Split every lattice point within ``steps[l]`` of ``targets`` into 2 x 2, per level."""
+    pts = points
+    hh = np.array(h, dtype=float)
+    size = np.tile(hh, (len(pts), 1))
+    tree = cKDTree(targets)
+    for lev in range(levels):
+        d, _ = tree.query(pts)
+        sel = d <= steps[lev]
+        if not sel.any():
+            continue
+        q = pts[sel]
+        s = size[sel] / 4
+        kids = np.vstack([q + s * [dx, dy] for dx in (-1, 1) for dy in (-1, 1)])
+        pts = np.vstack([pts[~sel], kids])
+        size = np.vstack([size[~sel], np.tile(size[sel] / 2, (4, 1))])
+    return pts
+
+
+def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
+                           face_constraints=(), cell_constraints=(), fc_factor: float = 1.0,
+                           cc_factor: float = 1.0, circle_factor: float = 0.6,
+                           interpolate_fc=False, interpolate_cc=False,
+                           prot_layer: bool = False, prot_d=None, mlq_max_level: int = 0,
+                           mlq_level_steps=None) -> Grid:
+    """PEBI grid with a Cartesian background that conforms to faults and wells.
+
+    Parameters
+    ----------
+    cell_size : float or (dx, dy) [m]
+        Background cell size.
+    domain_size : (width, height) [m], optional
+        A box with its lower corner at the origin (as MRST); or give ``boundary``.
+    boundary : (k, 2) array_like or shapely.Polygon, optional
+        Any simple polygon (MRST ``polyBdr``).
+    face_constraints : sequence of (k, 2) array_like [m]
+        Faults, fractures: the grid's faces trace them (``G.face_constraint``).
+    cell_constraints : sequence of (k, 2) array_like [m]
+        Well paths (a single point is a vertical well): cells trace them
+        (``G.cell_constraint``; ``G.info["well_cells"]`` lists the cells along each path).
+    fc_factor, cc_factor : float, default 1.0
+        1D cell size along face / cell constraints relative to ``cell_size`` (MRST
+        ``FCFactor``, ``CCFactor``; MRST's code default of ``FCFactor`` is also 1).
+    circle_factor : float, default 0.6
+        In (0.5, 1): circle radius over 1D cell length.
+    interpolate_fc, interpolate_cc : bool or sequence of bool
+        Place constraint vertices/sites along curves by arc length (corners cut).
+    prot_layer : bool, default False
+        Protection sites along wells (cells about ``prot_d`` wide, centred on the path).
+    prot_d : float [m] or callable, optional
+        Protection distance (default: the well site spacing).
+    mlq_max_level : int, default 0
+        Levels of 2 x 2 quadtree refinement of the background around wells.
+    mlq_level_steps : sequence of float [m], optional
+        Outer radius of each refinement level (default ``cell_size * (levels - l + 1)``).
+
+    Returns
+    -------
+    Grid
+        ``kind="compositePebiGrid2D"``.
+
+    Raises
+    ------
+    InvalidGeometryError
+        Bad domain, sizes, options or constraints (messages name the constraint).
+    ConstraintConflictError
+        Conformity cannot be reached (names the constraints and the point).
+
+    See Also
+    --------
+    MRST ``compositePebiGrid2D``.
+    """
+    bnd = _domain(domain_size, boundary)
+    h = _cell_size(cell_size, bnd, per_axis=True)
+    fc = _check_factor("fc_factor", fc_factor)
+    cc = _check_factor("cc_factor", cc_factor)
+    _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
+    levels = int(mlq_max_level)
+    if levels < 0:
+        raise InvalidGeometryError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
+    cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h.min(),
+                             cc * h.min(), circle_factor, interpolate_fc, interpolate_cc,
+                             prot_layer, prot_d)
+    bg = _lattice(bnd, h)
+    if levels and len(cons.cell_sites):
+        steps = (np.asarray(mlq_level_steps, dtype=float) if mlq_level_steps is not None
+                 else h.min() * (levels - np.arange(levels) + 0.0))
+        if steps.shape != (levels,):
+            raise InvalidGeometryError(
+                f"mlq_level_steps needs {levels} radii, got {mlq_level_steps!r}")
+        bg = _quadtree_refine(bg, h, cons.cell_sites, levels, steps)
+    import shapely
+
+    bg = bg[shapely.contains_xy(bnd.polygon, bg[:, 0], bg[:, 1])]
+    bg = cons.remove_background_conflicts(bg, h.min())
+    return cons.grid(bg, bnd, "compositePebiGrid2D")
+
+
+def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circle_factor,
+                      interpolate_fc, interpolate_cc, prot_layer, prot_d, **kw):
+    from .geometry.polylines import as_polylines
+
+    faces = as_polylines(face_constraints, "face_constraints") if len(face_constraints) else []
+    cells = as_polylines(cell_constraints, "cell_constraints", allow_points=True) \
+        if len(cell_constraints) else []
+    cons = _Constraints(bnd, faces, cells, h_fc, h_cc, circle_factor=circle_factor,
+                        interpolate_fc=interpolate_fc, interpolate_cc=interpolate_cc,
+                        prot_layer=prot_layer, prot_d=prot_d, **kw)
+    cons.cs_paths = cells
+    return cons
+
+
+def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints=(),
+                 cell_constraints=(), fc_factor: float = 1.0, fc_rho=None,
+                 fc_refinement: bool = False, fc_eps=None, cc_factor: float = 1.0,
+                 cc_rho=None, cc_refinement: bool = False, cc_eps=None,
+                 circle_factor: float = 0.6, interpolate_fc=False, interpolate_cc=False,
+                 prot_layer: bool = False, prot_d=None, linearize: bool = False,
+                 seed: int = 0, max_iter: int = 300, callback=None) -> Grid:
+    """PEBI grid with an unstructured, DistMesh-smoothed background that conforms to
+    faults and wells.
+
+    Parameters
+    ----------
+    cell_size : float [m]
+        Background cell size (distance between background sites).
+    domain_size, boundary, face_constraints, cell_constraints, circle_factor,
+    interpolate_fc, interpolate_cc, prot_layer, prot_d
+        As :func:`composite_pebi_grid_2d`.
+    fc_factor, cc_factor : float, default 1.0
+        Constraint 1D cell size relative to ``cell_size``.
+    fc_rho, cc_rho : callable, optional
+        ``rho(xy) -> factor``: spatial variation of the size along face / cell
+        constraints (MRST ``FCRho``, ``CCRho``).
+    fc_refinement, cc_refinement : bool, default False
+        Grade the background size toward the constraints (from ``*_factor * cell_size``
+        at the constraint up to ``cell_size`` over a distance ``*_eps``).
+    fc_eps, cc_eps : float [m], optional
+        Grading distance; default ``0.25 * max(domain extent)`` (MRST's default).
+    linearize : bool, default False
+        Evaluate the size function at DistMesh points and interpolate to edge midpoints
+        (MRST ``linearize``: faster for many constraint sites).
+    seed : int, default 0
+        Seed of the random initial background; same inputs and seed, same grid bit for bit.
+    max_iter : int, default 300
+        DistMesh iteration cap (non-convergence is reported in ``G.info``, not hidden).
+    callback : callable, optional
+        ``callback(iteration, points, max_move)`` for progress (return True to stop).
+
+    Returns
+    -------
+    Grid
+        ``kind="pebiGrid2D"``; ``G.info["distmesh"]`` reports convergence.
+
+    See Also
+    --------
+    MRST ``pebiGrid2D``.
+    """
+    from .optimize.distmesh import distmesh_2d, polygon_signed_distance
+
+    bnd = _domain(domain_size, boundary)
+    h = float(_cell_size(cell_size, bnd, per_axis=False)[0])
+    fc = _check_factor("fc_factor", fc_factor)
+    cc = _check_factor("cc_factor", cc_factor)
+    _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
+    x0, y0, x1, y1 = bnd.bounds
+    ext = max(x1 - x0, y1 - y0)
+    fc_eps = _check_factor("fc_eps", fc_eps) if fc_eps is not None else 0.25 * ext
+    cc_eps = _check_factor("cc_eps", cc_eps) if cc_eps is not None else 0.25 * ext
+    cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h, cc * h,
+                             circle_factor, interpolate_fc, interpolate_cc, prot_layer,
+                             prot_d, fc_size_function=fc_rho, cc_size_function=cc_rho)
+    refine = []
+    if fc_refinement and len(cons.face_sites):
+        refine.append((cKDTree(cons.face_sites), fc, fc_eps))
+    if cc_refinement and len(cons.cell_sites):
+        refine.append((cKDTree(cons.cell_sites), cc, cc_eps))
+
+    def size(p):
+        s = np.ones(len(p))
+        for tree, f, eps in refine:
+            d, _ = tree.query(p)
+            s = np.minimum(s, f + (1 - f) * np.clip(d / eps, 0, 1))
+        return s
+
+    fixed = cons.fixed
+    res = distmesh_2d(polygon_signed_distance(bnd.polygon), size, h, bnd.bounds,
+                      fixed_points=fixed if len(fixed) else None, max_iter=max_iter,
+                      seed=seed, callback=callback, linearize=linearize)
+    bg = res.points[res.num_fixed:]
+    hb = h * size(bg) if len(bg) else np.zeros(0)
+    bg = cons.remove_background_conflicts(bg, float(hb.min()) if len(hb) else h)
+    g = cons.grid(bg, bnd, "pebiGrid2D")
+    g._info["distmesh"] = dict(converged=bool(res.converged), iterations=int(res.iterations),
+                               max_move=float(res.max_move))
+    return g

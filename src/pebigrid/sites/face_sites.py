@@ -1,0 +1,657 @@
+"""Sites that make PEBI faces trace face constraints (faults, fractures): ``surface_sites_2d``.
+
+Method (the simplex conformity of MRST's ``upr``, made exact at any angle):
+
+* every face constraint, split at intersections and clipped to the domain, becomes a chain
+  of straight *edges* between *nodes* (ends, intersections, and — unless interpolated —
+  the polyline's own corners);
+* each edge is tessellated into 1D cells whose vertices carry circles; the two sites where
+  the circles of a 1D cell's end points intersect are mirror images across it, so their
+  Voronoi face runs exactly along the 1D cell when no other site lies inside a circle;
+* at a node the arms' first vertices sit on the node circle's rim at angles chosen so the
+  site pairs of different arms never interleave on that circle — a shared circle through
+  2·degree sites, which traces crossings at any angle, not only 90°;
+* sizes follow the requested cell size, refined where constraints (or the boundary) come
+  close — the local feature size — with bounded growth, and wherever a site still falls
+  inside a foreign circle, the size is halved there and the tessellation redone.  If that
+  cannot succeed, :class:`~pebigrid.errors.ConstraintConflictError` names the constraints
+  and the point; conformity is never given up silently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from ..errors import ConstraintConflictError, InvalidGeometryError
+
+__all__ = ["FaceSites", "surface_sites_2d", "EdgeNetwork", "edge_network"]
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeNetwork:
+    """Straight edges between nodes, from constraint pieces.
+
+    Attributes
+    ----------
+    nodes : (num_nodes, 2) float
+    edge_nodes : (num_edges, 2) int
+        Start and end node of every edge.
+    edge_constraint : (num_edges,) int
+        Index of the user's constraint the edge comes from.
+    edge_piece : (num_edges,) int
+        Piece (after splitting) the edge belongs to.
+    edge_curve : list of (k, 2) float
+        For interpolated constraints the curve the edge follows between its nodes (a
+        straight edge has its two end points).
+    node_free : (num_nodes,) bool
+        Nodes that end a single edge inside the domain (tips).
+    node_boundary : (num_nodes,) bool
+        Nodes on the domain boundary.
+    node_tangents : list of (k, 2) float
+        Directions of the boundary at boundary nodes (empty elsewhere).
+    """
+
+    nodes: NDArray[np.float64]
+    edge_nodes: NDArray[np.int64]
+    edge_constraint: NDArray[np.int64]
+    edge_piece: NDArray[np.int64]
+    edge_curve: list
+    node_free: NDArray[np.bool_]
+    node_boundary: NDArray[np.bool_]
+    node_tangents: list
+
+
+def _boundary_tangents(p, bnd, tol):
+    """Unit directions, from ``p``, along the boundary edges that pass through ``p``."""
+    out = []
+    a = bnd.seg_start
+    b = bnd.seg_end
+    d = b - a
+    L2 = np.einsum("ij,ij->i", d, d)
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / L2, 0.0, 1.0)
+    dist = np.linalg.norm(a + t[:, None] * d - p, axis=1)
+    for k in np.flatnonzero(dist <= tol):
+        u = d[k] / np.sqrt(L2[k])
+        if np.linalg.norm(p - a[k]) > tol:
+            out.append(-u)
+        if np.linalg.norm(p - b[k]) > tol:
+            out.append(u)
+    return np.array(out).reshape(-1, 2)
+
+
+def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> EdgeNetwork:
+    """Nodes and straight edges of constraint pieces (see :class:`EdgeNetwork`).
+
+    ``interpolate[c]`` true makes constraint ``c``'s pieces single edges that follow the
+    curve (corners are not nodes).
+    """
+    pts = []
+    edges = []
+    cons = []
+    piece_of = []
+    curves = []
+    for k, (poly, c) in enumerate(zip(pieces, constraint)):
+        poly = np.asarray(poly, dtype=float)
+        if interpolate[c]:
+            pts += [poly[0], poly[-1]]
+            edges.append((len(pts) - 2, len(pts) - 1))
+            curves.append(poly)
+            cons.append(c)
+            piece_of.append(k)
+            continue
+        base = len(pts)
+        pts += list(poly)
+        for i in range(len(poly) - 1):
+            edges.append((base + i, base + i + 1))
+            curves.append(poly[i:i + 2])
+            cons.append(c)
+            piece_of.append(k)
+    pts = np.asarray(pts).reshape(-1, 2)
+    # merge coincident end points into nodes
+    tree = cKDTree(pts)
+    pairs = tree.query_pairs(tol, output_type="ndarray")
+    rep = np.arange(len(pts))
+    if pairs.size:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(pts), len(pts)))
+        _, comp = connected_components(g, directed=False)
+        first = np.full(comp.max() + 1, len(pts))
+        np.minimum.at(first, comp, np.arange(len(pts)))
+        rep = first[comp]
+    used, inv = np.unique(rep, return_inverse=True)
+    nodes = pts[used]
+    edge_nodes = inv[np.asarray(edges, dtype=np.int64).reshape(-1, 2)]
+    keep = edge_nodes[:, 0] != edge_nodes[:, 1]
+    edge_nodes = edge_nodes[keep]
+    curves = [c for c, k in zip(curves, keep) if k]
+    cons = np.asarray(cons, dtype=np.int64)[keep]
+    piece_of = np.asarray(piece_of, dtype=np.int64)[keep]
+    # curve end points snap to their nodes
+    for e, cv in enumerate(curves):
+        cv = cv.copy()
+        cv[0] = nodes[edge_nodes[e, 0]]
+        cv[-1] = nodes[edge_nodes[e, 1]]
+        curves[e] = cv
+    degree = np.bincount(edge_nodes.ravel(), minlength=len(nodes))
+    if boundary is not None:
+        on_b = shapely.distance(boundary.polygon.boundary, shapely.points(nodes)) <= tol
+    else:
+        on_b = np.zeros(len(nodes), bool)
+    tangents = [(_boundary_tangents(nodes[i], boundary, tol) if on_b[i] else
+                 np.zeros((0, 2))) for i in range(len(nodes))]
+    return EdgeNetwork(nodes, edge_nodes, cons, piece_of, curves, (degree == 1) & ~on_b,
+                       on_b, tangents)
+
+
+@dataclass(frozen=True, eq=False)
+class FaceSites:
+    """Sites generated for face constraints (see :func:`surface_sites_2d`).
+
+    Attributes
+    ----------
+    sites : (num_sites, 2) float [m]
+        Mirror pairs of every 1D cell, then tip sites.
+    pairs : (num_segments, 2) int
+        The two sites (rows of ``sites``) of every 1D cell: the grid face between their
+        cells is the 1D cell.
+    vertices : (num_vertices, 2) float [m]
+        Vertices of the 1D tessellation (the circle centres; grid nodes).
+    radii : (num_vertices,) float [m]
+        Circle radius of every vertex.
+    segments : (num_segments, 2) int
+        The two vertices of every 1D cell.
+    segment_constraint : (num_segments,) int
+        Index of the user's face constraint each 1D cell traces.
+    tips : (num_tips,) int
+        Rows of ``sites`` that are tip sites (at free ends).
+    site_constraint : (num_sites,) int
+        Constraint each site belongs to.
+    traced : list of (k, 2) float
+        Per user constraint, the 1D cells actually traced (corners are cut where the
+        constraint was interpolated), as an array of segments (k, 2, 2).
+    refinements : int
+        Rounds of local refinement that conflicts needed.
+    """
+
+    sites: NDArray[np.float64]
+    pairs: NDArray[np.int64]
+    vertices: NDArray[np.float64]
+    radii: NDArray[np.float64]
+    segments: NDArray[np.int64]
+    segment_constraint: NDArray[np.int64]
+    tips: NDArray[np.int64]
+    site_constraint: NDArray[np.int64]
+    site_circles: NDArray[np.int64]
+    traced: list = field(default_factory=list)
+    refinements: int = 0
+
+    @property
+    def centres(self) -> NDArray[np.float64]:
+        """Circle centres (MRST's ``F.c.CC``): the vertices."""
+        return self.vertices
+
+
+# -------------------------------------------------------------------------- size field
+class _SizeField:
+    """Target 1D cell size: the requested size, capped by cones around refinement points
+    (``cap + grading * distance``)."""
+
+    def __init__(self, base, grading):
+        self.base = base
+        self.g = grading
+        self.pts = np.zeros((0, 2))
+        self.caps = np.zeros(0)
+
+    def add(self, pts, caps):
+        self.pts = np.vstack([self.pts, pts])
+        self.caps = np.concatenate([self.caps, caps])
+
+    def __call__(self, x):
+        h = np.asarray(self.base(x), dtype=float)
+        if self.caps.size:
+            tree = cKDTree(self.pts)
+            k = min(16, self.caps.size)
+            d, i = tree.query(x, k=k)
+            d = d.reshape(len(x), k)
+            i = i.reshape(len(x), k)
+            h = np.minimum(h, (self.caps[i] + self.g * d).min(axis=1))
+        return h
+
+
+def _curve_samples(curve, step):
+    """Points along a polyline every ``step`` or closer, with their arc length."""
+    seg = np.diff(curve, axis=0)
+    sl = np.linalg.norm(seg, axis=1)
+    out = [curve[:1]]
+    s = [np.zeros(1)]
+    acc = 0.0
+    for k in range(len(seg)):
+        m = max(1, int(np.ceil(sl[k] / step)))
+        t = np.arange(1, m + 1) / m
+        out.append(curve[k] + t[:, None] * seg[k])
+        s.append(acc + t * sl[k])
+        acc += sl[k]
+    return np.vstack(out), np.concatenate(s)
+
+
+def _point_at(curve, cum, s):
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(curve) - 2)
+    seg = curve[k + 1] - curve[k]
+    ln = cum[k + 1] - cum[k]
+    t = np.where(ln > 0, (s - cum[k]) / np.where(ln > 0, ln, 1), 0.0)
+    return curve[k] + t[:, None] * seg
+
+
+def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol):
+    """Distance from every sample to the nearest *other* edge or boundary segment.
+
+    Edges sharing a node with the sample's edge count only where their nearest point is
+    not that node (so arms meeting at a node constrain each other by ``t sin(angle)``).
+    """
+    # segments of all edges (curves) and boundary
+    sa, sb, sid = [], [], []
+    for e, cv in enumerate(net.edge_curve):
+        sa.append(cv[:-1])
+        sb.append(cv[1:])
+        sid.append(np.full(len(cv) - 1, e))
+    sa = np.vstack(sa)
+    sb = np.vstack(sb)
+    sid = np.concatenate(sid)
+    ne = len(net.edge_curve)
+    if bnd is not None:
+        sa = np.vstack([sa, bnd.seg_start])
+        sb = np.vstack([sb, bnd.seg_end])
+        sid = np.concatenate([sid, ne + np.arange(bnd.num_segments)])
+    # node of each edge end, to exclude the shared node
+    en = net.edge_nodes
+    out = np.full(len(samples), np.inf)
+    d = sb - sa
+    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    chunk = max(1, 4_000_000 // max(len(sa), 1))
+    for lo in range(0, len(samples), chunk):
+        p = samples[lo:lo + chunk]
+        pe = sample_edge[lo:lo + chunk]
+        t = np.clip(((p[:, None, :] - sa[None]) * d[None]).sum(-1) / L2[None], 0.0, 1.0)
+        foot = sa[None] + t[..., None] * d[None]
+        dist = np.linalg.norm(foot - p[:, None, :], axis=-1)
+        same = sid[None, :] == pe[:, None]
+        dist[same] = np.inf
+        # arms sharing a node: ignore distances realised at that node itself
+        for side in (0, 1):
+            node = en[pe, side]
+            npos = net.nodes[node]
+            at_node = np.linalg.norm(foot - npos[:, None, :], axis=-1) <= tol
+            dist[at_node] = np.inf
+        out[lo:lo + chunk] = dist.min(axis=1)
+    return out
+
+
+def _angles(v):
+    return np.arctan2(v[..., 1], v[..., 0])
+
+
+def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
+                     interpolate=False, size_function=None, boundary=None,
+                     feature_factor: float = 0.9, grading: float = 0.3,
+                     max_refinements: int = 16, pieces=None) -> FaceSites:
+    """Sites whose PEBI faces trace the face constraints ``lines`` exactly.
+
+    Parameters
+    ----------
+    lines : sequence of (k, 2) array_like of float [m]
+        Face constraints (faults, fractures), in the user's numbering.
+    cell_size : float [m]
+        Target length of the 1D cells along the constraints.
+    circle_factor : float, default 0.6
+        Circle radius over 1D cell length, strictly inside (0.5, 1): smaller puts the
+        sites closer to the constraint.
+    interpolate : bool or sequence of bool, default False
+        Per constraint: place vertices along the curve by arc length (corners are cut,
+        suited to curves made of many short segments) instead of keeping every corner.
+    size_function : callable, optional
+        ``size_function(xy) -> factor`` multiplying ``cell_size`` (MRST ``distFun``/
+        ``FCRho``), vectorised over ``(n, 2)`` points.
+    boundary : (k, 2) array_like or shapely.Polygon, optional
+        Domain: constraints are clipped to it and sites kept inside it.
+    feature_factor : float, default 0.9
+        1D cells are at most this fraction of the distance to the nearest other
+        constraint or the boundary (the local feature size).
+    grading : float, default 0.3
+        Largest growth of the 1D cell size per unit length along a constraint.
+    max_refinements : int, default 16
+        Rounds of local halving of the size where a site falls in a foreign circle.
+
+    Returns
+    -------
+    FaceSites
+
+    Raises
+    ------
+    InvalidGeometryError
+        Bad constraints or options (the message names the constraint index).
+    ConstraintConflictError
+        Conformity is impossible within ``max_refinements`` (names constraints, point).
+
+    See Also
+    --------
+    MRST ``surfaceSites2D``.  Unlike it, intersections at any angle are traced by one
+    shared circle through all arms' sites, and sizes adapt automatically where constraints
+    come close (no hand-placed refinement points).
+    """
+    from ..geometry.polygons import as_boundary
+    from ..geometry.polylines import as_polylines, split_at_intersections_2d
+
+    if not (np.isfinite(circle_factor) and 0.5 < circle_factor < 1.0):
+        raise InvalidGeometryError(
+            f"circle_factor must lie strictly between 0.5 and 1, got {circle_factor!r}")
+    h0 = float(cell_size)
+    if not (np.isfinite(h0) and h0 > 0):
+        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}")
+    lines = as_polylines(lines, "face_constraints")
+    nlines = len(lines)
+    interp = np.broadcast_to(np.asarray(interpolate, dtype=bool), (nlines,)).copy() \
+        if nlines else np.zeros(0, bool)
+    bnd = as_boundary(boundary) if boundary is not None else None
+    if pieces is None:
+        split = split_at_intersections_2d(lines, (), boundary=boundary)
+        pieces = (split.pieces, split.source)
+    piece_lines, piece_source = pieces
+    allpts = np.vstack([np.vstack(piece_lines)] +
+                       ([bnd.seg_start] if bnd is not None else []))
+    scale = float(np.hypot(*np.ptp(allpts, axis=0))) or 1.0
+    tol = 1e-10 * scale + 16 * np.finfo(float).eps * float(np.abs(allpts).max())
+    net = edge_network(piece_lines, piece_source, interpolate=interp, boundary=bnd, tol=tol)
+
+    if size_function is None:
+        def base(x):
+            return np.full(len(x), h0)
+    else:
+        def base(x):
+            v = np.asarray(size_function(x), dtype=float).reshape(-1)
+            if v.shape[0] != len(x) or not np.all(np.isfinite(v) & (v > 0)):
+                raise InvalidGeometryError(
+                    "size_function must return one finite positive value per point")
+            return h0 * v
+    field_ = _SizeField(base, grading)
+    cf = circle_factor
+    alpha_u = float(np.arccos(1.0 / (2.0 * cf)))
+
+    # Local feature size along every edge (fixed: depends only on the geometry).
+    step = min(h0, float(np.min([np.linalg.norm(np.diff(c, axis=0), axis=1).min()
+                                 for c in net.edge_curve]))) / 4.0
+    samp, samp_s, samp_e = [], [], []
+    for e, cv in enumerate(net.edge_curve):
+        p, s = _curve_samples(cv, step)
+        samp.append(p)
+        samp_s.append(s)
+        samp_e.append(np.full(len(p), e))
+    samp_e_all = np.concatenate(samp_e)
+    lfs_all = _feature_size(net, np.vstack(samp), samp_e_all, bnd, tol)
+    lfs = np.split(lfs_all, np.cumsum([len(p) for p in samp])[:-1])
+
+    for attempt in range(max_refinements + 1):
+        try:
+            fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
+                        grading, bnd, tol, nlines)
+        except _Retry as r:
+            field_.add(r.where[None], 0.5 * field_(r.where[None]))
+            continue
+        conflicts = _conflicts(fs, bnd, tol)
+        if conflicts is None:
+            return fs if attempt == 0 else _with_refinements(fs, attempt)
+        where, local_h = conflicts
+        field_.add(where, 0.5 * local_h)
+    # still conflicting: report
+    if conflicts is None:  # the last attempts could not even place the vertices
+        raise ConstraintConflictError(
+            "face constraints are too close to each other to be tessellated; refine "
+            "cell_size or move them apart")
+    where, _ = conflicts
+    p = where[0]
+    near = np.flatnonzero(np.linalg.norm(fs.vertices[fs.segments[:, 0]] - p, axis=1)
+                          <= 2 * fs.radii.max())
+    names = sorted(set(int(c) for c in fs.segment_constraint[near]))
+    raise ConstraintConflictError(
+        f"face constraints {names} cannot be traced conformally near "
+        f"({p[0]:.6g}, {p[1]:.6g}) after {max_refinements} local refinements; refine "
+        "cell_size there or move the constraints apart")
+
+
+def _with_refinements(fs, k):
+    return FaceSites(fs.sites, fs.pairs, fs.vertices, fs.radii, fs.segments,
+                     fs.segment_constraint, fs.tips, fs.site_constraint, fs.site_circles,
+                     fs.traced, k)
+
+
+def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines):
+    """Tessellate every edge and place the sites (one attempt)."""
+    nodes = net.nodes
+    en = net.edge_nodes
+    ne = len(en)
+    nn = len(nodes)
+    elen = np.array([np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in net.edge_curve])
+    # sizes along edges
+    hs = []
+    for e in range(ne):
+        h = np.minimum(field_(samp[e]), kappa * lfs[e])
+        hs.append(h)
+    # node size and radius
+    h_node = np.full(nn, np.inf)
+    for e in range(ne):
+        for side, idx in ((0, 0), (1, -1)):
+            n = en[e, side]
+            h_node[n] = min(h_node[n], hs[e][idx] if np.isfinite(hs[e][idx]) else np.inf,
+                            elen[e] / 3.0)
+    base_at_nodes = field_(nodes)
+    h_node = np.minimum(h_node, base_at_nodes)
+    # node-level feature size: nearest other (non-incident) edge or boundary
+    R_node = cf * h_node
+    # arm directions and angular gaps at nodes
+    first_dir = np.zeros((ne, 2, 2))
+    for e, cv in enumerate(net.edge_curve):
+        for side in (0, 1):
+            a = cv[0] if side == 0 else cv[-1]
+            # direction from the node toward the curve at distance ~h_node
+            s_target = min(h_node[en[e, side]], elen[e] / 2)
+            cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
+            s = s_target if side == 0 else elen[e] - s_target
+            q = _point_at(cv, cum, np.array([s]))[0]
+            u = q - a
+            first_dir[e, side] = u / np.linalg.norm(u)
+    alpha = np.full((ne, 2), alpha_u)
+    for n in range(nn):
+        inc = np.argwhere(en == n)
+        dirs = [first_dir[e, s] for e, s in inc]
+        extra = list(net.node_tangents[n])
+        if net.node_free[n]:
+            extra.append(-first_dir[inc[0][0], inc[0][1]])  # tip site direction
+        allv = np.array(dirs + extra).reshape(-1, 2)
+        ang = _angles(allv)
+        for k, (e, s) in enumerate(inc):
+            diff = np.abs((ang - ang[k] + np.pi) % (2 * np.pi) - np.pi)
+            diff[k] = np.inf
+            gap = diff.min() if diff.size > 1 else 2 * np.pi
+            if k >= len(dirs) or gap == np.inf:
+                continue
+            # other arms need room for their own sites (half the gap each); the boundary
+            # and the tip direction need only a margin
+            alpha[e, s] = min(alpha_u, 0.4 * gap)
+    # tessellate
+    verts = [nodes]
+    vrad = [R_node]
+    segs = []
+    seg_con = []
+    traced_by = [[] for _ in range(nlines)]
+    nv = nn
+    for e in range(ne):
+        cv = net.edge_curve[e]
+        cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
+        A, B = en[e]
+        RA, RB = R_node[A], R_node[B]
+        aA, aB = alpha[e]
+        R1A = RA * np.sin(aA) / np.sin(alpha_u)
+        R1B = RB * np.sin(aB) / np.sin(alpha_u)
+        d1A = RA * np.cos(aA) + R1A * np.cos(alpha_u)
+        d1B = RB * np.cos(aB) + R1B * np.cos(alpha_u)
+        L = elen[e]
+        sA, sB = d1A, L - d1B
+        if sB - sA <= 1e-9 * L:
+            raise _Retry(nodes[A] if d1A >= d1B else nodes[B])
+        # size along the edge, with cones from both first vertices, then graded
+        s = samp_s[e]
+        h = hs[e].copy()
+        h = np.minimum(h, R1A / cf + g * np.abs(s - sA))
+        h = np.minimum(h, R1B / cf + g * np.abs(sB - s))
+        for k in range(1, len(h)):
+            h[k] = min(h[k], h[k - 1] + g * (s[k] - s[k - 1]))
+        for k in range(len(h) - 2, -1, -1):
+            h[k] = min(h[k], h[k + 1] + g * (s[k + 1] - s[k]))
+        inside = (s > sA) & (s < sB)
+        ss = np.concatenate([[sA], s[inside], [sB]])
+        hh = np.concatenate([[np.interp(sA, s, h)], h[inside], [np.interp(sB, s, h)]])
+        w = np.concatenate([[0], np.cumsum(np.diff(ss) * 0.5 * (1 / hh[1:] + 1 / hh[:-1]))])
+        m = max(1, int(np.ceil(w[-1] - 1e-9)))
+        pos = np.interp(np.arange(m + 1) * w[-1] / m, w, ss)
+        pos[0], pos[-1] = sA, sB
+        pts = _point_at(cv, cum, pos)
+        ids = np.concatenate([[A], nv + np.arange(m + 1), [B]])
+        seglen = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        r = np.empty(m + 1)
+        r[1:-1] = cf * np.maximum(seglen[:-1], seglen[1:])
+        r[0] = R1A
+        r[-1] = R1B
+        if m == 1:
+            pass
+        verts.append(pts)
+        vrad.append(r)
+        nv += m + 1
+        segs.append(np.column_stack([ids[:-1], ids[1:]]))
+        seg_con.append(np.full(m + 2, net.edge_constraint[e]))
+    V = np.vstack(verts)
+    R = np.concatenate(vrad)
+    S = np.vstack(segs)
+    SC = np.concatenate(seg_con)
+    # sites at circle intersections
+    p, q = V[S[:, 0]], V[S[:, 1]]
+    Rp, Rq = R[S[:, 0]], R[S[:, 1]]
+    d = np.linalg.norm(q - p, axis=1)
+    t = (q - p) / d[:, None]
+    nrm = np.column_stack([-t[:, 1], t[:, 0]])
+    a = (Rp ** 2 - Rq ** 2 + d ** 2) / (2 * d)
+    b2 = Rp ** 2 - a ** 2
+    ok = b2 > (1e-6 * Rp) ** 2
+    b = np.sqrt(np.maximum(b2, 0))
+    left = p + a[:, None] * t + b[:, None] * nrm
+    right = p + a[:, None] * t - b[:, None] * nrm
+    ns = len(S)
+    sites = [left, right]
+    pairs = np.column_stack([np.arange(ns), ns + np.arange(ns)])
+    circles = np.vstack([S, S])
+    # tips
+    tips = []
+    tip_circ = []
+    for n in np.flatnonzero(net.node_free):
+        e, side = np.argwhere(en == n)[0]
+        tips.append(nodes[n] - R[n] * first_dir[e, side])
+        tip_circ.append([n, -1])
+    tips = np.array(tips).reshape(-1, 2)
+    allsites = np.vstack(sites + [tips])
+    site_con = np.concatenate([SC, SC, [net.edge_constraint[np.argwhere(en == n)[0][0]]
+                                        for n in np.flatnonzero(net.node_free)]]).astype(np.int64)
+    site_circ = np.vstack([circles, np.array(tip_circ, dtype=np.int64).reshape(-1, 2)])
+    traced = []
+    for c in range(nlines):
+        sel = SC == c
+        traced.append(np.stack([V[S[sel, 0]], V[S[sel, 1]]], axis=1))
+    fs = FaceSites(allsites, pairs, V, R, S, SC, 2 * ns + np.arange(len(tips)), site_con,
+                   site_circ, traced, 0)
+    if not ok.all():
+        object.__setattr__(fs, "_bad_pairs", np.flatnonzero(~ok))
+    return fs
+
+
+class _Retry(Exception):
+    def __init__(self, where):
+        self.where = where
+
+
+def _conflicts(fs: FaceSites, bnd, tol):
+    """Points needing refinement, with the local size there; None when conformal."""
+    bad_pts = []
+    bad_h = []
+    V, R, S = fs.vertices, fs.radii, fs.segments
+    seglen = np.linalg.norm(V[S[:, 1]] - V[S[:, 0]], axis=1)
+    vh = np.full(len(V), np.inf)
+    np.minimum.at(vh, S[:, 0], seglen)
+    np.minimum.at(vh, S[:, 1], seglen)
+    bp = getattr(fs, "_bad_pairs", None)
+    if bp is not None and bp.size:
+        for s in bp:
+            bad_pts += [V[S[s, 0]], V[S[s, 1]]]
+            bad_h += [seglen[s], seglen[s]]
+    # 1. a site inside (or on) a circle it does not belong to
+    tree = cKDTree(fs.sites)
+    hits = tree.query_ball_point(V, R * (1 + 1e-9) + tol)
+    for v, lst in enumerate(hits):
+        if not lst:
+            continue
+        lst = np.asarray(lst)
+        own = (fs.site_circles[lst, 0] == v) | (fs.site_circles[lst, 1] == v)
+        foreign = lst[~own]
+        if foreign.size:
+            dist = np.linalg.norm(fs.sites[foreign] - V[v], axis=1)
+            if np.any(dist < R[v] * (1 + 1e-9) + tol):
+                bad_pts.append(V[v])
+                bad_h.append(vh[v])
+                for s in foreign:
+                    c = fs.site_circles[s]
+                    for w in c[c >= 0]:
+                        bad_pts.append(V[w])
+                        bad_h.append(vh[w])
+    # 2. at every vertex, the sites of each incident 1D cell must be angular neighbours
+    inc_v = np.concatenate([S[:, 0], S[:, 1]])
+    inc_s = np.concatenate([np.arange(len(S)), np.arange(len(S))])
+    order = np.argsort(inc_v, kind="stable")
+    inc_v, inc_s = inc_v[order], inc_s[order]
+    starts = np.flatnonzero(np.r_[True, inc_v[1:] != inc_v[:-1]])
+    ends = np.r_[starts[1:], len(inc_v)]
+    for a, z in zip(starts, ends):
+        if z - a < 2:
+            continue
+        v = inc_v[a]
+        segs = inc_s[a:z]
+        own_sites = np.concatenate([fs.pairs[segs, 0], fs.pairs[segs, 1]])
+        ang = _angles(fs.sites[own_sites] - V[v])
+        owner = np.concatenate([segs, segs])
+        o = np.argsort(ang)
+        ow = owner[o]
+        # each segment's two sites must be cyclically adjacent
+        m = len(ow)
+        for sgm in segs:
+            pos = np.flatnonzero(ow == sgm)
+            if len(pos) != 2:
+                continue
+            i, j = pos
+            if not (j - i == 1 or (i == 0 and j == m - 1)):
+                bad_pts.append(V[v])
+                bad_h.append(vh[v])
+                break
+    # 3. sites must lie inside the domain
+    if bnd is not None:
+        inside = shapely.intersects_xy(bnd.polygon, fs.sites[:, 0], fs.sites[:, 1])
+        for s in np.flatnonzero(~inside):
+            c = fs.site_circles[s]
+            for w in c[c >= 0]:
+                bad_pts.append(V[w])
+                bad_h.append(vh[w])
+    if not bad_pts:
+        return None
+    return np.array(bad_pts), np.array(bad_h)
