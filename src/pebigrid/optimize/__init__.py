@@ -1,0 +1,27 @@
+"""Optimisation of site positions before the Voronoi step.
+
+* :func:`distmesh_2d`: force-based smoothing of a Delaunay triangulation (Persson and
+  Strang's DistMesh, as used by MRST ``upr``'s ``pebiGrid2D``), with the signed-distance
+  and size-function helpers :func:`polygon_signed_distance`,
+  :func:`rectangle_signed_distance` and :func:`distance_to_points_size`.
+"""
+
+from __future__ import annotations
+
+from .distmesh import (
+    ConvergenceWarning,
+    DistMeshResult,
+    distance_to_points_size,
+    distmesh_2d,
+    polygon_signed_distance,
+    rectangle_signed_distance,
+)
+
+__all__ = [
+    "ConvergenceWarning",
+    "DistMeshResult",
+    "distance_to_points_size",
+    "distmesh_2d",
+    "polygon_signed_distance",
+    "rectangle_signed_distance",
+]
