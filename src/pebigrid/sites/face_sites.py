@@ -250,48 +250,73 @@ def _point_at(curve, cum, s):
     return curve[k] + t[:, None] * seg
 
 
-def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol):
+def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
     """Distance from every sample to the nearest *other* edge or boundary segment.
 
-    Edges sharing a node with the sample's edge count only where their nearest point is
-    not that node (so arms meeting at a node constrain each other by ``t sin(angle)``).
+    Candidates are the segments of the 32 nearest samples of other edges (samples every
+    ``step`` or closer), whose distances are then computed exactly; only distances up to
+    ~8 ``step`` can be missed, and those never limit the size.  Edges sharing a node with
+    the sample's edge count only where the sample lies on their side of the node (so arms
+    meeting at a node constrain each other by ``t sin(angle)`` when the angle is acute,
+    and not at all otherwise).
     """
-    # segments of all edges (curves) and boundary
+    ne = len(net.edge_curve)
     sa, sb, sid = [], [], []
     for e, cv in enumerate(net.edge_curve):
         sa.append(cv[:-1])
         sb.append(cv[1:])
         sid.append(np.full(len(cv) - 1, e))
+    if bnd is not None:
+        sa.append(bnd.seg_start)
+        sb.append(bnd.seg_end)
+        sid.append(ne + np.arange(bnd.num_segments))
     sa = np.vstack(sa)
     sb = np.vstack(sb)
     sid = np.concatenate(sid)
-    ne = len(net.edge_curve)
-    if bnd is not None:
-        sa = np.vstack([sa, bnd.seg_start])
-        sb = np.vstack([sb, bnd.seg_end])
-        sid = np.concatenate([sid, ne + np.arange(bnd.num_segments)])
-    # node of each edge end, to exclude the shared node
+    # samples along every segment, remembering their segment
+    seg_len = np.linalg.norm(sb - sa, axis=1)
+    m = np.maximum(1, np.ceil(seg_len / step).astype(np.int64))
+    seg_of = np.repeat(np.arange(len(sa)), m + 1)
+    t = np.concatenate([np.arange(k + 1) / k for k in m])
+    spts = sa[seg_of] + t[:, None] * (sb - sa)[seg_of]
+    k = min(32, len(spts))
+    _, j = cKDTree(spts).query(samples, k=k, workers=-1)
+    j = j.reshape(len(samples), k)
+    cs = seg_of[j]
+    ce = sid[cs]
+    a = sa[cs]
+    d = sb[cs] - a
+    L2 = np.maximum(np.einsum("ikj,ikj->ik", d, d), 1e-300)
+    tt = np.clip(np.einsum("ikj,ikj->ik", samples[:, None, :] - a, d) / L2, 0.0, 1.0)
+    dist = np.linalg.norm(a + tt[..., None] * d - samples[:, None, :], axis=-1)
+    ok = ce != sample_edge[:, None]
     en = net.edge_nodes
-    out = np.full(len(samples), np.inf)
-    d = sb - sa
-    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-    chunk = max(1, 4_000_000 // max(len(sa), 1))
-    for lo in range(0, len(samples), chunk):
-        p = samples[lo:lo + chunk]
-        pe = sample_edge[lo:lo + chunk]
-        t = np.clip(((p[:, None, :] - sa[None]) * d[None]).sum(-1) / L2[None], 0.0, 1.0)
-        foot = sa[None] + t[..., None] * d[None]
-        dist = np.linalg.norm(foot - p[:, None, :], axis=-1)
-        same = sid[None, :] == pe[:, None]
-        dist[same] = np.inf
-        # arms sharing a node: ignore distances realised at that node itself
-        for side in (0, 1):
-            node = en[pe, side]
-            npos = net.nodes[node]
-            at_node = np.linalg.norm(foot - npos[:, None, :], axis=-1) <= tol
-            dist[at_node] = np.inf
-        out[lo:lo + chunk] = dist.min(axis=1)
-    return out
+    first_dir = np.zeros((ne, 2, 2))
+    for e, cv in enumerate(net.edge_curve):
+        u = cv[1] - cv[0]
+        first_dir[e, 0] = u / np.linalg.norm(u)
+        w = cv[-2] - cv[-1]
+        first_dir[e, 1] = w / np.linalg.norm(w)
+    is_edge = ce < ne
+    cen = np.where(is_edge, ce, 0)
+    for side_own in (0, 1):
+        node = en[sample_edge, side_own]
+        rel = samples - net.nodes[node]
+        for side_c in (0, 1):
+            shared = is_edge & (en[cen, side_c] == node[:, None])
+            if not shared.any():
+                continue
+            dot = np.einsum("ij,ikj->ik", rel, first_dir[cen, side_c])
+            ok &= ~(shared & (dot <= 0))
+    # boundary segments through an end node of the sample's edge: same rule
+    if bnd is not None:
+        isb = ~is_edge
+        for side_own in (0, 1):
+            node = net.nodes[en[sample_edge, side_own]]
+            at = isb & (np.linalg.norm(a + tt[..., None] * d - node[:, None, :], axis=-1) <= tol)
+            ok &= ~at
+    dist = np.where(ok, dist, np.inf)
+    return dist.min(axis=1)
 
 
 def _angles(v):
@@ -385,8 +410,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     alpha_u = float(np.arccos(1.0 / (2.0 * cf)))
 
     # Local feature size along every edge (fixed: depends only on the geometry).
-    step = min(h0, float(np.min([np.linalg.norm(np.diff(c, axis=0), axis=1).min()
-                                 for c in net.edge_curve]))) / 4.0
+    step = h0 / 4.0
     samp, samp_s, samp_e = [], [], []
     for e, cv in enumerate(net.edge_curve):
         p, s = _curve_samples(cv, step)
@@ -394,13 +418,13 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
         samp_s.append(s)
         samp_e.append(np.full(len(p), e))
     samp_e_all = np.concatenate(samp_e)
-    lfs_all = _feature_size(net, np.vstack(samp), samp_e_all, bnd, tol)
+    lfs_all = _feature_size(net, np.vstack(samp), samp_e_all, bnd, tol, step)
     lfs = np.split(lfs_all, np.cumsum([len(p) for p in samp])[:-1])
 
     for attempt in range(max_refinements + 1):
         try:
             fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                        grading, bnd, tol, nlines)
+                        grading, bnd, tol, nlines, step)
         except _Retry as r:
             field_.add(r.where[None], 0.5 * field_(r.where[None]))
             continue
@@ -431,7 +455,8 @@ def _with_refinements(fs, k):
                      fs.traced, k)
 
 
-def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines):
+def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines,
+           g_step):
     """Tessellate every edge and place the sites (one attempt)."""
     nodes = net.nodes
     en = net.edge_nodes
@@ -465,6 +490,8 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
             s = s_target if side == 0 else elen[e] - s_target
             q = _point_at(cv, cum, np.array([s]))[0]
             u = q - a
+            if not np.linalg.norm(u) > 0:
+                u = (cv[1] - cv[0]) if side == 0 else (cv[-2] - cv[-1])
             first_dir[e, side] = u / np.linalg.norm(u)
     alpha = np.full((ne, 2), alpha_u)
     for n in range(nn):
@@ -484,13 +511,9 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
             # other arms need room for their own sites (half the gap each); the boundary
             # and the tip direction need only a margin
             alpha[e, s] = min(alpha_u, 0.4 * gap)
-    # tessellate
-    verts = [nodes]
-    vrad = [R_node]
-    segs = []
-    seg_con = []
-    traced_by = [[] for _ in range(nlines)]
-    nv = nn
+    # first vertices next to the nodes, then fine evaluation points along every edge
+    plan = []
+    fine_pts, fine_edge = [], []
     for e in range(ne):
         cv = net.edge_curve[e]
         cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
@@ -505,18 +528,37 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         sA, sB = d1A, L - d1B
         if sB - sA <= 1e-9 * L:
             raise _Retry(nodes[A] if d1A >= d1B else nodes[B])
+        step = max(samp_s[e][1] - samp_s[e][0], 1e-300) if len(samp_s[e]) > 1 else L
+        sf = [np.linspace(sA, sB, max(2, int(np.ceil((sB - sA) / step)) + 1))]
+        for s0, hend, sgn in ((sA, R1A / cf, 1.0), (sB, R1B / cf, -1.0)):
+            dsp = 0.25 * hend * 1.2 ** np.arange(64)
+            dsp = dsp[np.cumsum(dsp) < min(8 * step, 0.5 * (sB - sA))]
+            sf.append(s0 + sgn * np.cumsum(dsp))
+        sf = np.unique(np.concatenate(sf))
+        plan.append((cv, cum, A, B, R1A, R1B, sA, sB, sf))
+        fine_pts.append(_point_at(cv, cum, sf))
+        fine_edge.append(np.full(len(sf), e))
+    fp = np.vstack(fine_pts)
+    fe = np.concatenate(fine_edge)
+    fine_h = np.minimum(field_(fp), kappa * _feature_size(net, fp, fe, bnd, tol, g_step))
+    fine_h = np.split(fine_h, np.cumsum([len(x) for x in fine_pts])[:-1])
+    # tessellate
+    verts = [nodes]
+    vrad = [R_node]
+    segs = []
+    seg_con = []
+    nv = nn
+    for e in range(ne):
+        cv, cum, A, B, R1A, R1B, sA, sB, s = plan[e]
         # size along the edge, with cones from both first vertices, then graded
-        s = samp_s[e]
-        h = hs[e].copy()
+        h = fine_h[e].copy()
         h = np.minimum(h, R1A / cf + g * np.abs(s - sA))
         h = np.minimum(h, R1B / cf + g * np.abs(sB - s))
         for k in range(1, len(h)):
             h[k] = min(h[k], h[k - 1] + g * (s[k] - s[k - 1]))
         for k in range(len(h) - 2, -1, -1):
             h[k] = min(h[k], h[k + 1] + g * (s[k + 1] - s[k]))
-        inside = (s > sA) & (s < sB)
-        ss = np.concatenate([[sA], s[inside], [sB]])
-        hh = np.concatenate([[np.interp(sA, s, h)], h[inside], [np.interp(sB, s, h)]])
+        ss, hh = s, h
         w = np.concatenate([[0], np.cumsum(np.diff(ss) * 0.5 * (1 / hh[1:] + 1 / hh[:-1]))])
         m = max(1, int(np.ceil(w[-1] - 1e-9)))
         pos = np.interp(np.arange(m + 1) * w[-1] / m, w, ss)
@@ -528,8 +570,6 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         r[1:-1] = cf * np.maximum(seglen[:-1], seglen[1:])
         r[0] = R1A
         r[-1] = R1B
-        if m == 1:
-            pass
         verts.append(pts)
         vrad.append(r)
         nv += m + 1

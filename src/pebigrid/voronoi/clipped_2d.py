@@ -185,7 +185,7 @@ class _Buckets:
     @property
     def clustered(self) -> bool:
         """True when some bucket holds so many sites that k-nearest search pays."""
-        return bool(np.diff(self.ptr).max() > 64)
+        return bool(np.diff(self.ptr).max() > 1024)
 
     def args(self):
         return (self.ptr, self.order, self.x0, self.y0, self.bs, self.nbx, self.nby)
@@ -195,7 +195,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
     """Clip every cell exactly.  Returns CSR ``(ptr, labels, flags)`` of cell vertices.
 
     Uniformly spread sites go through the bucket-grid kernel; strongly clustered ones
-    (a bucket holding more than 64 sites) through k-nearest neighbours and certificates.
+    (a bucket holding more than 1024 sites) through k-nearest neighbours and certificates.
     """
     from . import _kernels as K
 
@@ -219,8 +219,8 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
         extra = {}
         over = np.flatnonzero(status == K.STATUS_OVERFLOW)
         while over.size:
-            cap *= 4
-            m = min(cap, max(int(nv[over].max()), _MAXOUT))
+            cap = min(4 * cap, n + hull.num + 8)  # the last size always suffices
+            m = cap
             nv1 = np.zeros(over.size, np.int64)
             lab1 = np.zeros((over.size, m), np.int64)
             flag1 = np.zeros((over.size, m), np.bool_)
