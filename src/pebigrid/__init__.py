@@ -33,6 +33,13 @@ _LAZY = {
     "cartesian_grid_2d": "pebigrid.structured",
     "cartesian_grid_3d": "pebigrid.structured",
     "load_example": "pebigrid.examples",
+    "composite_pebi_grid_2d": "pebigrid.build",
+    "pebi_grid_2d": "pebigrid.build",
+    "surface_sites_2d": "pebigrid.sites.face_sites",
+    "line_sites_2d": "pebigrid.sites.cell_sites",
+    "remove_conflict_points": "pebigrid.sites.conflicts",
+    "split_at_intersections_2d": "pebigrid.geometry.polylines",
+    "distmesh_2d": "pebigrid.optimize.distmesh",
     "list_examples": "pebigrid.examples",
 }
 

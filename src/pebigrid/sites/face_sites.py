@@ -307,7 +307,7 @@ def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
             if not shared.any():
                 continue
             dot = np.einsum("ij,ikj->ik", rel, first_dir[cen, side_c])
-            ok &= ~(shared & (dot <= 0))
+            ok &= ~(shared & (dot <= tol))
     # boundary segments through an end node of the sample's edge: same rule
     if bnd is not None:
         isb = ~is_edge
