@@ -40,6 +40,7 @@ _LAZY = {
     "remove_conflict_points": "pebigrid.sites.conflicts",
     "split_at_intersections_2d": "pebigrid.geometry.polylines",
     "distmesh_2d": "pebigrid.optimize.distmesh",
+    "remove_short_edges": "pebigrid.edit",
     "list_examples": "pebigrid.examples",
 }
 
