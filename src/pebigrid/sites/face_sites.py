@@ -341,6 +341,10 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     interpolate : bool or sequence of bool, default False
         Per constraint: place vertices along the curve by arc length (corners are cut,
         suited to curves made of many short segments) instead of keeping every corner.
+        This is the equilibrium of MRST's force-balance smoothing along the curve with
+        the size function, solved directly.  The traced chords (``FaceSites.traced``)
+        stay within 5% of the requested local cell size of the input curve: where they
+        would not (sharp bends), the size is refined there.
     size_function : callable, optional
         ``size_function(xy) -> factor`` multiplying ``cell_size`` (MRST ``distFun``/
         ``FCRho``), vectorised over ``(n, 2)`` points.
@@ -543,6 +547,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     fine_h = np.minimum(field_(fp), kappa * _feature_size(net, fp, fe, bnd, tol, g_step))
     fine_h = np.split(fine_h, np.cumsum([len(x) for x in fine_pts])[:-1])
     # tessellate
+    dev_pts, dev_h = [], []
     verts = [nodes]
     vrad = [R_node]
     segs = []
@@ -564,6 +569,13 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         pos = np.interp(np.arange(m + 1) * w[-1] / m, w, ss)
         pos[0], pos[-1] = sA, sB
         pts = _point_at(cv, cum, pos)
+        if len(cv) > 2:  # interpolated curve: the traced chords must stay close to it
+            chain = np.vstack([nodes[A], pts, nodes[B]])
+            dev, near_len = _deviation(cv[1:-1], chain)
+            bad = dev > 0.05 * field_.base(cv[1:-1])  # 5% of the requested size there
+            if bad.any():
+                dev_pts.append(cv[1:-1][bad])
+                dev_h.append(near_len[bad])
         ids = np.concatenate([[A], nv + np.arange(m + 1), [B]])
         seglen = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         r = np.empty(m + 1)
@@ -615,7 +627,21 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
                    site_circ, traced, 0)
     if not ok.all():
         object.__setattr__(fs, "_bad_pairs", np.flatnonzero(~ok))
+    if dev_pts:
+        object.__setattr__(fs, "_deviation", (np.vstack(dev_pts), np.concatenate(dev_h)))
     return fs
+
+
+def _deviation(points, chain):
+    """Distance of ``points`` to the polyline ``chain`` and the length of the nearest
+    chord (the local 1D cell size there)."""
+    a = chain[:-1]
+    d = chain[1:] - a
+    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    t = np.clip(((points[:, None, :] - a[None]) * d[None]).sum(-1) / L2[None], 0.0, 1.0)
+    dist = np.linalg.norm(a[None] + t[..., None] * d[None] - points[:, None, :], axis=-1)
+    k = dist.argmin(axis=1)
+    return dist[np.arange(len(points)), k], np.sqrt(L2[k])
 
 
 class _Retry(Exception):
@@ -632,6 +658,10 @@ def _conflicts(fs: FaceSites, bnd, tol):
     vh = np.full(len(V), np.inf)
     np.minimum.at(vh, S[:, 0], seglen)
     np.minimum.at(vh, S[:, 1], seglen)
+    dv = getattr(fs, "_deviation", None)
+    if dv is not None:
+        bad_pts += list(dv[0])
+        bad_h += list(dv[1])
     bp = getattr(fs, "_bad_pairs", None)
     if bp is not None and bp.size:
         for s in bp:
