@@ -325,8 +325,9 @@ def test_readme_python_quickstart_runs(tmp_path, monkeypatch, capsys):
               if lang == "python"]
     assert blocks
     monkeypatch.chdir(tmp_path)
+    namespace = {"__name__": "readme"}  # one session, as a reader runs the blocks
     for body in blocks:
-        exec(compile(body, str(README), "exec"), {"__name__": "readme"})
+        exec(compile(body, str(README), "exec"), namespace)
     printed = capsys.readouterr().out.splitlines()
     assert printed[0].startswith("Grid(dim=2, num_cells=")
     assert float(printed[1]) == pytest.approx(8.0, rel=1e-12)
