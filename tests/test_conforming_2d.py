@@ -241,11 +241,6 @@ def test_figure_1_12():
     assert 0.7 * length / 0.012 <= off.num_cells[0] <= 1.1 * length / 0.012 + 1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pebi_grid_2d with cc_refinement/fc_refinement passes h0 = cell_size to distmesh_2d, "
-    "whose h0 is the spacing where the size function is smallest (cc_factor): the "
-    "background away from the wells is ~1/cc_factor too coarse (Figure 1.12: far cells "
-    "~2.9 x cell_size, 179 cells in all, fewer than the 400 without refinement)"))
 def test_figure_1_12_background_size():
     G = figure_112()
     c = G.geometry.cell_centroids
@@ -471,22 +466,8 @@ def test_catalogue(case, builder):
         assert on.sum() >= 2 and np.all(G.face_constraint[on] == 0)
 
 
-_SAMPLE_BUG = (
-    "surface_sites_2d is discontinuous in its input: the size field is sampled at "
-    "_curve_samples(edge, step=cell_size/4), m = ceil(length/step) points, and the "
-    "vertex positions depend on those samples; an edge whose length is a multiple of "
-    "cell_size/4 (here arms of 0.3 or 0.5 = 24 or 40 steps) gets m or m+1 samples by "
-    "round-off, which moves the 1D-cell vertices by up to ~5e-4 cell sizes (X45: "
-    "2.6e-5 of the unit domain, for a 1e-15 relative change of the input or the map shift)")
-_SITES_XFAIL = {"X45", "X5", "X1", "star5", "V30", "V3.4", "V0.57"}
-#: grids whose faces differ in map coordinates because of it (beyond the tolerances below)
-_MAP_FACES_XFAIL = {("X45", "composite"), ("X5", "composite"), ("star5", "composite"),
-                    ("V30", "composite"), ("X5", "pebi")}
-
-
 def _sites_params():
-    return [pytest.param(case, marks=[pytest.mark.xfail(strict=True, reason=_SAMPLE_BUG)]
-                         if case in _SITES_XFAIL else [], id=case) for case in CATALOGUE]
+    return [pytest.param(case, id=case) for case in CATALOGUE]
 
 
 @pytest.mark.parametrize("case", _sites_params())
@@ -505,7 +486,6 @@ def test_surface_sites_map_coordinates(case):
     assert np.abs(b.radii / MAP_SCALE - a.radii).max() <= 1e-10
 
 
-@pytest.mark.xfail(strict=True, reason=_SAMPLE_BUG)
 def test_surface_sites_continuous_in_the_input():
     """A relative change of 1e-15 of the input moves the sites by round-off, not 5e-4 h."""
     fc = CATALOGUE["X45"]["fc"]
@@ -521,8 +501,6 @@ def _map_params():
     for case in CATALOGUE:
         for builder in BUILDERS:
             reason = XFAIL.get((case, "map"))
-            if reason is None and (case, builder) in _MAP_FACES_XFAIL:
-                reason = _SAMPLE_BUG
             marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
             out.append(pytest.param(case, builder, marks=marks, id=f"{case}-{builder}"))
     return out
@@ -599,18 +577,11 @@ BAD = {
     "fc_factor 0": (dict(fc_factor=0.0), r"fc_factor.*\b0"),
     "fc_factor negative": (dict(fc_factor=-1.0), r"fc_factor.*-1"),
 }
-_NAN_SIZE_BUG = ("pebi_grid_2d(nan, ...): 'cell_size must be a scalar, got nan' -- _cell_size "
-                 "tests h[0] != h[1] (true for NaN) before finiteness, so the message names "
-                 "the wrong problem")
-
-
 def _bad_params():
     out = []
     for name in BAD:
         for builder in BUILDERS:
-            marks = [pytest.mark.xfail(strict=True, reason=_NAN_SIZE_BUG)] \
-                if (name, builder) == ("cell_size NaN", "pebi") else []
-            out.append(pytest.param(name, builder, marks=marks, id=f"{name}-{builder}"))
+            out.append(pytest.param(name, builder, id=f"{name}-{builder}"))
     return out
 
 
@@ -626,9 +597,6 @@ def test_bad_input(name, builder):
     assert re.search(pattern, str(info.value), re.IGNORECASE), str(info.value)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the too-large cell_size message shows numpy reprs: 'cell_size (np.float64(1.5), "
-    "np.float64(1.5)) is larger than the domain (1 x 1)'"))
 def test_bad_cell_size_message_is_readable():
     with pytest.raises(PebigridError) as info:
         composite_pebi_grid_2d(1.5, (1, 1), face_constraints=[_GOOD])

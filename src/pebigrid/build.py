@@ -38,18 +38,23 @@ def _domain(domain_size, boundary):
 
 
 def _cell_size(cell_size, bnd, per_axis: bool):
-    h = np.asarray(cell_size, dtype=float).ravel()
+    try:
+        h = np.asarray(cell_size, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InvalidGeometryError(f"cell_size must be a number, got {cell_size!r}") from None
     if h.size == 1:
         h = np.repeat(h, 2)
-    if h.shape != (2,) or not per_axis and h[0] != h[1]:
+    if h.shape != (2,) or not per_axis and h[0] != h[1] and np.isfinite(h).all():
         raise InvalidGeometryError(
             f"cell_size must be a scalar{' or (dx, dy)' if per_axis else ''}, got {cell_size!r}")
     if not np.all(np.isfinite(h) & (h > 0)):
-        raise InvalidGeometryError(f"cell_size must be positive, got {cell_size!r}")
+        raise InvalidGeometryError(
+            f"cell_size must be finite and positive, got {cell_size!r}")
     x0, y0, x1, y1 = bnd.bounds
     if np.any(h > [x1 - x0, y1 - y0]):
+        shown = f"{h[0]:.6g}" if h[0] == h[1] else f"({h[0]:.6g}, {h[1]:.6g})"
         raise InvalidGeometryError(
-            f"cell_size {tuple(h)} is larger than the domain ({x1 - x0:.6g} x {y1 - y0:.6g})")
+            f"cell_size {shown} is larger than the domain ({x1 - x0:.6g} x {y1 - y0:.6g})")
     return h
 
 
@@ -413,8 +418,14 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
             s = np.minimum(s, f + (1 - f) * np.clip(d / eps, 0, 1))
         return s
 
+    # DistMesh's h0 is the spacing where the relative size is smallest
+    f_min = min([1.0] + [f for _, f, _ in refine])
+
+    def rel_size(p):
+        return size(p) / f_min
+
     fixed = cons.fixed
-    res = distmesh_2d(polygon_signed_distance(bnd.polygon), size, h, bnd.bounds,
+    res = distmesh_2d(polygon_signed_distance(bnd.polygon), rel_size, h * f_min, bnd.bounds,
                       fixed_points=fixed if len(fixed) else None, max_iter=max_iter,
                       seed=seed, callback=callback, linearize=linearize)
     bg = res.points[res.num_fixed:]

@@ -234,7 +234,9 @@ def _curve_samples(curve, step):
     s = [np.zeros(1)]
     acc = 0.0
     for k in range(len(seg)):
-        m = max(1, int(np.ceil(sl[k] / step)))
+        # (robust at exact multiples of the step, so rounding of the input does not
+        # change the number of samples)
+        m = max(1, int(np.ceil(sl[k] / step * (1 - 1e-9))))
         t = np.arange(1, m + 1) / m
         out.append(curve[k] + t[:, None] * seg[k])
         s.append(acc + t * sl[k])
@@ -275,7 +277,7 @@ def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
     sid = np.concatenate(sid)
     # samples along every segment, remembering their segment
     seg_len = np.linalg.norm(sb - sa, axis=1)
-    m = np.maximum(1, np.ceil(seg_len / step).astype(np.int64))
+    m = np.maximum(1, np.ceil(seg_len / step * (1 - 1e-9)).astype(np.int64))
     seg_of = np.repeat(np.arange(len(sa)), m + 1)
     t = np.concatenate([np.arange(k + 1) / k for k in m])
     spts = sa[seg_of] + t[:, None] * (sb - sa)[seg_of]
@@ -533,7 +535,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         if sB - sA <= 1e-9 * L:
             raise _Retry(nodes[A] if d1A >= d1B else nodes[B])
         step = max(samp_s[e][1] - samp_s[e][0], 1e-300) if len(samp_s[e]) > 1 else L
-        sf = [np.linspace(sA, sB, max(2, int(np.ceil((sB - sA) / step)) + 1))]
+        sf = [np.linspace(sA, sB, max(2, int(np.ceil((sB - sA) / step * (1 - 1e-9))) + 1))]
         for s0, hend, sgn in ((sA, R1A / cf, 1.0), (sB, R1B / cf, -1.0)):
             dsp = 0.25 * hend * 1.2 ** np.arange(64)
             dsp = dsp[np.cumsum(dsp) < min(8 * step, 0.5 * (sB - sA))]
