@@ -402,10 +402,6 @@ CATALOGUE = {
     "parallel_gap_0.5h": dict(fc=_parallel(0.5)),
 }
 
-_X1_BUG = ("X crossing at 1 degree (tilted 17 deg): clipped_pebi_2d raises "
-           "_InternalTopologyError 'unmatched interior face between sites 148 and 740' on the "
-           "face sites alone (8 sites on the crossing's node circle, pairs 4e-4 apart); "
-           "0.5 deg fails too, 2 deg and tilt 0/30 deg pass")
 _MAP_V057_BUG = (
     "V junction at 0.57 deg off the origin: ConstraintConflictError 'face constraint 0 lost "
     "conformity near (500265, 500453): the face is off the 1D cell by 2.52e-06' (label "
@@ -414,7 +410,13 @@ _MAP_V057_BUG = (
     "rounding ~1e-13 amplified ~1e5 times near the apex); shift 1e4/1e5 with scale 1e3 pass. "
     "With shift 5e5 and no scale the message says 'near (500000, 500000)': %.6g hides "
     "where in map coordinates")
-XFAIL = {("X1", "unit"): _X1_BUG, ("X1", "map"): _X1_BUG, ("V0.57", "map"): _MAP_V057_BUG}
+_MAP_X1 = (
+    "X crossing at 1 degree in map coordinates (shift 5e5, scale 1e3): the 8 sites on the "
+    "crossing's circle come in pairs 4e-4 cell sizes apart, so their Voronoi vertices are "
+    "ill-conditioned (~1/sin(0.5 deg)); clipped_pebi_2d merges them with a "
+    "conditioning-aware snap, and at this offset the merged nodes sit 1.9e-9 (relative to "
+    "the site distance) off two bisectors, above assert_valid_grid's 1e-9")
+XFAIL = {("V0.57", "map"): _MAP_V057_BUG, ("X1", "map"): _MAP_X1}
 H_CAT = 0.05
 
 

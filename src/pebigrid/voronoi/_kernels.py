@@ -545,6 +545,15 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
     for k in range(nv):
         out_lab[c, k] = Lb[cur, k]
         out_flag[c, k] = False
+        # Conditioning: where the two lines through the vertex meet at a small angle phi,
+        # a round-off-sized change of a distance test moves the vertex by ~1/sin(phi);
+        # widen the tolerance accordingly (nd is free scratch space here).
+        a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
+        ax_, ay_ = _line_normal(a, n, sx, sy, xi, yi, hull_x, hull_y)
+        bx_, by_ = _line_normal(Lb[cur, k], n, sx, sy, xi, yi, hull_x, hull_y)
+        sphi = abs(ax_ * by_ - ay_ * bx_) / max(np.sqrt((ax_ * ax_ + ay_ * ay_) *
+                                                        (bx_ * bx_ + by_ * by_)), 1e-300)
+        nd[k] = tol_flag / max(sphi, 1e-4)
     for yy in range(max(by - rlast + 1, 0), min(by + rlast, nby)):
         for xx in range(max(bx - rlast + 1, 0), min(bx + rlast, nbx)):
             b = yy * nbx + xx
@@ -565,7 +574,7 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                     a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
                     if j == a or j == Lb[cur, k]:
                         continue
-                    if abs(X[cur, k] * dx + Y[cur, k] * dy - half) <= tol_flag * dn:
+                    if abs(X[cur, k] * dx + Y[cur, k] * dy - half) <= nd[k] * dn:
                         out_flag[c, k] = True
     for k in range(nv):
         a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
@@ -577,6 +586,17 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                 ey = Y[cur, k] - (hull_y[hv] - yi)
                 if ex * ex + ey * ey <= tol_flag * tol_flag:
                     out_flag[c, k] = True
+
+
+@njit(cache=True, inline="always")
+def _line_normal(label, n, sx, sy, xi, yi, hull_x, hull_y):
+    """Normal of the line an edge label stands for: the site vector for a neighbouring
+    site, the hull edge's normal for a hull edge."""
+    if label < n:
+        return sx[label] - xi, sy[label] - yi
+    h = label - n
+    h1 = h + 1 if h + 1 < hull_x.size else 0
+    return hull_y[h1] - hull_y[h], -(hull_x[h1] - hull_x[h])
 
 
 @njit(cache=True)

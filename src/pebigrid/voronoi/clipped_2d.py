@@ -141,6 +141,33 @@ def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np
     return out
 
 
+def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np.ndarray:
+    """Sine of the smallest angle between the lines that meet at each vertex (named by
+    its sorted triple): the conditioning of its position."""
+    def normal(i, lab):
+        out = np.empty((len(lab), 2))
+        site = lab < n
+        out[site] = pts[lab[site]] - pts[i[site]]
+        h = lab[~site] - n
+        e = hull.xy[(h + 1) % hull.num] - hull.xy[h]
+        out[~site] = np.column_stack([e[:, 1], -e[:, 0]])
+        return out
+
+    a, b, c = keys[:, 0], keys[:, 1], keys[:, 2]
+    lines = [normal(a, b), normal(a, c)]
+    both = c < n  # three sites: the third line is the bisector of b and c
+    lines.append(np.where(both[:, None], pts[np.minimum(c, n - 1)] - pts[np.minimum(b, n - 1)],
+                          lines[1]))
+    s = np.ones(len(keys))
+    for p, q in ((0, 1), (0, 2), (1, 2)):
+        u, v = lines[p], lines[q]
+        cr = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+        nn_ = np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.minimum(s, np.where(nn_ > 0, cr / nn_, 1.0))
+    return s
+
+
 def _neighbour_csr(idx: np.ndarray):
     n, k = idx.shape
     return np.arange(n + 1, dtype=np.int64) * k, np.ascontiguousarray(idx, dtype=np.int64).ravel()
@@ -478,9 +505,13 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     del ref
     own_rows = np.flatnonzero(owned)
     del owned
-    vxy = _vertex_coords(_cell_keys(owner, labels, ptr, own_rows), pts, hull, n)
+    own_keys = _cell_keys(owner, labels, ptr, own_rows)
+    vxy = _vertex_coords(own_keys, pts, hull, n)
     num_v = own_rows.size
     del own_rows, owner
+
+    def keys_of(v):
+        return own_keys[v]
     vflag = np.zeros(num_v, bool)
     vflag[vid[flags]] = True
 
@@ -488,7 +519,13 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     pair_b = [np.zeros(0, np.int64)]
     fl = np.flatnonzero(vflag)
     if fl.size > 1 and tol > 0:
-        pr = cKDTree(vxy[fl]).query_pairs(tol, output_type="ndarray")
+        # merge radius of each flagged vertex: tol over the sine of the smallest angle
+        # at which its lines meet (ill-conditioned vertices move far for tiny changes)
+        rad = tol / np.maximum(_vertex_sine(keys_of(fl), pts, hull, n), 1e-4)
+        pr = cKDTree(vxy[fl]).query_pairs(float(rad.max()), output_type="ndarray")
+        if pr.size:
+            d = np.linalg.norm(vxy[fl[pr[:, 0]]] - vxy[fl[pr[:, 1]]], axis=1)
+            pr = pr[d <= np.maximum(rad[pr[:, 0]], rad[pr[:, 1]])]
         pair_a.append(fl[pr[:, 0]])
         pair_b.append(fl[pr[:, 1]])
 
