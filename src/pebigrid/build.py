@@ -202,7 +202,7 @@ class _Constraints:
                 f"the face is off the 1D cell by {err[s]:.3g}"
             raise ConstraintConflictError(
                 f"face constraint {int(fs.segment_constraint[s])} lost conformity near "
-                f"({p[0]:.6g}, {p[1]:.6g}): {why}")
+                f"({p[0]:.10g}, {p[1]:.10g}): {why}")
         label = np.full(g.num_faces, -1, np.int64)
         label[face] = fs.segment_constraint
         return label

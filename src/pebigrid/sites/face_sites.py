@@ -451,7 +451,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     names = sorted(set(int(c) for c in fs.segment_constraint[near]))
     raise ConstraintConflictError(
         f"face constraints {names} cannot be traced conformally near "
-        f"({p[0]:.6g}, {p[1]:.6g}) after {max_refinements} local refinements; refine "
+        f"({p[0]:.10g}, {p[1]:.10g}) after {max_refinements} local refinements; refine "
         "cell_size there or move the constraints apart")
 
 
