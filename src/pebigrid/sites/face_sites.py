@@ -462,7 +462,7 @@ def _with_refinements(fs, k):
 
 
 def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines,
-           g_step):
+           g_step, symmetric=True):
     """Tessellate every edge and place the sites (one attempt)."""
     nodes = net.nodes
     en = net.edge_nodes
@@ -555,21 +555,20 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     segs = []
     seg_con = []
     nv = nn
+    # sizes along every edge: cones from both first vertices, then graded
+    sizes = []
     for e in range(ne):
         cv, cum, A, B, R1A, R1B, sA, sB, s = plan[e]
-        # size along the edge, with cones from both first vertices, then graded
         h = fine_h[e].copy()
         h = np.minimum(h, R1A / cf + g * np.abs(s - sA))
         h = np.minimum(h, R1B / cf + g * np.abs(sB - s))
-        for k in range(1, len(h)):
-            h[k] = min(h[k], h[k - 1] + g * (s[k] - s[k - 1]))
-        for k in range(len(h) - 2, -1, -1):
-            h[k] = min(h[k], h[k + 1] + g * (s[k + 1] - s[k]))
-        ss, hh = s, h
-        w = np.concatenate([[0], np.cumsum(np.diff(ss) * 0.5 * (1 / hh[1:] + 1 / hh[:-1]))])
-        m = max(1, int(np.ceil(w[-1] - 1e-9)))
-        pos = np.interp(np.arange(m + 1) * w[-1] / m, w, ss)
-        pos[0], pos[-1] = sA, sB
+        sizes.append(_graded(s, h, g))
+    if symmetric:
+        _symmetrise(plan, sizes, en, elen, nn, g, alpha)
+    for e in range(ne):
+        cv, cum, A, B, R1A, R1B, sA, sB, s = plan[e]
+        pos = _march(s, sizes[e], sA, sB) if symmetric else _equidistribute(s, sizes[e], sA, sB)
+        m = len(pos) - 1
         pts = _point_at(cv, cum, pos)
         if len(cv) > 2:  # interpolated curve: the traced chords must stay close to it
             chain = np.vstack([nodes[A], pts, nodes[B]])
@@ -632,6 +631,83 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     if dev_pts:
         object.__setattr__(fs, "_deviation", (np.vstack(dev_pts), np.concatenate(dev_h)))
     return fs
+
+
+def _graded(s, h, g):
+    """``h`` limited to grow by at most ``g`` per unit length in both directions."""
+    h = h.copy()
+    for k in range(1, len(h)):
+        h[k] = min(h[k], h[k - 1] + g * (s[k] - s[k - 1]))
+    for k in range(len(h) - 2, -1, -1):
+        h[k] = min(h[k], h[k + 1] + g * (s[k + 1] - s[k]))
+    return h
+
+
+def _symmetrise(plan, sizes, en, elen, nn, g, alpha):
+    """Give the arms of every node that start alike (same angle ``alpha`` of their sites
+    on the node circle, hence the same first vertex) the same size profile near it (the
+    smallest), so wedges between straight arms are mirror-symmetric: their site
+    quadruples are then exactly cocircular (one grid node) instead of nearly so (a very
+    short face)."""
+    for n in range(nn):
+        inc_all = np.argwhere(en == n)
+        al = np.array([alpha[e, side] for e, side in inc_all])
+        for a0 in np.unique(np.round(al, 12)):
+            _symmetrise_arms(plan, sizes, elen, g, inc_all[np.abs(al - a0) <= 1e-12])
+
+
+def _symmetrise_arms(plan, sizes, elen, g, inc):
+    """Arms ``inc`` (edge, side) of one node get the smallest of their size profiles."""
+    if len(inc) < 2:
+        return
+    reach = min(0.5 * elen[e] for e, _ in inc)
+    ts = [(plan[e][8] if side == 0 else elen[e] - plan[e][8]) for e, side in inc]
+    grid_t = np.unique(np.concatenate(ts))
+    grid_t = grid_t[grid_t <= reach]
+    if grid_t.size < 2:
+        return
+    prof = np.full(grid_t.size, np.inf)
+    for (e, side), t in zip(inc, ts):
+        o = np.argsort(t)
+        prof = np.minimum(prof, np.interp(grid_t, t[o], sizes[e][o]))
+    for (e, side), t in zip(inc, ts):
+        near = t <= reach
+        sizes[e][near] = np.minimum(sizes[e][near], np.interp(t[near], grid_t, prof))
+        sizes[e] = _graded(plan[e][8], sizes[e], g)
+
+
+def _equidistribute(s, h, sA, sB):
+    """Vertex positions from sA to sB with spacing following ``h`` (equidistribution)."""
+    w = np.concatenate([[0], np.cumsum(np.diff(s) * 0.5 * (1 / h[1:] + 1 / h[:-1]))])
+    m = max(1, int(np.ceil(w[-1] - 1e-9)))
+    pos = np.interp(np.arange(m + 1) * w[-1] / m, w, s)
+    pos[0], pos[-1] = sA, sB
+    return pos
+
+
+def _march(s, h, sA, sB):
+    """Vertex positions from ``sA`` to ``sB``: stepping by the local size from both ends
+    (positions near a node depend only on the sizes near it), evenly in the middle."""
+    mid = 0.5 * (sA + sB)
+
+    def walk(x0, sign):
+        out = [x0]
+        while True:
+            hx = np.interp(out[-1], s, h)
+            # step with the size at the middle of the step (implicit midpoint, 2 passes)
+            x = out[-1] + sign * hx
+            x = out[-1] + sign * 0.5 * (hx + np.interp(x, s, h))
+            if sign * (x - mid) >= -0.25 * hx:
+                return out
+            out.append(x)
+
+    fwd = walk(sA, 1.0)
+    bwd = walk(sB, -1.0)
+    f, b = fwd[-1], bwd[-1]
+    hm = 0.5 * (np.interp(f, s, h) + np.interp(b, s, h))
+    k = max(1, int(np.round((b - f) / hm)))
+    middle = f + (b - f) * np.arange(1, k) / k
+    return np.concatenate([fwd, middle, bwd[::-1]])
 
 
 def _deviation(points, chain):
