@@ -139,12 +139,34 @@ class _Constraints:
             keep &= ~conflict_mask(bg, self.prot_sites, 0.75 * self.prot_spacing)
         return bg[keep]
 
-    def grid(self, bg, bnd, kind):
-        """Clipped PEBI grid of constraint and background sites, labelled and verified."""
+    def grid(self, bg, bnd, kind, h_bg, short=1e-3, rounds=3):
+        """Clipped PEBI grid of constraint and background sites, labelled and verified.
+
+        A background site whose cell carries a face shorter than ``short * h_bg`` (a
+        near-degenerate meeting with other sites or a boundary corner) is dropped and the
+        grid rebuilt, up to ``rounds`` times; constraint sites are never touched.
+        """
         from .voronoi.clipped_2d import clipped_pebi_2d
 
-        sites = np.vstack([self.fixed, bg])
-        g = clipped_pebi_2d(sites, bnd.polygon)
+        nfix = len(self.fixed)
+        dropped = 0
+        for _ in range(rounds + 1):
+            sites = np.vstack([self.fixed, bg])
+            g = clipped_pebi_2d(sites, bnd.polygon)
+            tiny = np.flatnonzero(g.geometry.face_areas < short * h_bg)
+            if tiny.size == 0 or _ == rounds:
+                break
+            cells = g.neighbors[tiny]
+            site = np.where(cells >= 0, g.site_index[np.maximum(cells, 0)], -1)
+            # per tiny face, the background site of its cells (the later one if both)
+            cand = np.where(site >= nfix, site, -1).max(axis=1)
+            drop = np.unique(cand[cand >= 0]) - nfix
+            if drop.size == 0:
+                break
+            keep = np.ones(len(bg), bool)
+            keep[drop] = False
+            bg = bg[keep]
+            dropped += drop.size
         nfs = len(self.face_sites)
         ncs = len(self.cell_sites)
         cell_of_site = np.full(len(sites), -1, np.int64)
@@ -159,7 +181,8 @@ class _Constraints:
         cell_label[cells[ok]] = self.cell_owner[ok]
         info = dict(g.info)
         info.update(num_face_sites=nfs, num_cell_sites=ncs,
-                    num_protection_sites=len(self.prot_sites), num_background_sites=len(bg))
+                    num_protection_sites=len(self.prot_sites), num_background_sites=len(bg),
+                    num_background_sites_dropped_for_short_faces=dropped)
         if self.fs is not None:
             info["face_refinements"] = self.fs.refinements
         out = Grid(nodes=g.nodes, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
@@ -325,7 +348,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
 
     bg = bg[shapely.contains_xy(bnd.polygon, bg[:, 0], bg[:, 1])]
     bg = cons.remove_background_conflicts(bg, h.min())
-    return cons.grid(bg, bnd, "compositePebiGrid2D")
+    return cons.grid(bg, bnd, "compositePebiGrid2D", h.min())
 
 
 def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circle_factor,
@@ -431,7 +454,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
     bg = res.points[res.num_fixed:]
     hb = h * size(bg) if len(bg) else np.zeros(0)
     bg = cons.remove_background_conflicts(bg, float(hb.min()) if len(hb) else h)
-    g = cons.grid(bg, bnd, "pebiGrid2D")
+    g = cons.grid(bg, bnd, "pebiGrid2D", float(hb.min()) if len(hb) else h)
     g._info["distmesh"] = dict(converged=bool(res.converged), iterations=int(res.iterations),
                                max_move=float(res.max_move))
     return g
