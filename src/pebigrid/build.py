@@ -371,7 +371,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
                  cc_rho=None, cc_refinement: bool = False, cc_eps=None,
                  circle_factor: float = 0.6, interpolate_fc=False, interpolate_cc=False,
                  prot_layer: bool = False, prot_d=None, linearize: bool = False,
-                 seed: int = 0, max_iter: int = 100, callback=None) -> Grid:
+                 seed: int = 0, max_iter: int = 75, callback=None) -> Grid:
     """PEBI grid with an unstructured, DistMesh-smoothed background that conforms to
     faults and wells.
 
@@ -397,7 +397,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
         (MRST ``linearize``: faster for many constraint sites).
     seed : int, default 0
         Seed of the random initial background; same inputs and seed, same grid bit for bit.
-    max_iter : int, default 100
+    max_iter : int, default 75
         DistMesh iteration cap (MRST's modified DistMesh stops at 200).  Fixed
         constraint sites usually keep a few free points from settling, so the cap is
         often reached; non-convergence is reported in ``G.info["distmesh"]`` and by a

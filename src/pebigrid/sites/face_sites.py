@@ -634,13 +634,11 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
 
 
 def _graded(s, h, g):
-    """``h`` limited to grow by at most ``g`` per unit length in both directions."""
-    h = h.copy()
-    for k in range(1, len(h)):
-        h[k] = min(h[k], h[k - 1] + g * (s[k] - s[k - 1]))
-    for k in range(len(h) - 2, -1, -1):
-        h[k] = min(h[k], h[k + 1] + g * (s[k + 1] - s[k]))
-    return h
+    """``h`` limited to grow by at most ``g`` per unit length in both directions:
+    ``h_k = min_j (h_j + g |s_k - s_j|)``, by two running minima."""
+    fwd = np.minimum.accumulate(h - g * s) + g * s
+    bwd = (np.minimum.accumulate((h + g * s)[::-1]))[::-1] - g * s
+    return np.minimum(fwd, bwd)
 
 
 def _symmetrise(plan, sizes, en, elen, nn, g, alpha):
@@ -748,22 +746,20 @@ def _conflicts(fs: FaceSites, bnd, tol):
     # 1. a site inside (or on) a circle it does not belong to
     tree = cKDTree(fs.sites)
     hits = tree.query_ball_point(V, R * (1 + 1e-9) + tol)
-    for v, lst in enumerate(hits):
-        if not lst:
-            continue
-        lst = np.asarray(lst)
-        own = (fs.site_circles[lst, 0] == v) | (fs.site_circles[lst, 1] == v)
-        foreign = lst[~own]
-        if foreign.size:
-            dist = np.linalg.norm(fs.sites[foreign] - V[v], axis=1)
-            if np.any(dist < R[v] * (1 + 1e-9) + tol):
-                bad_pts.append(V[v])
-                bad_h.append(vh[v])
-                for s in foreign:
-                    c = fs.site_circles[s]
-                    for w in c[c >= 0]:
-                        bad_pts.append(V[w])
-                        bad_h.append(vh[w])
+    lens = np.fromiter((len(x) for x in hits), np.int64, len(hits))
+    if lens.sum():
+        site = np.concatenate([np.asarray(x, np.int64) for x in hits if len(x)])
+        vert = np.repeat(np.arange(len(V)), lens)
+        own = (fs.site_circles[site, 0] == vert) | (fs.site_circles[site, 1] == vert)
+        foreign = ~own
+        if foreign.any():
+            v_bad = np.unique(vert[foreign])
+            bad_pts += list(V[v_bad])
+            bad_h += list(vh[v_bad])
+            circ = fs.site_circles[site[foreign]].ravel()
+            circ = np.unique(circ[circ >= 0])
+            bad_pts += list(V[circ])
+            bad_h += list(vh[circ])
     # 2. at every vertex, the sites of each incident 1D cell must be angular neighbours
     inc_v = np.concatenate([S[:, 0], S[:, 1]])
     inc_s = np.concatenate([np.arange(len(S)), np.arange(len(S))])
@@ -771,7 +767,21 @@ def _conflicts(fs: FaceSites, bnd, tol):
     inc_v, inc_s = inc_v[order], inc_s[order]
     starts = np.flatnonzero(np.r_[True, inc_v[1:] != inc_v[:-1]])
     ends = np.r_[starts[1:], len(inc_v)]
-    for a, z in zip(starts, ends):
+    # vertices with two 1D cells (all but nodes): vectorised, 4 sites each
+    two = (ends - starts) == 2
+    if two.any():
+        a = starts[two]
+        v2 = inc_v[a]
+        s1, s2 = inc_s[a], inc_s[a + 1]
+        four = np.column_stack([fs.pairs[s1], fs.pairs[s2]])       # (k, 4)
+        ang = _angles(fs.sites[four] - V[v2][:, None, :])
+        o = np.argsort(ang, axis=1)
+        grp = (o >= 2).astype(int)                                  # 0: cell s1, 1: s2
+        # adjacent cyclically <=> the pattern is not alternating (0101 / 1010)
+        alt = (grp[:, 0] != grp[:, 1]) & (grp[:, 1] != grp[:, 2]) & (grp[:, 2] != grp[:, 3])
+        bad_pts += list(V[v2[alt]])
+        bad_h += list(vh[v2[alt]])
+    for a, z in zip(starts[~two], ends[~two]):
         if z - a < 2:
             continue
         v = inc_v[a]
