@@ -293,7 +293,11 @@ class _Triangulation:
         boundary edge, whose orientation round-off flips) are frozen instead of forcing a
         Qhull call.
         """
-        if self._repair(p, is_inside):
+        try:
+            repaired = len(self.tri) and self.tri.max() < len(p) and self._repair(p, is_inside)
+        except IndexError:  # a stale mesh (points were dropped): triangulate afresh
+            repaired = False
+        if repaired:
             self.repairs += 1
         else:
             self.rebuild(p)
@@ -344,6 +348,8 @@ class _Triangulation:
             ia, ib, ic = tri[t, k], tri[t, _NEXT[k]], tri[t, _PREV[k]]
         ok = u > t
         if frozen.size:
+            if frozen.size < tri.shape[0]:  # triangles added since: not frozen
+                frozen = np.concatenate([frozen, np.zeros(tri.shape[0] - frozen.size, bool)])
             ok &= ~frozen[t] & ~frozen[np.maximum(u, 0)]
         sel = np.flatnonzero(ok)
         t, k, u = t[sel], k[sel], u[sel]

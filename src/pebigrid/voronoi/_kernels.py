@@ -586,6 +586,30 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                 ey = Y[cur, k] - (hull_y[hv] - yi)
                 if ex * ex + ey * ey <= tol_flag * tol_flag:
                     out_flag[c, k] = True
+    # A vertex (nearly) on a hull edge that is not one of its own lines: the neighbour
+    # across names it by that hull edge instead.  Checked only for cells that reach
+    # the hull.
+    reach = np.sqrt(r2) + tol_flag
+    for hh in range(nh):
+        h1 = hh + 1 if hh + 1 < nh else 0
+        ux = hull_x[h1] - hull_x[hh]
+        uy = hull_y[h1] - hull_y[hh]
+        ul = np.sqrt(ux * ux + uy * uy)
+        if ul == 0.0:
+            continue
+        # signed distance of the site from the hull edge line (inside is positive)
+        ds = ((xi - hull_x[hh]) * uy - (yi - hull_y[hh]) * ux) / ul
+        if abs(ds) > reach:
+            continue
+        for k in range(nv):
+            if out_flag[c, k]:
+                continue
+            a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
+            if a == n + hh or Lb[cur, k] == n + hh:
+                continue
+            dv = ((X[cur, k] + xi - hull_x[hh]) * uy - (Y[cur, k] + yi - hull_y[hh]) * ux) / ul
+            if abs(dv) <= nd[k]:
+                out_flag[c, k] = True
 
 
 @njit(cache=True, inline="always")

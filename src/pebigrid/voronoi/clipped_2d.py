@@ -79,7 +79,8 @@ class _Hull:
     def __init__(self, boundary, c0):
         hull = shapely.convex_hull(boundary.polygon)
         xy = np.asarray(hull.exterior.coords)[:-1]
-        area2 = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        rel = xy - c0  # orientation in the local frame: no cancellation at map offsets
+        area2 = np.sum(rel[:, 0] * np.roll(rel[:, 1], -1) - np.roll(rel[:, 0], -1) * rel[:, 1])
         if area2 < 0:
             xy = xy[::-1]
         self.xy_global = np.ascontiguousarray(xy)
