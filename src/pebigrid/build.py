@@ -185,6 +185,9 @@ class _Constraints:
                     num_background_sites_dropped_for_short_faces=dropped)
         if self.fs is not None:
             info["face_refinements"] = self.fs.refinements
+            # per face constraint, the 1D cells actually traced, (k, 2, 2): with
+            # interpolate_fc corners are cut by design (within 5% of the cell size)
+            info["traced_face_constraints"] = self.fs.traced
         out = Grid(nodes=g.nodes, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
                    neighbors=g.neighbors, sites=g.sites, face_constraint=face_label,
                    cell_constraint=cell_label, boundary_segment=g.boundary_segment,
