@@ -786,25 +786,29 @@ def splice_pieces(ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, pa, pb,
     cell_ptr[0] = 0
     for s in range(n):
         if not touch[s]:
-            for e in range(ptr[s], ptr[s + 1]):
-                ga[h] = rep[he_a[e]]
-                gb[h] = rep[he_b[e]]
-                glab[h] = he_lab[e]
-                gsite[h] = s
-                h += 1
+            h = _copy_half_edges(ptr[s], ptr[s + 1], he_a, he_b, he_lab, rep, s, h,
+                                 ga, gb, glab, gsite)
             cell_site[c] = s
             c += 1
             cell_ptr[c] = h
         else:
             while k < npc and piece_site[k] == s:
-                for e in range(piece_ptr[k], piece_ptr[k + 1]):
-                    ga[h] = rep[pa[e]]
-                    gb[h] = rep[pb[e]]
-                    glab[h] = plab[e]
-                    gsite[h] = s
-                    h += 1
+                h = _copy_half_edges(piece_ptr[k], piece_ptr[k + 1], pa, pb, plab, rep, s,
+                                     h, ga, gb, glab, gsite)
                 cell_site[c] = s
                 c += 1
                 cell_ptr[c] = h
                 k += 1
     return cell_ptr, cell_site, ga, gb, glab, gsite
+
+
+@njit(cache=True, inline="always")
+def _copy_half_edges(lo, hi, a, b, lab, rep, s, h, ga, gb, glab, gsite):
+    """Append half-edges ``lo:hi`` (point ids through ``rep``) of site ``s`` at ``h``."""
+    for e in range(lo, hi):
+        ga[h] = rep[a[e]]
+        gb[h] = rep[b[e]]
+        glab[h] = lab[e]
+        gsite[h] = s
+        h += 1
+    return h
