@@ -13,7 +13,6 @@ silently lost conformity.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from .errors import ConstraintConflictError, InvalidGeometryError

@@ -58,21 +58,6 @@ def _components(num: int, pairs_a: np.ndarray, pairs_b: np.ndarray) -> np.ndarra
     return first[lab]
 
 
-def _encode(keys: np.ndarray, base: int) -> np.ndarray:
-    if base ** 3 < 2 ** 62:
-        return (keys[:, 0] * base + keys[:, 1]) * base + keys[:, 2]
-    return None
-
-
-def _unique_rows(keys: np.ndarray, base: int):
-    enc = _encode(keys, base)
-    if enc is not None:
-        _, first, inv = np.unique(enc, return_index=True, return_inverse=True)
-        return first, inv.ravel()
-    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    return first, inv.ravel()
-
-
 class _Hull:
     """The convex hull of the domain in the local frame, and its edges' boundary segments."""
 
