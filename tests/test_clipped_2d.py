@@ -332,3 +332,20 @@ def test_property_random_polygons_and_sites(poly, n, seed, snap_to_lattice):
     g = clipped_pebi_2d(sites, poly)
     assert_valid_grid(g, domain_measure=shp.area)
     assert_boundary_covered(g, [poly])
+
+
+@pytest.mark.parametrize("snap", [False, True])
+def test_strongly_clustered_sites(snap):
+    """3000 sites in 1e-4 of the area (more than 1024 in one bucket: the k-nearest
+    fallback with the vertex certificate), with and without lattice snapping."""
+    rng = np.random.default_rng(4)
+    sites = np.vstack([0.3 + 0.01 * rng.random((3000, 2)), rng.random((200, 2))])
+    if snap:
+        sites = np.round(sites * 4000) / 4000  # cocircular quadruples and duplicates
+    from pebigrid.voronoi.clipped_2d import _Buckets, _Hull
+    from pebigrid.geometry.polygons import as_boundary
+
+    assert _Buckets(sites - 0.5, _Hull(as_boundary(UNIT), np.array([0.5, 0.5]))).clustered
+    g = clipped_pebi_2d(sites, UNIT)
+    assert_valid_grid(g, domain_measure=1.0)
+    assert g.num_cells == len(np.unique(sites, axis=0))

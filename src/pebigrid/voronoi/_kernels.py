@@ -18,77 +18,24 @@ STATUS_UNCERTIFIED = 1
 STATUS_OVERFLOW = 2
 
 
-@njit(cache=True, inline="always")
-def _clip(px, py, lab, nv, qx, qy, ql, dx, dy, j, tol_d):
-    """Clip polygon (px, py, lab)[:nv] by the half-plane x.d <= |d|^2/2; result into q*.
-
-    Returns the new vertex count (the input is returned unchanged, count negated, when
-    nothing is cut away).  Vertices within ``tol_d`` of the line count as on it.
-    """
-    c = 0.5 * (dx * dx + dy * dy)
-    dn = np.sqrt(dx * dx + dy * dy)
-    eps = tol_d * dn
-    any_out = False
-    for k in range(nv):
-        if px[k] * dx + py[k] * dy - c > eps:
-            any_out = True
-            break
-    if not any_out:
-        return -nv
-    m = 0
-    for k in range(nv):
-        k1 = k + 1 if k + 1 < nv else 0
-        f0 = px[k] * dx + py[k] * dy - c
-        f1 = px[k1] * dx + py[k1] * dy - c
-        s0 = 1 if f0 > eps else (-1 if f0 < -eps else 0)
-        s1 = 1 if f1 > eps else (-1 if f1 < -eps else 0)
-        if s0 <= 0:
-            qx[m] = px[k]
-            qy[m] = py[k]
-            if s1 > 0:
-                if s0 == 0:
-                    ql[m] = j
-                    m += 1
-                else:
-                    ql[m] = lab[k]
-                    m += 1
-                    t = f0 / (f0 - f1)
-                    qx[m] = px[k] + t * (px[k1] - px[k])
-                    qy[m] = py[k] + t * (py[k1] - py[k])
-                    ql[m] = j
-                    m += 1
-            else:
-                ql[m] = lab[k]
-                m += 1
-        elif s1 < 0:
-            t = f0 / (f0 - f1)
-            qx[m] = px[k] + t * (px[k1] - px[k])
-            qy[m] = py[k] + t * (py[k1] - py[k])
-            ql[m] = lab[k]
-            m += 1
-    return m
-
-
 @njit(cache=True)
-def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
-              px, py, lab, qx, qy, ql):
+def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify, X, Y, Lb):
     """Clip the cell of site ``i`` by the sites ``nbr`` (sorted by distance).
 
-    Returns ``(nv, status, r2, buffer)`` where ``buffer`` is 0 when the polygon is in
-    ``p*`` and 1 when it is in ``q*``.
+    Returns ``(nv, status, r2, cur)``: the polygon is row ``cur`` of the double buffer.
     """
     nh = hull_x.size
     xi = sx[i]
     yi = sy[i]
     nv = nh
     for k in range(nh):
-        px[k] = hull_x[k] - xi
-        py[k] = hull_y[k] - yi
-        lab[k] = n_sites + k
+        X[0, k] = hull_x[k] - xi
+        Y[0, k] = hull_y[k] - yi
+        Lb[0, k] = n_sites + k
     cur = 0
     r2 = 0.0
     for k in range(nv):
-        r2 = max(r2, px[k] * px[k] + py[k] * py[k])
+        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
     status = STATUS_UNCERTIFIED
     if certify and nbr.size >= n_sites - 1:
         status = STATUS_OK  # every other site is in the list: exact by construction
@@ -103,20 +50,13 @@ def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
         if certify and d2 > 4.0 * r2 + 4.0 * tol_flag * (np.sqrt(r2) + tol_flag):
             status = STATUS_OK
             break
-        if cur == 0:
-            m = _clip(px, py, lab, nv, qx, qy, ql, dx, dy, j, tol_d)
-        else:
-            m = _clip(qx, qy, ql, nv, px, py, lab, dx, dy, j, tol_d)
+        m = _clip2(X, Y, Lb, cur, nv, dx, dy, j, tol_d)
         if m > 0:
             nv = m
             cur = 1 - cur
             r2 = 0.0
-            if cur == 0:
-                for k in range(nv):
-                    r2 = max(r2, px[k] * px[k] + py[k] * py[k])
-            else:
-                for k in range(nv):
-                    r2 = max(r2, qx[k] * qx[k] + qy[k] * qy[k])
+            for k in range(nv):
+                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
     return nv, status, r2, cur
 
 
@@ -137,18 +77,14 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
         i = cells[c]
         nbr = nbr_idx[nbr_ptr[c]:nbr_ptr[c + 1]]
         size = max(cap, nh + nbr.size + 4)
-        px = np.empty(size)
-        py = np.empty(size)
-        lab = np.empty(size, np.int64)
-        qx = np.empty(size)
-        qy = np.empty(size)
-        ql = np.empty(size, np.int64)
+        X = np.empty((2, size))
+        Y = np.empty((2, size))
+        Lb = np.empty((2, size), np.int64)
         nv, status, r2, cur = _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d,
-                                        tol_flag, certify, px, py, lab, qx, qy, ql)
-        if cur == 1:
-            px, qx = qx, px
-            py, qy = qy, py
-            lab, ql = ql, lab
+                                        tol_flag, certify, X, Y, Lb)
+        px = X[cur]
+        py = Y[cur]
+        lab = Lb[cur]
         out_nv[c] = nv
         out_r2[c] = r2
         if nv > maxout:
@@ -335,29 +271,12 @@ def bucket_sites(sx, sy, x0, y0, inv_bs, nbx, nby):
 
 
 @njit(cache=True, inline="always")
-def _clip_by(i, j, sx, sy, xi, yi, px, py, lab, qx, qy, ql, nv, cur, tol_d):
-    dx = sx[j] - xi
-    dy = sy[j] - yi
-    if cur == 0:
-        m = _clip(px, py, lab, nv, qx, qy, ql, dx, dy, j, tol_d)
-    else:
-        m = _clip(qx, qy, ql, nv, px, py, lab, dx, dy, j, tol_d)
-    return m
-
-
-@njit(cache=True, inline="always")
-def _radius2(px, py, nv):
-    r2 = 0.0
-    for k in range(nv):
-        r2 = max(r2, px[k] * px[k] + py[k] * py[k])
-    return r2
-
-
-@njit(cache=True, inline="always")
 def _clip2(X, Y, Lb, src, nv, dx, dy, j, tol_d):
-    """:func:`_clip` on the double buffer ``X[src], Y[src], Lb[src]`` -> row ``1 - src``.
+    """Clip polygon ``X[src], Y[src], Lb[src]`` (first ``nv`` vertices) by the
+    half-plane ``x.d <= |d|^2 / 2`` of neighbour ``j``; the result goes to row ``1 - src``.
 
-    Returns the new count, or ``-nv`` when nothing is cut (the polygon stays in ``src``).
+    Vertices within ``tol_d`` of the line count as on it.  Returns the new vertex count,
+    or ``-nv`` when nothing is cut away (the polygon stays in row ``src``).
     """
     dst = 1 - src
     c = 0.5 * (dx * dx + dy * dy)
@@ -621,21 +540,6 @@ def _line_normal(label, n, sx, sy, xi, yi, hull_x, hull_y):
     h = label - n
     h1 = h + 1 if h + 1 < hull_x.size else 0
     return hull_y[h1] - hull_y[h], -(hull_x[h1] - hull_x[h])
-
-
-@njit(cache=True)
-def _grow(px, py, lab, qx, qy, ql):
-    """Double the capacity of both polygon buffers, keeping their contents."""
-    m = px.size
-    out = (np.empty(2 * m), np.empty(2 * m), np.empty(2 * m, np.int64),
-           np.empty(2 * m), np.empty(2 * m), np.empty(2 * m, np.int64))
-    out[0][:m] = px
-    out[1][:m] = py
-    out[2][:m] = lab
-    out[3][:m] = qx
-    out[4][:m] = qy
-    out[5][:m] = ql
-    return out
 
 
 @njit(cache=True, parallel=True)
