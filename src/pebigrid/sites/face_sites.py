@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..geometry.graph import lowest_in_component
 
 __all__ = ["FaceSites", "surface_sites_2d", "EdgeNetwork", "edge_network"]
 
@@ -115,17 +116,7 @@ def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> Edge
     # merge coincident end points into nodes
     tree = cKDTree(pts)
     pairs = tree.query_pairs(tol, output_type="ndarray")
-    rep = np.arange(len(pts))
-    if pairs.size:
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
-        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
-                       shape=(len(pts), len(pts)))
-        _, comp = connected_components(g, directed=False)
-        first = np.full(comp.max() + 1, len(pts))
-        np.minimum.at(first, comp, np.arange(len(pts)))
-        rep = first[comp]
+    rep = lowest_in_component(len(pts), pairs[:, 0], pairs[:, 1])
     used, inv = np.unique(rep, return_inverse=True)
     nodes = pts[used]
     edge_nodes = inv[np.asarray(edges, dtype=np.int64).reshape(-1, 2)]

@@ -29,11 +29,10 @@ from __future__ import annotations
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidGeometryError, PebigridError
+from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
 from ..grid import Csr, Grid, read_only
 
@@ -44,18 +43,6 @@ _MAXOUT = 16  # vertices stored per cell in the main pass (more: recomputed)
 
 class _InternalTopologyError(PebigridError):
     pass
-
-
-def _components(num: int, pairs_a: np.ndarray, pairs_b: np.ndarray) -> np.ndarray:
-    """Label of the connected component of every id in ``range(num)``."""
-    if pairs_a.size == 0:
-        return np.arange(num)
-    g = coo_matrix((np.ones(pairs_a.size, np.int8), (pairs_a, pairs_b)), shape=(num, num))
-    _, lab = connected_components(g, directed=False)
-    # Renumber so each component is named by its smallest member (deterministic order).
-    first = np.full(lab.max() + 1, num, dtype=np.int64)
-    np.minimum.at(first, lab, np.arange(num))
-    return first[lab]
 
 
 class _Hull:
@@ -468,7 +455,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
             pairs = cKDTree(pts).query_pairs(r, output_type="ndarray")
         if pairs.size:
             # name clusters by their lowest input index
-            comp = _components(len(pts), pairs[:, 0], pairs[:, 1])
+            comp = lowest_in_component(len(pts), pairs[:, 0], pairs[:, 1])
             low = np.full(len(pts), np.iinfo(np.int64).max)
             np.minimum.at(low, comp, kept)
             first = np.flatnonzero(kept == low[comp])
@@ -564,7 +551,7 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     rep = np.arange(num_points)
     if pa.size:
         prio = np.concatenate(point_prio)
-        comp = _components(num_points, pa, pb)
+        comp = lowest_in_component(num_points, pa, pb)
         members = np.flatnonzero(comp != np.arange(num_points))
         grouped = np.unique(np.concatenate([members, comp[members]]))
         order = grouped[np.lexsort((grouped, -prio[grouped], comp[grouped]))]
