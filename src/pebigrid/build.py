@@ -12,6 +12,8 @@ silently lost conformity.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -78,6 +80,7 @@ class _Constraints:
 
         self.num_faces = len(face_constraints)
         self.num_cells = len(cell_constraints)
+        self.paths = list(cell_constraints)
         self.fs = None
         if self.num_faces:
             self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
@@ -138,22 +141,23 @@ class _Constraints:
             keep &= ~conflict_mask(bg, self.prot_sites, 0.75 * self.prot_spacing)
         return bg[keep]
 
-    def grid(self, bg, bnd, kind, h_bg, short=1e-3, rounds=3):
+    def grid(self, bg, bnd, kind, h_bg, extra_info=None, short=1e-3, rounds=3):
         """Clipped PEBI grid of constraint and background sites, labelled and verified.
 
         A background site whose cell carries a face shorter than ``short * h_bg`` (a
         near-degenerate meeting with other sites or a boundary corner) is dropped and the
         grid rebuilt, up to ``rounds`` times; constraint sites are never touched.
+        ``extra_info`` joins ``G.info``.
         """
         from .voronoi.clipped_2d import clipped_pebi_2d
 
         nfix = len(self.fixed)
         dropped = 0
-        for _ in range(rounds + 1):
+        for attempt in range(rounds + 1):
             sites = np.vstack([self.fixed, bg])
             g = clipped_pebi_2d(sites, bnd.polygon)
             tiny = np.flatnonzero(g.geometry.face_areas < short * h_bg)
-            if tiny.size == 0 or _ == rounds:
+            if tiny.size == 0 or attempt == rounds:
                 break
             cells = g.neighbors[tiny]
             site = np.where(cells >= 0, g.site_index[np.maximum(cells, 0)], -1)
@@ -187,12 +191,13 @@ class _Constraints:
             # per face constraint, the 1D cells actually traced, (k, 2, 2): with
             # interpolate_fc corners are cut by design (within 5% of the cell size)
             info["traced_face_constraints"] = self.fs.traced
+        info.update(extra_info or {})
         out = Grid(nodes=g.nodes, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
                    neighbors=g.neighbors, sites=g.sites, face_constraint=face_label,
                    cell_constraint=cell_label, boundary_segment=g.boundary_segment,
                    site_index=g.site_index, kind=kind, _info=info)
-        if self.num_cells:
-            info["well_cells"] = self._well_cells(out)
+        if self.num_cells:  # the well cells need the grid itself
+            out = dataclasses.replace(out, _info=dict(info, well_cells=self._well_cells(out)))
         return out
 
     def _label_faces(self, g, cell_of_site):
@@ -239,7 +244,7 @@ class _Constraints:
         except ImportError:  # pragma: no cover - fallback while the walker is missing
             path_cells_2d = None
         out = []
-        for c, path in enumerate(self.cs_paths):
+        for c, path in enumerate(self.paths):
             if path_cells_2d is not None and len(path) > 1:
                 out.append(np.asarray(path_cells_2d(g, path), dtype=np.int64))
             else:
@@ -363,7 +368,6 @@ def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circl
     cons = _Constraints(bnd, faces, cells, h_fc, h_cc, circle_factor=circle_factor,
                         interpolate_fc=interpolate_fc, interpolate_cc=interpolate_cc,
                         prot_layer=prot_layer, prot_d=prot_d, **kw)
-    cons.cs_paths = cells
     return cons
 
 
@@ -456,7 +460,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
     bg = res.points[res.num_fixed:]
     hb = h * size(bg) if len(bg) else np.zeros(0)
     bg = cons.remove_background_conflicts(bg, float(hb.min()) if len(hb) else h)
-    g = cons.grid(bg, bnd, "pebiGrid2D", float(hb.min()) if len(hb) else h)
-    g._info["distmesh"] = dict(converged=bool(res.converged), iterations=int(res.iterations),
-                               max_move=float(res.max_move))
-    return g
+    dm = dict(converged=bool(res.converged), iterations=int(res.iterations),
+              max_move=float(res.max_move))
+    return cons.grid(bg, bnd, "pebiGrid2D", float(hb.min()) if len(hb) else h,
+                     extra_info={"distmesh": dm})

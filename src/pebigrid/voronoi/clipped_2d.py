@@ -574,13 +574,11 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, p_a, p_b, p_lab, rep)
     del he_a, he_b, he_lab, pieces, rep
     g_cell = np.repeat(np.arange(g_site.size), np.diff(cell_ptr))
-    grid = _assemble(g_cell, ga, gb, glab, gsite, g_site, all_xy, c0, xy, kept)
     info = dict(snap_tol=snap_tol, duplicate_tol=duplicate_tol, length_scale=L,
                 num_sites_input=len(xy), num_sites_outside=int(len(xy) - inside.sum()),
                 num_duplicate_sites=int(num_duplicates),
                 num_split_cells=_num_shared(g_site))
-    object.__setattr__(grid, "_info", info)
-    return grid
+    return _assemble(g_cell, ga, gb, glab, gsite, g_site, all_xy, c0, xy, kept, info)
 
 
 def _num_shared(g_site: np.ndarray) -> int:
@@ -589,7 +587,7 @@ def _num_shared(g_site: np.ndarray) -> int:
     return int(cnt[cnt > 1].sum())
 
 
-def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, kept):
+def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, kept, info):
     """Match half-edges (grouped by grid cell, in traversal order) into faces; build Grid.
 
     ``glab`` is the neighbouring site of an interior half-edge or ``-(b + 1)`` for
@@ -650,7 +648,7 @@ def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, k
     read_only(nodes, neighbors, cf_idx, cf_ptr, site_index, sites, fn_ptr, fn_idx, bseg)
     return Grid(nodes=nodes, face_nodes=Csr(fn_ptr, fn_idx), cell_faces=Csr(cf_ptr, cf_idx),
                 neighbors=neighbors, sites=sites, boundary_segment=bseg,
-                site_index=site_index, kind="clippedPebi2D")
+                site_index=site_index, kind="clippedPebi2D", _info=info)
 
 
 def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
