@@ -268,14 +268,17 @@ class Grid:
         """Nodes of each cell; in 2D in counter-clockwise order around the cell."""
         if self.dim == 2:
             return _cell_nodes_2d(self)
+        # 3D: the distinct nodes of each cell's faces, in increasing order
         cf = self.cell_faces
         fn = self.face_nodes
-        cells = []
-        for c in range(self.num_cells):
-            faces = cf.row(c)
-            nodes = np.concatenate([fn.row(f) for f in faces]) if faces.size else []
-            cells.append(np.unique(nodes))
-        return Csr.from_lists(cells)
+        faces = cf.indices
+        per = fn.counts[faces]
+        cell = np.repeat(cf.row_of_entry, per)
+        start = np.repeat(fn.indptr[faces], per)
+        within = np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)
+        key = np.unique(cell * self.num_nodes + fn.indices[start + within])
+        return Csr.from_counts(np.bincount(key // self.num_nodes, minlength=self.num_cells),
+                               key % self.num_nodes)
 
     def __repr__(self) -> str:
         return (f"Grid(dim={self.dim}, num_cells={self.num_cells}, num_faces={self.num_faces}, "
