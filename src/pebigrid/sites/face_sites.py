@@ -445,10 +445,11 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     lfs_all = _feature_size(net, np.vstack(samp), samp_e_all, bnd, tol, step)
     lfs = np.split(lfs_all, np.cumsum([len(p) for p in samp])[:-1])
 
+    fine_cache: dict = {}
     for attempt in range(max_refinements + 1):
         try:
             fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                        grading, bnd, tol, nlines, step)
+                        grading, bnd, tol, nlines, step, fine_cache=fine_cache)
         except _Retry as r:
             field_.add(r.where[None], 0.5 * field_(r.where[None]))
             continue
@@ -505,8 +506,14 @@ def _with_refinements(fs, k):
 
 
 def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines,
-           g_step, symmetric=True):
-    """Tessellate every edge and place the sites (one attempt)."""
+           g_step, symmetric=True, fine_cache=None):
+    """Tessellate every edge and place the sites (one attempt).
+
+    ``fine_cache`` (a dict, edge -> sorted arc lengths and their feature sizes) carries
+    the feature sizes of the fine evaluation points from one attempt to the next: a
+    point at the same arc length of the same edge is the same point, so its value is
+    reused exactly (the attempts differ only near the refinements).
+    """
     nodes = net.nodes
     en = net.edge_nodes
     ne = len(en)
@@ -589,15 +596,26 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
             sf.append(s0 + sgn * np.cumsum(dsp))
         known = np.r_[lfs[e][mid], np.full(sum(len(x) for x in sf[1:]), np.nan)]
         sf, first = np.unique(np.concatenate(sf), return_index=True)
+        known = known[first]
+        if fine_cache is not None and e in fine_cache:
+            old_s, old_lfs = fine_cache[e]
+            at = np.minimum(np.searchsorted(old_s, sf), len(old_s) - 1)
+            hit = (old_s[at] == sf) & np.isnan(known)
+            known[hit] = old_lfs[at[hit]]
         plan.append((cv, cum, A, B, R1A, R1B, sA, sB, sf))
         fine_pts.append(_point_at(cv, cum, sf))
         fine_edge.append(np.full(len(sf), e))
-        fine_known.append(known[first])
+        fine_known.append(known)
     fp = np.vstack(fine_pts)
     fe = np.concatenate(fine_edge)
     flfs = np.concatenate(fine_known)
     todo = np.isnan(flfs)
-    flfs[todo] = _feature_size(net, fp[todo], fe[todo], bnd, tol, g_step)
+    if todo.any():
+        flfs[todo] = _feature_size(net, fp[todo], fe[todo], bnd, tol, g_step)
+    if fine_cache is not None:
+        for e, (part, (*_, sf)) in enumerate(zip(
+                np.split(flfs, np.cumsum([len(x) for x in fine_pts])[:-1]), plan)):
+            fine_cache[e] = (sf, part)
     fine_h = np.minimum(field_(fp), kappa * flfs)
     fine_h = np.split(fine_h, np.cumsum([len(x) for x in fine_pts])[:-1])
     # tessellate
