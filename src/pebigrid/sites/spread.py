@@ -19,6 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from ..errors import InvalidGeometryError
+from ..optimize.distmesh import _Triangulation
+
 #: Voronoi edges shorter than this (relative) are round-off splits of one exact vertex
 _DEGENERATE = 1e-6
 
@@ -58,36 +61,70 @@ def _circumcentres(points, simplices):
     return o + np.column_stack([cx, cy])
 
 
-def _interior_edges(points):
+def _interior_edges(points, near=None):
     """Delaunay of ``points`` and its edges between two triangles: ``simplices, t, n, a,
-    b, c, d`` (triangles ``t`` = (a, b, c) and ``n`` = (b, a, d)); None if flat."""
+    b, c, d`` (triangles ``t`` = (a, b, c) and ``n`` = (b, a, d)); None if flat.
+
+    ``near = (centres, radii)`` triangulates only the points within ``radii`` of the
+    ``centres`` and keeps the edges of triangles whose circumcircle lies inside one of
+    those balls: every point of ``points`` in such a circle is among the triangulated
+    ones, so those triangles (and edges) are the triangles of the Delaunay of all
+    ``points`` -- the cheap update of the neighbourhood of a few changed points.
+    """
+    idx = None
+    if near is not None:
+        centres, radii = near
+        if len(centres) == 0:
+            return None
+        hits = cKDTree(points).query_ball_point(centres, radii)
+        idx = np.unique(np.concatenate([np.asarray(x, np.int64) for x in hits]))
+        if len(idx) == len(points):
+            idx = None
+        else:
+            points = points[idx]
     if len(points) < 4:
         return None
     try:
         tri = Delaunay(points)
     except QhullError:  # collinear: no bounded Voronoi edge
         return None
-    simp = tri.simplices
-    t, j = np.nonzero(tri.neighbors >= 0)
-    n = tri.neighbors[t, j]
+    return _edges_of(points, tri.simplices, tri.neighbors, idx, near)
+
+
+def _edges_of(points, simp, neighbors, idx=None, near=None):
+    """:func:`_interior_edges` of a given triangulation (``neighbors[t, k]`` across the
+    edge opposite ``simp[t, k]``)."""
+    t, j = np.nonzero(neighbors >= 0)
+    n = neighbors[t, j]
     keep = t < n
+    if idx is not None:
+        centres, radii = near
+        cc = _circumcentres(points, simp)
+        rho = np.linalg.norm(cc - points[simp[:, 0]], axis=1)
+        dist, which = cKDTree(centres).query(cc)
+        inner = np.isfinite(rho) & (dist + rho < radii[np.minimum(which, len(radii) - 1)])
+        keep &= inner[t] & inner[n]
     t, j, n = t[keep], j[keep], n[keep]
     a = simp[t, (j + 1) % 3]
     b = simp[t, (j + 2) % 3]
     c = simp[t, j]
     # the vertex of triangle n opposite the shared edge
-    d = simp[n, np.argmax((tri.neighbors[n] == t[:, None]), axis=1)]
+    d = simp[n, np.argmax((neighbors[n] == t[:, None]), axis=1)]
+    if idx is not None:
+        simp, a, b, c, d = idx[simp], idx[a], idx[b], idx[c], idx[d]
     return simp, t, n, a, b, c, d
 
 
-def dual_edge_lengths(points: NDArray):
+def dual_edge_lengths(points: NDArray, near=None):
     """Delaunay edges ``(a, b)`` of ``points``, the opposite vertices ``c, d`` of their
     two triangles, and the length of their Voronoi edge.
 
     Only edges between two triangles are returned (hull edges have unbounded Voronoi
-    edges).  Exactly cocircular quadruples give lengths at round-off.
+    edges).  Exactly cocircular quadruples give lengths at round-off.  ``near =
+    (centres, radii)``: only the edges certainly in the Delaunay of all ``points`` whose
+    triangles' circumcircles lie within those balls (a local update).
     """
-    topo = _interior_edges(points)
+    topo = _interior_edges(points, near)
     if topo is None:
         empty = np.zeros(0, np.int64)
         return empty, empty, empty, empty, np.zeros(0)
@@ -235,10 +272,20 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
     stuck: dict[tuple[int, int], tuple[int, np.ndarray]] = {}
     last_move = np.full(len(X), -1, np.int64)
     step = 0
+    mesh = None
     for _ in range(rounds):
-        topo = _interior_edges(X)
-        if topo is None:
+        # the first round triangulates, the next ones repair that triangulation by edge
+        # flips (the sites move little; Qhull again only where flips cannot do it)
+        if len(X) < 4:
             break
+        try:
+            if mesh is None:
+                mesh = _Triangulation(X)
+            else:
+                mesh.update(X, _everywhere)
+        except InvalidGeometryError:  # collinear: no bounded Voronoi edge
+            break
+        topo = _edges_of(X, mesh.tri, mesh.nbr)
         simp, t, n, a, b, c, d = topo
         cc = _circumcentres(X, simp)
         L = np.linalg.norm(cc[t] - cc[n], axis=1)
@@ -321,6 +368,10 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         if moved == 0:
             break
     return R, X, len(changed)
+
+
+def _everywhere(points):
+    return np.ones(len(points), bool)
 
 
 def _trials(R, V, S, ns, ks, rks, seg_of_vertex, min_half_angle):
