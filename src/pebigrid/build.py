@@ -212,19 +212,39 @@ class _Constraints:
         nfix = len(self.fixed)
         intrinsic = _intrinsic_short_pairs(self.fixed, short)
         bg, dropped = _drop_crowding_delaunay(self.fixed, bg, bnd, short, intrinsic, h_bg)
+        sites = np.vstack([self.fixed, bg])
+        g = probe = clipped_pebi_2d(sites, bnd.polygon)
         for attempt in range(rounds + 1):
-            sites = np.vstack([self.fixed, bg])
-            g = clipped_pebi_2d(sites, bnd.polygon)
-            tiny = _short_faces(g, short, h_bg)
+            if g is None and (probe is None or attempt == rounds):
+                # the probes found nothing more to drop (or the rounds ran out): the
+                # whole grid again, and its own check
+                g = probe = clipped_pebi_2d(sites, bnd.polygon)
+            tiny = _short_faces(probe, short, h_bg)
+            if probe is not g:
+                tiny = tiny[probe.info["certified_face"][tiny]]
             if tiny.size == 0 or attempt == rounds:
-                break
-            drop = _crowding_sites(g, tiny, nfix, h_bg, intrinsic)
+                if g is not None:
+                    break
+                probe = None
+                continue
+            drop = _crowding_sites(probe, tiny, nfix, h_bg, intrinsic)
             if drop.size == 0:
-                break
+                if g is not None:
+                    break
+                probe = None
+                continue
+            # only the cells around the dropped sites change: the next round looks
+            # there, on a grid of the sites near them (see _probe_grid)
+            around = _site_xy(probe, nfix + drop)
+            size = np.sqrt(probe.geometry.cell_volumes[
+                np.searchsorted(probe.site_index, nfix + drop)])
             keep = np.ones(len(bg), bool)
             keep[drop] = False
             bg = bg[keep]
             dropped += drop.size
+            sites = np.vstack([self.fixed, bg])
+            g = None
+            probe = _probe_grid(sites, bnd, around, 3.5 * size)
         if self.fs is not None:
             g = _nodes_to_circle_centres(g, self.fs)
         nfs = len(self.face_sites)
@@ -441,11 +461,15 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4):
     dist, _ = cKDTree(fixed).query(bg, distance_upper_bound=3.0 * h)
     alive = np.ones(len(bg), bool)
     dropped = 0
+    near = None
     for _ in range(rounds):
         sub = np.flatnonzero(alive & np.isfinite(dist))
         sites = np.vstack([fixed, bg[sub]])
         judged = np.r_[np.ones(nfix, bool), dist[sub] <= 2.0 * h]
-        a, b, c, d, L = dual_edge_lengths(sites)
+        # after the first round only the neighbourhood of the dropped sites changed:
+        # the edges there, certainly Delaunay edges of all the sites (see
+        # dual_edge_lengths), are the only ones that can have become short
+        a, b, c, d, L = dual_edge_lengths(sites, near)
         r = L / np.linalg.norm(sites[a] - sites[b], axis=1)
         bad = (r < short) & (r > 1e-6) & judged[a] & judged[b] & \
             ((a >= nfix) | (b >= nfix) | (c >= nfix) | (d >= nfix))
@@ -471,9 +495,48 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4):
         drop = np.unique(drop[drop >= 0]) - nfix
         if drop.size == 0:
             break
+        gone = bg[sub[drop]]
+        near = (gone, np.full(len(gone), 4.0 * h))
         alive[sub[drop]] = False
         dropped += drop.size
     return bg[alive], dropped
+
+
+def _probe_grid(sites, bnd, centres, radii):
+    """The clipped PEBI grid of the ``sites`` within ``radii`` of ``centres``, with
+    ``site_index`` naming sites of the whole set and ``info["certified_face"]``: faces
+    whose cells are certainly cells of the grid of *all* sites (every node's circle
+    through the cell's site lies within one of the balls, so no other site can cut the
+    cell) -- the cheap look at the neighbourhood of a few changed sites.  None when no
+    site is near."""
+    from .voronoi.clipped_2d import clipped_pebi_2d
+
+    hits = cKDTree(sites).query_ball_point(centres, radii)
+    sub = np.unique(np.concatenate([np.asarray(x, np.int64) for x in hits]))
+    if len(sub) < 3:
+        return None
+    gp = clipped_pebi_2d(sites[sub], bnd.polygon)
+    fn = gp.face_nodes.indices.reshape(-1, 2)
+    nb = gp.neighbors
+    xy = gp.sites
+    # (face, side) incidences: both nodes of the face against the ball nearest the site
+    cell = nb.ravel()
+    face = np.repeat(np.arange(gp.num_faces), 2)
+    has = cell >= 0
+    cell, face = cell[has], face[has]
+    dist, which = cKDTree(centres).query(xy[cell])
+    ok = np.ones(len(cell), bool)
+    for k in (0, 1):
+        v = gp.nodes[fn[face, k]]
+        ok &= (np.linalg.norm(v - centres[which], axis=1) +
+               np.linalg.norm(v - xy[cell], axis=1)) < radii[which]
+    good_cell = np.ones(gp.num_cells, bool)
+    good_cell[cell[~ok]] = False
+    certified = np.where(nb >= 0, good_cell[np.maximum(nb, 0)], True).all(axis=1)
+    return Grid(nodes=gp.nodes, face_nodes=gp.face_nodes, cell_faces=gp.cell_faces,
+                neighbors=gp.neighbors, sites=gp.sites,
+                boundary_segment=gp.boundary_segment, site_index=sub[gp.site_index],
+                kind=gp.kind, _info=dict(gp.info, certified_face=certified))
 
 
 def _site_xy(g, site_ids):
