@@ -415,3 +415,36 @@ def test_flip_repair_equals_qhull():
             assert np.all((tri.nbr[u] == t[:, None]).sum(axis=1) == 1)
         repairs += tri.repairs
     assert repairs > 10                                  # the flip path was exercised
+
+
+def test_turned_over_triangles_are_retriangulated_in_their_cavity():
+    """A point pushed across the opposite edge of its triangle turns triangles over; the
+    cavity around them is re-triangulated (no Qhull call) and the flips finish the job:
+    the result is the Delaunay triangulation of the moved points."""
+    rng = np.random.default_rng(7)
+    untangled = 0
+    for trial in range(25):
+        p = rng.random((400, 2))
+        tri = _Triangulation(p)
+        q = p.copy()
+        # push a few interior points across a neighbour (triangles turn over)
+        inner = np.flatnonzero(np.all((p > 0.2) & (p < 0.8), axis=1))
+        for i in rng.choice(inner, 3, replace=False):
+            t = np.flatnonzero((tri.tri == i).any(axis=1))[0]
+            others = [j for j in tri.tri[t] if j != i]
+            mid = 0.5 * (p[others[0]] + p[others[1]])
+            q[i] = p[i] + 1.3 * (mid - p[i])
+        calls = tri.qhull_calls
+        tri.update(q, lambda c: np.ones(len(c), dtype=bool))
+        untangled += tri.qhull_calls == calls
+        got = {tuple(r) for r in np.sort(tri.tri, axis=1).tolist()}
+        d = Delaunay(q)
+        want = {tuple(r) for r in np.sort(d.simplices, axis=1).tolist()}
+        assert got == want
+        u_, v_ = q[tri.tri[:, 1]] - q[tri.tri[:, 0]], q[tri.tri[:, 2]] - q[tri.tri[:, 0]]
+        a2 = u_[:, 0] * v_[:, 1] - u_[:, 1] * v_[:, 0]
+        assert np.all(a2 > 0)
+        t, k = np.nonzero(tri.nbr >= 0)
+        u = tri.nbr[t, k]
+        assert np.all((tri.nbr[u] == t[:, None]).sum(axis=1) == 1)
+    assert untangled >= 15            # most were repaired without Qhull

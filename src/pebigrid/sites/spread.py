@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from ..errors import InvalidGeometryError
-from ..optimize.distmesh import _Triangulation
+from ..geometry.triangulation import MovingDelaunay as _Triangulation
 
 #: Voronoi edges shorter than this (relative) are round-off splits of one exact vertex
 _DEGENERATE = 1e-6
