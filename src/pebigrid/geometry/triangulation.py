@@ -58,12 +58,34 @@ class MovingDelaunay:
     MAX_ROUNDS = 32
     MAX_FLIP_FRACTION = 0.05
 
-    def __init__(self, p: NDArray[np.float64]):
+    def __init__(self, p: NDArray[np.float64], ghosts: bool = False):
         self.qhull_calls = 0
         self.repairs = 0
+        self.ghost = None
+        if ghosts:
+            # four points far outside (8 diameters): the hull is theirs, so points that
+            # move on the hull of ``p`` turn triangles over inside, where the cavity
+            # repair works; triangles with a ghost vertex are not :meth:`real`
+            sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False) if len(p) > 1 else [0, 0]
+            if len(p) < 3 or not sv[1] > 1e-12 * sv[0]:
+                raise InvalidGeometryError(
+                    f"cannot triangulate the {len(p)} points (are they collinear?)")
+            lo, hi = p.min(axis=0), p.max(axis=0)
+            r = 8.0 * max(float(np.max(hi - lo)), np.finfo(float).tiny)
+            self.ghost = 0.5 * (lo + hi) + r * np.array([[-1.0, -1], [1, -1], [1, 1], [-1, 1]])
+        self.num_points = len(p)
         self.rebuild(p)
 
+    def _with_ghosts(self, p):
+        return p if self.ghost is None else np.concatenate([p, self.ghost])
+
+    def real(self) -> NDArray[np.bool_]:
+        """Triangles of the points themselves (no ghost vertex)."""
+        return np.all(self.tri < self.num_points, axis=1)
+
     def rebuild(self, p: NDArray[np.float64]) -> None:
+        self.num_points = len(p)
+        p = self._with_ghosts(p)
         try:
             dl = Delaunay(p)
         except Exception as exc:  # scipy.spatial.QhullError (its module moved)
@@ -87,8 +109,10 @@ class MovingDelaunay:
         boundary edge, whose orientation round-off flips) are frozen instead of forcing a
         Qhull call.
         """
+        full = self._with_ghosts(p)
         try:
-            repaired = len(self.tri) and self.tri.max() < len(p) and self._repair(p, is_inside)
+            repaired = len(self.tri) and len(p) == self.num_points and \
+                self.tri.max() < len(full) and self._repair(full, is_inside)
         except IndexError:  # a stale mesh (points were dropped): triangulate afresh
             repaired = False
         if repaired:
@@ -317,9 +341,13 @@ class MovingDelaunay:
 
         ``upper[i] >= d(p[i])`` are upper bounds at the vertices; with a 1-Lipschitz
         distance ``d(c) <= upper[i] + |c - p[i]|`` certifies most centroids without
-        evaluating ``fd``.
+        evaluating ``fd``.  Triangles with a ghost vertex are never inside.
         """
+        real = None
         tri = self.tri
+        if self.ghost is not None:
+            real = np.flatnonzero(self.real())
+            tri = tri[real]
         tx, ty = p[:, 0].take(tri), p[:, 1].take(tri)
         cx, cy = tx.sum(axis=1) / 3.0, ty.sum(axis=1) / 3.0
         tx -= cx[:, None]
@@ -333,6 +361,10 @@ class MovingDelaunay:
         unsure = np.flatnonzero(~keep)
         if unsure.size:
             keep[unsure] = fd(np.column_stack([cx[unsure], cy[unsure]])) < -geps
+        if real is not None:
+            out = np.zeros(len(self.tri), bool)
+            out[real] = keep
+            return out
         return keep
 
     def edges(self, keep: NDArray[np.bool_]) -> NDArray[np.int64]:

@@ -59,7 +59,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -124,11 +124,21 @@ class DistMeshResult:
 
     points: NDArray[np.float64]
     num_fixed: int
-    triangles: NDArray[np.int64]
+    _triangulate: Callable[[], NDArray[np.int64]] = field(repr=False)
     converged: bool
     iterations: int
     max_move: float
     stopped: bool = False
+
+    @property
+    def triangles(self) -> NDArray[np.int64]:
+        # triangulated on first use (a Qhull call the grid builders do not need)
+        cached = self.__dict__.get("_triangles")
+        if cached is None:
+            cached = self._triangulate()
+            cached.flags.writeable = False
+            object.__setattr__(self, "_triangles", cached)
+        return cached
 
     @property
     def num_points(self) -> int:
@@ -484,7 +494,7 @@ def distmesh_2d(
         # -- retriangulate after large moves
         if triangulation is None or np.any(sq_norm(pf - p_old) > moved2):
             if triangulation is None:
-                triangulation = _Triangulation(p)
+                triangulation = _Triangulation(p, ghosts=True)
             else:
                 triangulation.update(p, lambda c: fd(c) < -geps)
             p_old = pf.copy()
@@ -549,12 +559,17 @@ def distmesh_2d(
                 f"distmesh_2d did not converge in {max_iter} iterations: the largest move "
                 f"of an interior point was {max_move:.3g}·h0 > tol = {tol:.3g}; raise "
                 f"max_iter or tol", ConvergenceWarning, stacklevel=2)
-    final = _Triangulation(p)
-    tri = final.tri[final.inside(p, upper_bounds(), fd, geps)]
+    p_final = p.copy()
+    upper = upper_bounds()
+
+    def triangulate() -> NDArray[np.int64]:
+        final = _Triangulation(p_final)
+        return final.tri[final.inside(p_final, upper, fd, geps)]
+
     points = np.concatenate([fixed_user, pf + centre])
     points.flags.writeable = False
-    tri.flags.writeable = False
-    return DistMeshResult(points=points, num_fixed=nf, triangles=tri, converged=converged,
+    return DistMeshResult(points=points, num_fixed=nf, _triangulate=triangulate,
+                          converged=converged,
                           iterations=iteration, max_move=max_move, stopped=stopped)
 
 
