@@ -247,3 +247,33 @@ def test_bad_input(bad, err):
 
 def test_errors_are_pebigrid_errors():
     assert issubclass(ConstraintConflictError, PebigridError)
+
+
+def _dipping_from_bottom(deg, x0):
+    """A plane through the line x = x0 on the bottom face, dipping at ``deg`` degrees."""
+    t = np.tan(np.radians(deg))
+    return [[x0 - 1, -1, -t], [x0 - 1, 2, -t], [x0 + 2, 2, 2 * t], [x0 + 2, -1, 2 * t]]
+
+
+@pytest.mark.parametrize("deg, x0", [(60, 0.2), (60, 0.35), (60, 0.3), (65, 0.3),
+                                     (70, 0.25), (80, 0.45)])
+def test_fault_meeting_the_box_at_60_degrees_and_more(deg, x0):
+    """Faults meeting a box face at 60 degrees or more are traced wherever the surface's
+    lattice falls (the rim triangles are tall, so the sites stay inside the box)."""
+    poly = _dipping_from_bottom(deg, x0)
+    G = composite_pebi_grid_3d(H, (1, 1, 1), face_constraints=[poly])
+    assert_valid_grid(G, domain_measure=1.0)
+    off, cover, over, _ = _conformity(G, poly)
+    assert off <= 1e-9
+    assert cover >= 0.98
+    assert over <= 0.05
+
+
+@pytest.mark.parametrize("deg, x0, face", [(45, 0.3, "x = 1"), (20, 0.3, "z = 0"),
+                                           (60, 0.52, "x = 1")])
+def test_fault_meeting_the_box_at_a_sharp_angle_raises(deg, x0, face):
+    # (60 degrees from the bottom through x0 = 0.52 leaves through x = 1 at 30 degrees)
+    angle = deg if face == "z = 0" or deg == 45 else 90 - deg
+    with pytest.raises(ConstraintConflictError,
+                       match=rf"meets the box face {face} at {angle} degrees"):
+        composite_pebi_grid_3d(H, (1, 1, 1), face_constraints=[_dipping_from_bottom(deg, x0)])

@@ -163,8 +163,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     InvalidGeometryError
         Bad sizes, a path or surface that is malformed or leaves the box (naming it).
     ConstraintConflictError
-        Fault surfaces that intersect or come too close (to each other, or to the box at
-        a sharp angle); a surface triangle that did not become a face (never silently).
+        Fault surfaces that intersect or come too close to each other; a fault meeting a
+        box face at less than about 60 degrees (the message names the face and the
+        angle: the sites of the thin wedge between them cannot stay inside the box); a
+        surface triangle that did not become a face (never silently).
 
     Notes
     -----

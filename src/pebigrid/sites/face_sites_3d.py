@@ -18,12 +18,16 @@ Data flow of :func:`surface_sites_3d`
 -------------------------------------
 1. Every surface becomes a triangulation: a planar polygon ``(k, 3)`` is clipped to the
    domain box (if given) in its own plane and triangulated with a lattice of equilateral
-   triangles of side ``cell_size`` (points closer than ``0.6 cell_size`` to the rim
-   dropped, the rim subdivided, Delaunay); a triangulated surface ``(points, triangles)``
-   loses the triangles with a vertex outside the box.
+   triangles of side ``cell_size`` (the rim subdivided, a point over every rim segment
+   at 0.9 times its length inside, lattice points closer than ``1.4 cell_size`` to the
+   rim dropped, Delaunay): the rim triangles are tall, so their sites stay inside the
+   box where the surface meets a box face at 60 degrees or more (sharper angles raise
+   :class:`~pebigrid.errors.ConstraintConflictError` naming the face and the angle); a
+   triangulated surface ``(points, triangles)`` loses the triangles with a vertex outside
+   the box.
 2. Radii: ``R_v = sqrt(r_max^2 + (offset_factor * l_v)^2)`` with ``r_max`` the largest
-   circumradius and ``l_v`` the mean edge length of the triangles at ``v``; pair sites
-   from the three-sphere intersection.
+   circumradius over the triangles around ``v``'s one-ring and ``l_v`` the mean edge
+   length of the triangles at ``v``; pair sites from the three-sphere intersection.
 3. *Tip sites* close the rim: for a rim edge not on the box, a site on the circle where the
    two vertex spheres meet, in the triangle's plane, outside the surface.  The edge is then
    a Voronoi edge and the labelled faces stop at the rim instead of running on.
@@ -51,7 +55,9 @@ __all__ = ["SurfaceSites3D", "surface_sites_3d", "surface_conflict_removal_3d",
 
 #: Lattice points of a polygon's triangulation keep this many cell sizes from its rim, so
 #: no rim triangle is obtuse at the vertex opposite the rim edge.
-_RIM_CLEAR = 0.6
+_RIM_CLEAR = 1.4
+#: Height of the rim triangles over their rim segment, relative to the segment's length.
+_APEX_HEIGHT = 0.9
 #: A site closer than this fraction of the radius inside a sphere is a conflict (ties from
 #: cocircular vertices are not).
 _STRICT = 1e-9
@@ -270,6 +276,7 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
         t = np.arange(m)[:, None] / m
         rim.append(a + t * (b - a))
     rim = np.vstack(rim)
+    apex = _rim_apexes(rim, poly, h)
     # equilateral lattice
     x0, y0, x1, y1 = poly.bounds
     dy = h * np.sqrt(3) / 2
@@ -285,8 +292,10 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
     if len(lat):
         dist = shapely.distance(shapely.points(lat), poly.exterior)
         lat = lat[dist >= _RIM_CLEAR * h]
-    xy = np.vstack([rim, lat])
-    nr = len(rim)
+    if len(lat) and len(apex):
+        lat = lat[cKDTree(apex).query(lat)[0] >= 0.6 * h]
+    xy = np.vstack([rim, apex, lat])
+    nr = len(rim) + len(apex)       # fixed while smoothing
     tri = _delaunay_inside(xy, poly, h)
     # a few Laplacian smoothing steps of the interior points (rim fixed): no obtuse
     # triangles between the rim and the lattice
@@ -303,6 +312,7 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
         xy[nr:][ok] = new[ok]
         tri = _delaunay_inside(xy, poly, h)
     # every rim segment must be a triangle edge
+    nr = len(rim)
     rim_edges = np.column_stack([np.arange(nr), (np.arange(nr) + 1) % nr])
     edges = np.sort(np.vstack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
     have = set(map(tuple, edges.tolist()))
@@ -326,6 +336,37 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
     on_box = on_box[(on_box >= 0).all(axis=1)]
     P = c + xy[used, :1] * e1 + xy[used, 1:2] * e2
     return P, tri, on_box
+
+
+def _rim_apexes(rim, poly, h):
+    """A point over every rim segment, on its perpendicular bisector at height
+    :data:`_APEX_HEIGHT` times its length inside the polygon (where no other side is
+    near): the rim triangles are then tall isosceles ones, whose circumcentres (the
+    fault sites' feet) lie well inside -- sites stay inside the domain and off the box
+    planes even where the surface meets the box at a sharp angle."""
+    import shapely
+
+    nxt = np.roll(rim, -1, axis=0)
+    d = nxt - rim
+    s = np.linalg.norm(d, axis=1)
+    inward = np.column_stack([-d[:, 1], d[:, 0]]) / s[:, None]
+    ring = np.asarray(poly.exterior.coords)[:-1]
+    area2 = np.sum(ring[:, 0] * np.roll(ring[:, 1], -1) - np.roll(ring[:, 0], -1) * ring[:, 1])
+    if area2 < 0:
+        inward = -inward
+    height = _APEX_HEIGHT * s
+    apex = 0.5 * (rim + nxt) + height[:, None] * inward
+    ok = shapely.contains_xy(poly, apex[:, 0], apex[:, 1])
+    ok[ok] = shapely.distance(shapely.points(apex[ok]), poly.exterior) >= 0.9 * height[ok]
+    apex = apex[ok]
+    # apexes of neighbouring sides closer than half a cell: keep the first
+    if len(apex) > 1:
+        keep = np.ones(len(apex), bool)
+        for i, j in sorted(cKDTree(apex).query_pairs(0.5 * h)):
+            if keep[i] and keep[j]:
+                keep[j] = False
+        apex = apex[keep]
+    return apex
 
 
 def _delaunay_inside(xy, poly, h):
@@ -570,16 +611,10 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     np.maximum.at(rc_max, T.ravel(), np.repeat(rc, 3))
     ell_v = np.bincount(T.ravel(), np.repeat(ell, 3), nvt) / np.maximum(
         np.bincount(T.ravel(), minlength=nvt), 1)
-    # planar polygons: one radius per surface (equal radii make the empty-sphere
-    # condition the Delaunay property, and the sites sit over the circumcentres);
-    # triangulated surfaces: per vertex, the largest over its one-ring (smooth radii)
+    # per vertex, the largest circumradius over its one-ring (smooth radii; unequal
+    # radii also break the exact ties of cocircular rim/apex quadruples)
     ring = np.zeros(nvt)
     np.maximum.at(ring, T.ravel(), np.repeat(rc_max[T].max(axis=1), 3))
-    for k in range(ns):
-        vk = vsurf == k
-        if kinds[k] == "polygon":
-            ring[vk] = rc_max[vk].max()
-            ell_v[vk] = ell[tsurf == k].mean()
     rc_max = ring
     delta = np.full(nvt, of)
     # rim edges (tips unless on the box)
@@ -605,6 +640,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     Lbox = float(np.linalg.norm(hi - lo)) if domain is not None else float(
         np.linalg.norm(np.ptp(P, axis=0)))
     cross: set = set()      # pairs of surfaces whose sites and spheres conflicted
+    box_trouble = None      # (surface, site, triangle normal) kept from the box planes
     for it in range(_MAX_ADJUST + 1):
         R = np.sqrt(rc_max ** 2 + (delta * ell_v) ** 2)
         up, dn, d2 = _pair_sites(P, T, R, un)
@@ -616,6 +652,8 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
         if np.any(d2 <= (0.01 * ell) ** 2):
             t = int(np.argmin(d2 / ell ** 2))
             x = P[T[t]].mean(axis=0)
+            if box_trouble is not None:
+                raise ConstraintConflictError(_sharp_box_message(*box_trouble, lo, hi))
             raise ConstraintConflictError(
                 f"face_constraints[{int(tsurf[t])}]: the vertex spheres of a triangle near "
                 f"({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}) do not intersect (an obtuse triangle "
@@ -635,6 +673,10 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
             mirror_hit[src[m]] = hit[src[m]] < 0
             hit[src[m]] = np.where(hit[src[m]] >= 0, hit[src[m]], mh[m])
         bad = np.flatnonzero((hit >= 0) | bad_box)
+        if domain is not None:
+            near_box = np.flatnonzero(bad_box | mirror_hit)
+            box_trouble = None if not near_box.size else (
+                int(tsurf[tri_of[near_box[0]]]), X[near_box[0]], un[tri_of[near_box[0]]])
         hh = bad[hit[bad] >= 0]
         sa, sb = tsurf[tri_of[hh]], vsurf[hit[hh]]
         cross.update((int(min(x, y)), int(max(x, y))) for x, y in zip(sa, sb) if x != y)
@@ -668,10 +710,6 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
                 f"{x[1]:.6g}, {x[2]:.6g}) breaks the empty-sphere condition: {what}")
         vs = np.unique(np.concatenate([T[tri_of[bad]].ravel(), hit[bad][hit[bad] >= 0]]))
         delta[vs] *= 0.75
-        for k in np.unique(vsurf[vs]):
-            if kinds[k] == "polygon":      # keep one radius per planar surface
-                vk = vsurf == k
-                delta[vk] = delta[vk].min()
         # graded: no vertex of a triangle keeps more than 1.25 times its smallest offset
         for _ in range(8):
             lim = np.full(nvt, np.inf)
@@ -707,6 +745,19 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     for a in arrays:
         a.flags.writeable = False
     return SurfaceSites3D(*arrays, num_tips_dropped=int((~keep).sum()))
+
+
+def _sharp_box_message(k, x, normal, lo, hi):
+    """Why the sites of face_constraints[k] near ``x`` cannot stay in the box."""
+    gap = np.concatenate([x - lo, hi - x])
+    j = int(np.argmin(np.abs(gap)))
+    axis, value = j % 3, (lo if j < 3 else hi)[j % 3]
+    angle = float(np.degrees(np.arcsin(min(1.0, np.sqrt(max(0.0, 1 - normal[axis] ** 2))))))
+    return (f"face_constraints[{k}] meets the box face {'xyz'[axis]} = {value:.6g} at "
+            f"{angle:.0f} degrees near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}): its fault sites "
+            f"cannot be kept inside the domain (or their mirror images out of the vertex "
+            f"spheres) at so sharp an angle; fault-box angles of 60 degrees and more are "
+            f"supported -- end the fault inside the domain or extend the domain")
 
 
 def surface_conflict_removal_3d(points: ArrayLike, centres: ArrayLike,
