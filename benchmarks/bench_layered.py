@@ -8,14 +8,17 @@ Run on demand (not part of the test suite)::
 Each case runs in a fresh subprocess so its peak memory (max RSS) is its own.  Printed in
 the same run, next to each other: scipy's Delaunay of the areal sites (the reference cost
 of one 2D triangulation), ``clipped_pebi_2d`` of them, the extrusion
-(:func:`pebigrid.make_layered_grid`), and the 3D grid's geometry (``compute_geometry``:
-face areas, normals, centroids, cell volumes).  Times are the best of ``--repeat`` runs
-after a warm-up on a small grid.  The geometry is computed for the top
-``--geometry-layers`` layers (default 5) of the same areal grid only: at 5e6 cells
-``compute_geometry`` of the whole layered grid needs more memory than this 23 GB machine
-has (the run was killed), so its cost is reported on the subset, with the check
-``sum(volumes) == area x thickness``.  Target (issue 7): extrusion under 10 s and within
-8 GB.
+(:func:`pebigrid.make_layered_grid`), and the 3D grid's geometry (``G.geometry``: face
+areas, normals, centroids, cell volumes and centroids), which for layered grids is
+:func:`pebigrid.geometry.prism_geometry.prism_geometry` (two compiled passes, no
+per-triangle arrays).  Times are the best of ``--repeat`` runs after a warm-up on a small
+grid, printed in seconds and as ratios to the Delaunay time.  The peak RSS covers the
+whole case: areal grid, extrusion and geometry of all ``--layers`` layers, checked by
+``sum(volumes) == area x thickness``.  For comparison the generic 3D geometry
+(``compute_geometry`` without the layered path: about 9 kB per cell, more memory than
+this 23 GB machine has at 5e6 cells) runs on the top ``--generic-layers`` layers (default
+2; 0 skips it), after the peak RSS of the lean path was taken.  Target (issue 7):
+extrusion under 10 s, extrusion and geometry within 8 GB.
 """
 
 from __future__ import annotations
@@ -46,7 +49,9 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_case(n: int, layers: int, repeat: int, geometry_layers: int) -> dict:
+def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
+    from dataclasses import replace
+
     from scipy.spatial import Delaunay
 
     import pebigrid
@@ -62,21 +67,25 @@ def run_case(n: int, layers: int, repeat: int, geometry_layers: int) -> dict:
     thickness = np.linspace(1.0, 2.0, layers)
     t_ext, g3 = _best(lambda: pebigrid.make_layered_grid(g2, thickness), repeat)
     rss1 = _rss_mb()
-    cells, faces, nodes = g3.num_cells, g3.num_faces, g3.num_nodes
-    del g3
-    # geometry on the top `geometry_layers` layers only (see the module docstring)
-    nl = min(layers, geometry_layers)
-    g3 = pebigrid.make_layered_grid(g2, thickness[:nl])
-    t_geo, geo = _best(lambda: compute_geometry(g3), 1)
+    # G.geometry is cached on the grid: time fresh copies (same arrays, no cache)
+    t_geo, geo = _best(lambda: replace(g3).geometry, repeat)
     rss2 = _rss_mb()
     vol = float(geo.cell_volumes.sum())
-    expect = float(thickness[:nl].sum())          # unit square x total thickness
-    return dict(sites=n, layers=layers, cells_2d=g2.num_cells, cells=cells, faces=faces,
-                nodes=nodes, t_delaunay=t_del, t_clipped_2d=t_2d, t_extrude=t_ext,
-                geometry_cells=g3.num_cells, t_geometry=t_geo,
-                volume_rel_error=abs(vol - expect) / expect,
-                min_volume=float(geo.cell_volumes.min()), rss_before_mb=rss0,
-                rss_after_extrude_mb=rss1, peak_rss_mb=rss2)
+    expect = float(thickness.sum())               # unit square x total thickness
+    out = dict(sites=n, layers=layers, cells_2d=g2.num_cells, cells=g3.num_cells,
+               faces=g3.num_faces, nodes=g3.num_nodes, t_delaunay=t_del, t_clipped_2d=t_2d,
+               t_extrude=t_ext, t_geometry=t_geo, volume_rel_error=abs(vol - expect) / expect,
+               min_volume=float(geo.cell_volumes.min()), rss_before_mb=rss0,
+               rss_after_extrude_mb=rss1, peak_rss_mb=rss2, generic_cells=0,
+               t_generic=float("nan"), t_lean_same_cells=float("nan"))
+    g3 = geo = None                               # free them before the comparison
+    nl = min(layers, generic_layers)
+    if nl > 0:
+        sub = pebigrid.make_layered_grid(g2, thickness[:nl])
+        t_gen, _ = _best(lambda: compute_geometry(replace(sub, _info={})), 1)
+        t_lean, _ = _best(lambda: compute_geometry(sub), repeat)
+        out.update(generic_cells=sub.num_cells, t_generic=t_gen, t_lean_same_cells=t_lean)
+    return out
 
 
 def main() -> None:
@@ -84,27 +93,32 @@ def main() -> None:
     ap.add_argument("--sites", type=int, nargs="+", default=[100_000])
     ap.add_argument("--layers", type=int, default=50)
     ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--geometry-layers", type=int, default=5)
+    ap.add_argument("--generic-layers", type=int, default=2)
     ap.add_argument("--case", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
         print(json.dumps(run_case(args.case[0], args.case[1], args.repeat,
-                                  args.geometry_layers)))
+                                  args.generic_layers)))
         return
     print(f"{'sites':>8} {'layers':>6} {'cells':>9} {'faces':>9} {'Delaunay 2D [s]':>15} "
-          f"{'clipped 2D [s]':>14} {'extrude [s]':>11} {'extr. RSS [MB]':>14} "
-          f"{'geometry of':>11} {'geometry [s]':>12} {'peak RSS [MB]':>13} {'vol. err':>8}")
+          f"{'clipped 2D':>10} {'extrude':>8} {'geometry':>8} {'extr. RSS [MB]':>14} "
+          f"{'peak RSS [MB]':>13} {'vol. err':>8} {'generic of':>10} {'generic':>8} "
+          f"{'lean':>8}")
     for n in args.sites:
         out = subprocess.run([sys.executable, __file__, "--case", str(n), str(args.layers),
-                              "--repeat", str(args.repeat), "--geometry-layers",
-                              str(args.geometry_layers)], check=True, capture_output=True,
+                              "--repeat", str(args.repeat), "--generic-layers",
+                              str(args.generic_layers)], check=True, capture_output=True,
                              text=True).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        print(f"{n:8d} {r['layers']:6d} {r['cells']:9d} {r['faces']:9d} "
-              f"{r['t_delaunay']:15.3f} {r['t_clipped_2d']:14.3f} {r['t_extrude']:11.3f} "
-              f"{r['rss_after_extrude_mb']:14.0f} {r['geometry_cells']:11d} "
-              f"{r['t_geometry']:12.3f} {r['peak_rss_mb']:13.0f} "
-              f"{r['volume_rel_error']:8.1e}", flush=True)
+        d = r["t_delaunay"]
+        print(f"{n:8d} {r['layers']:6d} {r['cells']:9d} {r['faces']:9d} {d:15.3f} "
+              f"{r['t_clipped_2d'] / d:10.2f} {r['t_extrude'] / d:8.2f} "
+              f"{r['t_geometry'] / d:8.2f} {r['rss_after_extrude_mb']:14.0f} "
+              f"{r['peak_rss_mb']:13.0f} {r['volume_rel_error']:8.1e} "
+              f"{r['generic_cells']:10d} {r['t_generic'] / d:8.2f} "
+              f"{r['t_lean_same_cells'] / d:8.2f}", flush=True)
+    print("times after the Delaunay column are ratios to it; 'generic' / 'lean': geometry "
+          "of the top --generic-layers layers by the generic 3D code / the layered path")
 
 
 if __name__ == "__main__":

@@ -41,8 +41,16 @@ def _save_small(src: Path, dst: Path) -> None:
         shutil.copy(src, dst)
         return
     with Image.open(src) as im:
-        im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
-            dst, optimize=True)
+        rgb = im.convert("RGB")
+    scale, colors = 1.0, 256
+    while True:   # noisy property maps: smaller and fewer colours until under 300 kB
+        w, h = rgb.size
+        small = rgb if scale == 1.0 else rgb.resize((int(w * scale), int(h * scale)),
+                                                    Image.LANCZOS)
+        small.quantize(colors=colors, method=Image.Quantize.MEDIANCUT).save(dst, optimize=True)
+        if dst.stat().st_size < 280_000 or scale < 0.3:
+            return
+        scale, colors = 0.8 * scale, max(64, colors // 2)
 
 
 if __name__ == "__main__":

@@ -172,3 +172,56 @@ def test_disv_of_an_eroded_layered_grid(tmp_path):
     assert np.allclose(botm[act], -d[1:][act])
     with pytest.raises(pebigrid.InvalidGridError, match="areal"):
         pebigrid.write_modflow_disv(E, tmp_path / "w2")
+
+
+def _generic(G):
+    """The generic 3D geometry (compute_geometry of a copy without the layered info)."""
+    from dataclasses import replace
+
+    from pebigrid.geometry.grid_geometry import compute_geometry
+
+    return compute_geometry(replace(G, _info={}))
+
+
+def test_lean_geometry_of_folded_eroded_grids_matches_the_generic_one():
+    from pebigrid.geometry.prism_geometry import is_layered, prism_geometry
+
+    g2 = areal()
+    G = make_layered_grid(g2, [0.05, 0.1, 0.08, 0.06], z_top=2.0)
+    # folding (non-planar horizontal faces) and a per-node jitter that also bends the
+    # vertical faces out of plane (nodes of a column move by different amounts)
+    G = pebigrid.shift_depth(G, lambda x, y: 0.1 * pebigrid.peaks(6 * x - 3, 6 * y - 3))
+    jitter = 0.01 * np.random.default_rng(4).standard_normal(G.num_nodes)
+    G = pebigrid.shift_depth(G, jitter)
+    comp = pebigrid.compartments(g2)
+    ncomp = int(comp.max()) + 1
+    H, _ = pebigrid.erode_layers(G, comp, remove_top=np.arange(ncomp) % 2,
+                                 remove_bottom=(np.arange(ncomp) + 1) % 2)
+    assert H.num_cells < G.num_cells
+    for X in (G, H):
+        assert is_layered(X)
+        lean, ref = X.geometry, _generic(X)
+        for name in ("face_areas", "face_normals", "face_centroids", "cell_volumes",
+                     "cell_centroids"):
+            a, b = getattr(lean, name), getattr(ref, name)
+            scale = np.abs(b).max()
+            assert np.abs(a - b).max() <= 1e-13 * scale, name
+        assert np.array_equal(prism_geometry(X).cell_volumes, lean.cell_volumes)
+        assert lean.cell_volumes.min() > 0
+    assert not is_layered(pebigrid.testing.example_grid_2d(2, 2))
+
+
+def test_lean_geometry_of_a_degenerate_face_matches_the_generic_one():
+    G = make_layered_grid(pebigrid.testing.example_grid_2d(3, 2), [1.0, 2.0])
+    # collapse one vertical face to a segment: zero area, NaN normal, node-mean centroid
+    nodes = G.nodes.copy()
+    a, b = G.face_nodes.row(0)[:2]
+    nodes[b, :2] = nodes[a, :2]
+    from dataclasses import replace
+
+    D = replace(G, nodes=nodes)
+    lean, ref = D.geometry, _generic(D)
+    for name in ("face_areas", "face_normals", "face_centroids", "cell_volumes",
+                 "cell_centroids"):
+        np.testing.assert_allclose(getattr(lean, name), getattr(ref, name), rtol=0,
+                                   atol=1e-13, equal_nan=True, err_msg=name)

@@ -262,3 +262,90 @@ def test_pebi_grid_2d_with_a_raster_size_function():
         pebigrid.pebi_grid_2d(40.0, boundary=bd, size_function=lambda p: -np.ones(len(p)))
     with pytest.raises(pebigrid.InvalidGeometryError, match="size_function"):
         pebigrid.pebi_grid_2d(40.0, boundary=bd, size_function=3.0)
+
+
+def _turns(line):
+    d = np.diff(line, axis=0)
+    return np.degrees(np.abs(np.arctan2(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0],
+                                        np.einsum("ij,ij->i", d[:-1], d[1:]))))
+
+
+def test_contours_split_at_sharp_turns():
+    y, x = np.mgrid[0:40, 0:40] + 0.5
+    v = y - 2 * np.abs(x - 20.25)                   # a V: the contour turns by ~127 deg
+    (whole,) = raster_contours(v, (0, 40, 0, 40), 10.0)
+    assert _turns(whole).max() > 120
+    parts = raster_contours(v, (0, 40, 0, 40), 10.0, max_turn=90)
+    assert len(parts) == 2 and np.array_equal(parts[0][-1], parts[1][0])
+    assert all(len(p) < 3 or _turns(p).max() <= 90 for p in parts)
+    assert np.array_equal(np.vstack([parts[0], parts[1][1:]]), whole)
+    assert len(raster_contours(v, (0, 40, 0, 40), 10.0, max_turn=150)) == 1
+    # a closed contour with sharp corners (a square) is split at its corners
+    sq = np.maximum(np.abs(x - 20), np.abs(y - 20))
+    sides = raster_contours(sq, (0, 40, 0, 40), 10.0, max_turn=60)
+    assert len(sides) == 4 and all(len(s) == 2 for s in sides)
+    for bad in (0, 180, -5, np.nan):
+        with pytest.raises(InvalidGeometryError, match="max_turn"):
+            raster_contours(v, (0, 40, 0, 40), 10.0, max_turn=bad)
+
+
+def test_interpolated_contour_constraints_need_split_sharp_turns():
+    """interpolate_fc traces a constraint along a smooth curve and cuts its corners: at a
+    hairpin of a simplified contour the two arms' sites conflict (the failure named
+    here); split at the sharp turns (max_turn), the corners become exact end points."""
+    k = channelised_field(SHAPE, seed=3)
+    kw = dict(smooth=1.0, min_length=40)
+    lines = raster_contours(np.log10(k), EXT, np.log10(THR), **kw)
+    assert max(_turns(c).max() for c in lines if len(c) > 2) > 135
+
+    def build(fc):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return pebigrid.pebi_grid_2d(30.0, boundary=BOX, face_constraints=fc,
+                                         fc_factor=0.3, interpolate_fc=True)
+
+    with pytest.raises(pebigrid.ConstraintConflictError, match="cannot be traced"):
+        build(lines)
+    split = raster_contours(np.log10(k), EXT, np.log10(THR), max_turn=90, **kw)
+    assert len(split) > len(lines)
+    assert all(len(c) < 3 or _turns(c).max() <= 90 for c in split)
+    G = build(split)
+    assert_valid_grid(G, domain_measure=1100 * 600)
+    # faces lie on their contour; interpolation cuts smooth bends by design, so a few
+    # per cent of the length may be traced by chords
+    assert_face_conformity(G, split, boundary=BOX, min_fraction=0.9)
+
+
+def test_example_1_6_3_property_adapted_grids(tmp_path):
+    """examples/property_adapted_1_6_3.py at a small size: fewer cells than the pixels,
+    the property's distribution kept (small Wasserstein distance), and the channel
+    connectivity kept by the contour-conforming grid."""
+    import importlib.util
+    from pathlib import Path
+
+    from scipy.ndimage import label
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "property_adapted_1_6_3.py"
+    spec = importlib.util.spec_from_file_location("property_adapted_1_6_3", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    model = ex.build((30, 80), seed=1)
+    m = model["metrics"]
+    k, thr = model["field"], model["threshold"]
+    lab, n_raster = label(k > thr)
+    spans = bool(np.intersect1d(lab[:, 0][lab[:, 0] > 0], lab[:, -1][lab[:, -1] > 0]).size)
+    assert m["cartesian"]["cells"] == 2400 and m["cartesian"]["w1"] < 1e-12
+    assert (m["cartesian"]["components"], m["cartesian"]["spans"]) == (n_raster, spans)
+    for name in ("density", "contour"):
+        G = model["grids"][name]
+        assert_valid_grid(G, domain_measure=800 * 300)
+        assert m[name]["cells"] < 0.9 * 2400, name
+        assert np.isfinite(m[name]["w1"]) and m[name]["w1"] < 0.05, name
+    assert (m["contour"]["components"], m["contour"]["spans"]) == (n_raster, spans)
+    assert_face_conformity(model["grids"]["contour"], model["lines"],
+                           boundary=[[0, 0], [800, 0], [800, 300], [0, 300]],
+                           min_fraction=0.9)
+    table = ex.report(model)
+    assert "-40%" in table and "-24%" in table
+    ex.save_picture(model, tmp_path / "p.png")
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

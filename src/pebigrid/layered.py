@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import InvalidGeometryError, InvalidGridError
-from .grid import Csr, Grid
+from .grid import Csr, Grid, read_only
 
 __all__ = ["areal_grid", "layer_surfaces", "make_layered_grid"]
 
@@ -148,11 +148,20 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
                 cell_2d=cell2, face_interface=np.concatenate(
                     [np.full(nv, -1), np.repeat(np.arange(nl + 1), nc)]),
                 num_side_segments=nsides, grid_2d_kind=g.kind)
+    ccons = np.tile(g.cell_constraint, nl)
+    sidx = np.tile(g.site_index, nl) + layer_c * (int(g.site_index.max()) + 1 if nc else 0)
+    del vquad, hidx, vnb, hnb, vert, f2, lev
+    # hand the new arrays over without the copies Grid makes of writeable input
+    face_ptr, face_idx, ptr, idx, neighbors, bseg, fcons, ccons, sidx, layer_c = (
+        np.ascontiguousarray(a, dtype=np.int64) for a in
+        (face_ptr, face_idx, ptr, idx, neighbors, bseg, fcons, ccons, sidx, layer_c))
+    nodes = np.ascontiguousarray(nodes, dtype=np.float64)
+    sites = np.ascontiguousarray(sites, dtype=np.float64)
+    read_only(nodes, sites, face_ptr, face_idx, ptr, idx, neighbors, bseg, fcons, ccons,
+              sidx, layer_c)
     return Grid(nodes=nodes, face_nodes=Csr(face_ptr, face_idx), cell_faces=Csr(ptr, idx),
                 neighbors=neighbors, sites=sites, face_constraint=fcons,
-                cell_constraint=np.tile(g.cell_constraint, nl), boundary_segment=bseg,
-                site_index=np.tile(g.site_index, nl) + layer_c * (int(g.site_index.max()) + 1
-                                                                  if nc else 0),
+                cell_constraint=ccons, boundary_segment=bseg, site_index=sidx,
                 cell_layer=layer_c, kind="layeredGrid", _info=info)
 
 

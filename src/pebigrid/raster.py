@@ -265,8 +265,8 @@ def _line_parts(geom) -> list:
 
 def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
                     min_length: float | None = None, simplify: float | None = None,
-                    smooth: float = 0.0,
-                    split_closed: bool = True) -> list[NDArray[np.float64]]:
+                    smooth: float = 0.0, split_closed: bool = True,
+                    max_turn: float | None = None) -> list[NDArray[np.float64]]:
     """Contour lines of a raster as face constraints (upr 1.6.3, contour-conforming grid).
 
     Parameters
@@ -291,6 +291,18 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
         contouring (the chapter's mean filter, for smoother outlines).
     split_closed : bool, default True
         Split every closed contour into two open halves (as the chapter does).
+    max_turn : float [degrees], optional
+        Split the lines at every vertex where the direction turns by more than this
+        angle (in ``(0, 180)``; default: never), so that the corner becomes an end
+        point shared by two lines.  Use it with ``pebi_grid_2d(...,
+        interpolate_fc=True)`` (``max_turn=90`` is a good start): an interpolated
+        constraint is traced along a smooth curve through its vertices and cuts its
+        corners, and at a sharp turn (a hairpin of a simplified contour) the traced
+        arms come too close for the mirror sites of one arm to stay out of the other
+        arm's circles, so :class:`~pebigrid.ConstraintConflictError` names the corner;
+        end points are traced exactly, at any angle.  A closed contour with one sharp
+        corner starts and ends there (and is then split in halves as usual); with
+        several it is split at all of them.
 
     Returns
     -------
@@ -303,7 +315,8 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
     Raises
     ------
     InvalidGeometryError
-        Malformed raster, extent or options, or a non-finite level.
+        Malformed raster, extent or options (``max_turn`` outside ``(0, 180)``), or a
+        non-finite level.
     ImportError
         contourpy is not installed (it comes with matplotlib, extra ``plot``).
 
@@ -347,6 +360,10 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
     min_len = 3 * max(dx, dy) if min_length is None else _non_negative(min_length,
                                                                        "min_length")
     tol = 0.5 * min(dx, dy) if simplify is None else _non_negative(simplify, "simplify")
+    turn = None if max_turn is None else _positive(max_turn, "max_turn")
+    if turn is not None and not turn < 180:
+        raise InvalidGeometryError(
+            f"max_turn must be an angle in (0, 180) degrees, got {max_turn!r}")
     v = np.pad(_smooth(v, _non_negative(smooth, "smooth")), 1, mode="edge")
     xs = np.concatenate([[x0], x0 + (np.arange(nx) + 0.5) * dx, [x1]])
     ys = np.concatenate([[y0], y0 + (np.arange(ny) + 0.5) * dy, [y1]])
@@ -373,15 +390,53 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
         c = c[keep]
         if len(c) < 2:
             continue
-        if np.array_equal(c[0], c[-1]):
-            if len(c) < 4:                           # a degenerate ring
+        closed = bool(np.array_equal(c[0], c[-1]))
+        if closed and len(c) < 4:                    # a degenerate ring
+            continue
+        if turn is not None:
+            pieces = _split_at_turns(c, closed, turn)
+            if len(pieces) > 1:
+                out += pieces
                 continue
+            c = pieces[0]                            # a ring rotated to its one corner
+        if closed:
             if split_closed:
                 k = (len(c) - 1) // 2
                 out += [c[:k + 1].copy(), c[k:].copy()]
                 continue
         out.append(c)
     return out
+
+
+def _turn_angles(c: NDArray, closed: bool) -> NDArray[np.float64]:
+    """Turn of the direction [degrees] at every interior vertex of an open line, at every
+    vertex of a closed one (``c[0] == c[-1]``; entry ``i`` for vertex ``i``)."""
+    d = np.diff(c, axis=0)
+    if closed:
+        d_in, d_out = np.roll(d, 1, axis=0), d
+    else:
+        d_in, d_out = d[:-1], d[1:]
+    cross = d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]
+    dot = np.einsum("ij,ij->i", d_in, d_out)
+    return np.degrees(np.abs(np.arctan2(cross, dot)))
+
+
+def _split_at_turns(c: NDArray, closed: bool, max_turn: float) -> list[NDArray]:
+    """``c`` split at the vertices turning by more than ``max_turn`` degrees; a closed
+    line with a single such vertex comes back whole, starting and ending there."""
+    if not closed:
+        if len(c) < 3:
+            return [c]
+        cut = np.flatnonzero(_turn_angles(c, False) > max_turn) + 1
+        bounds = np.r_[0, cut, len(c) - 1]
+        return [c[a:b + 1].copy() for a, b in zip(bounds[:-1], bounds[1:])]
+    cut = np.flatnonzero(_turn_angles(c, True) > max_turn)
+    if cut.size == 0:
+        return [c]
+    ring = np.roll(c[:-1], -int(cut[0]), axis=0)
+    ring = np.vstack([ring, ring[:1]])
+    bounds = np.r_[cut - cut[0], len(ring) - 1]
+    return [ring[a:b + 1].copy() for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 # ------------------------------------------------------------------------- test field

@@ -67,8 +67,16 @@ def compute_geometry(g: Grid) -> Geometry:
     In 2D the shoelace formula over the faces, oriented outward from the cell and taken
     relative to the cell's first node (a compiled loop); in 3D cells are split into tetrahedra from the mean of its face centroids to each fan triangle of each
     face.  Both are exact for any polygon/polyhedron that is star-shaped with respect to
-    that point and remain correct (signed areas cancel) otherwise.
+    that point and remain correct (signed areas cancel) otherwise.  Layered 3D grids
+    (:func:`pebigrid.make_layered_grid`, also folded or eroded) get the same numbers from
+    :func:`~pebigrid.geometry.prism_geometry.prism_geometry`, which needs no per-triangle
+    arrays (millions of prisms).
     """
+    if g.dim == 3:
+        from .prism_geometry import is_layered, prism_geometry
+
+        if is_layered(g):
+            return prism_geometry(g)
     cf = g.cell_faces
     faces = cf.indices
     cell_of = cf.row_of_entry

@@ -101,8 +101,9 @@ def _edges_of(points, simp, neighbors, idx=None, near=None):
         centres, radii = near
         cc = _circumcentres(points, simp)
         rho = np.linalg.norm(cc - points[simp[:, 0]], axis=1)
-        dist, which = cKDTree(centres).query(cc)
-        inner = np.isfinite(rho) & (dist + rho < radii[np.minimum(which, len(radii) - 1)])
+        inner = np.isfinite(rho)           # (flat triangles: no circumcentre)
+        dist, which = cKDTree(centres).query(cc[inner])
+        inner[inner] = dist + rho[inner] < radii[np.minimum(which, len(radii) - 1)]
         keep &= inner[t] & inner[n]
     t, j, n = t[keep], j[keep], n[keep]
     a = simp[t, (j + 1) % 3]

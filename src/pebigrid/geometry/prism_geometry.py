@@ -1,0 +1,218 @@
+"""Lean geometry of layered (2.5D) grids: prisms over an areal grid, folded or eroded.
+
+:func:`pebigrid.geometry.grid_geometry.compute_geometry` expands every (cell, face) entry
+of a 3D grid into the fan triangles of the face and holds ten or so ``(n, 3)`` arrays of
+them at once: about 9 kB per cell of a layered grid, too much for the 5e6 cells of a
+1e5-cell areal grid in 50 layers.  :func:`prism_geometry` gives the same numbers from the
+same decomposition (faces fanned from the mean of their nodes, cells coned from the mean
+of their face centroids, so non-planar faces after folding are treated exactly as the
+generic code treats them), with two compiled passes that hold no per-triangle arrays:
+one over the faces, one over the cells.  Its memory is the output (56 bytes per face,
+32 per cell) and nothing else.
+
+:func:`compute_geometry` uses it for every 3D grid that :func:`pebigrid.make_layered_grid`
+built (``G.info["num_layers"]`` and ``G.cell_layer`` set), also after
+:func:`pebigrid.shift_depth` and :func:`pebigrid.remove_cells` / erosion, which keep both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["is_layered", "prism_geometry"]
+
+
+def is_layered(g) -> bool:
+    """Whether ``g`` is a 3D grid from :func:`pebigrid.make_layered_grid` (possibly folded
+    or with cells removed): the grids :func:`prism_geometry` is used for."""
+    return (g.dim == 3 and g.info.get("num_layers") is not None and g.num_cells > 0
+            and bool(np.all(g.cell_layer >= 0)))
+
+
+@njit(cache=True, inline="always")
+def _node_mean(nodes, fidx, s, e):
+    """Mean of the nodes ``fidx[s:e]`` of a face: the apex of its fan triangles."""
+    m = e - s
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for t in range(s, e):
+        cx += nodes[fidx[t], 0]
+        cy += nodes[fidx[t], 1]
+        cz += nodes[fidx[t], 2]
+    return cx / m, cy / m, cz / m
+
+
+@njit(cache=True, parallel=True)
+def _faces(fptr, fidx, nodes, area, normal, centroid):
+    nf = fptr.size - 1
+    for f in prange(nf):
+        s = fptr[f]
+        e = fptr[f + 1]
+        m = e - s
+        if m == 0:
+            area[f] = 0.0
+            for d in range(3):
+                normal[f, d] = np.nan
+                centroid[f, d] = np.nan
+            continue
+        cx, cy, cz = _node_mean(nodes, fidx, s, e)
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for t in range(s, e):
+            u = fidx[t]
+            v = fidx[t + 1] if t + 1 < e else fidx[s]
+            px = nodes[u, 0] - cx
+            py = nodes[u, 1] - cy
+            pz = nodes[u, 2] - cz
+            qx = nodes[v, 0] - cx
+            qy = nodes[v, 1] - cy
+            qz = nodes[v, 2] - cz
+            ax += 0.5 * (py * qz - pz * qy)
+            ay += 0.5 * (pz * qx - px * qz)
+            az += 0.5 * (px * qy - py * qx)
+        a = np.sqrt(ax * ax + ay * ay + az * az)
+        area[f] = a
+        nx = ax / a if a > 0 else np.nan
+        ny = ay / a if a > 0 else np.nan
+        nz = az / a if a > 0 else np.nan
+        normal[f, 0] = nx
+        normal[f, 1] = ny
+        normal[f, 2] = nz
+        # triangle weights: projections of the triangle area vectors on the face normal
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for t in range(s, e):
+            u = fidx[t]
+            v = fidx[t + 1] if t + 1 < e else fidx[s]
+            px = nodes[u, 0] - cx
+            py = nodes[u, 1] - cy
+            pz = nodes[u, 2] - cz
+            qx = nodes[v, 0] - cx
+            qy = nodes[v, 1] - cy
+            qz = nodes[v, 2] - cz
+            w = (0.5 * (py * qz - pz * qy) * nx + 0.5 * (pz * qx - px * qz) * ny
+                 + 0.5 * (px * qy - py * qx) * nz)
+            gx += (nodes[u, 0] + nodes[v, 0] + cx) / 3.0 * w
+            gy += (nodes[u, 1] + nodes[v, 1] + cy) / 3.0 * w
+            gz += (nodes[u, 2] + nodes[v, 2] + cz) / 3.0 * w
+        gx /= a
+        gy /= a
+        gz /= a
+        if np.isfinite(gx) and np.isfinite(gy) and np.isfinite(gz):
+            centroid[f, 0] = gx
+            centroid[f, 1] = gy
+            centroid[f, 2] = gz
+        else:
+            centroid[f, 0] = cx
+            centroid[f, 1] = cy
+            centroid[f, 2] = cz
+
+
+@njit(cache=True, parallel=True)
+def _cells(cptr, cidx, neighbors, fptr, fidx, nodes, fcent, vol, cent):
+    nc = cptr.size - 1
+    for c in prange(nc):
+        s = cptr[c]
+        e = cptr[c + 1]
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        for t in range(s, e):
+            f = cidx[t]
+            rx += fcent[f, 0]
+            ry += fcent[f, 1]
+            rz += fcent[f, 2]
+        n = max(e - s, 1)
+        rx /= n
+        ry /= n
+        rz /= n
+        v = 0.0
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        for t in range(s, e):
+            f = cidx[t]
+            sg = 1.0 if neighbors[f, 0] == c else -1.0
+            fs = fptr[f]
+            fe = fptr[f + 1]
+            if fe == fs:
+                continue
+            cx, cy, cz = _node_mean(nodes, fidx, fs, fe)
+            for k in range(fs, fe):
+                u = fidx[k]
+                w = fidx[k + 1] if k + 1 < fe else fidx[fs]
+                px = nodes[u, 0] - cx
+                py = nodes[u, 1] - cy
+                pz = nodes[u, 2] - cz
+                qx = nodes[w, 0] - cx
+                qy = nodes[w, 1] - cy
+                qz = nodes[w, 2] - cz
+                tx = 0.5 * (py * qz - pz * qy)
+                ty = 0.5 * (pz * qx - px * qz)
+                tz = 0.5 * (px * qy - py * qx)
+                gx = (nodes[u, 0] + nodes[w, 0] + cx) / 3.0
+                gy = (nodes[u, 1] + nodes[w, 1] + cy) / 3.0
+                gz = (nodes[u, 2] + nodes[w, 2] + cz) / 3.0
+                tv = sg * (tx * (gx - rx) + ty * (gy - ry) + tz * (gz - rz)) / 3.0
+                v += tv
+                mx += (0.25 * rx + 0.75 * gx) * tv
+                my += (0.25 * ry + 0.75 * gy) * tv
+                mz += (0.25 * rz + 0.75 * gz) * tv
+        vol[c] = v
+        if v != 0.0:
+            cent[c, 0] = mx / v
+            cent[c, 1] = my / v
+            cent[c, 2] = mz / v
+        else:
+            cent[c, 0] = np.nan
+            cent[c, 1] = np.nan
+            cent[c, 2] = np.nan
+
+
+def prism_geometry(g):
+    """Face and cell geometry of a 3D grid in two compiled passes, without temporaries.
+
+    Parameters
+    ----------
+    g : Grid
+        A 3D grid; meant for layered grids (see the module docstring), but correct for any
+        3D grid, as it computes what :func:`~pebigrid.geometry.grid_geometry.compute_geometry`
+        does (the same fan triangles and cones, summed in the same order).
+
+    Returns
+    -------
+    Geometry
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from pebigrid.testing import example_grid_2d
+    >>> from pebigrid.layered import make_layered_grid
+    >>> from pebigrid.geometry.grid_geometry import compute_geometry
+    >>> G = make_layered_grid(example_grid_2d(3, 2), [1.0, 2.0])
+    >>> geo = prism_geometry(G)
+    >>> ref = compute_geometry(replace(G, _info={}))        # the generic path
+    >>> bool(np.allclose(geo.cell_centroids, ref.cell_centroids, rtol=0, atol=1e-14))
+    True
+    """
+    from .._threads import serial_below
+    from ..grid import Geometry
+
+    if g.dim != 3:
+        raise ValueError("prism_geometry needs a 3D grid")
+    fn, cf = g.face_nodes, g.cell_faces
+    nf, nc = g.num_faces, g.num_cells
+    area = np.empty(nf)
+    normal = np.empty((nf, 3))
+    fcent = np.empty((nf, 3))
+    vol = np.empty(nc)
+    cent = np.empty((nc, 3))
+    with serial_below(nc):
+        _faces(fn.indptr, fn.indices, g.nodes, area, normal, fcent)
+        _cells(cf.indptr, cf.indices, g.neighbors, fn.indptr, fn.indices, g.nodes, fcent,
+               vol, cent)
+    return Geometry(area, normal, fcent, vol, cent)
