@@ -19,10 +19,11 @@ import json
 import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
 
 HERE = Path(__file__).resolve().parent
 
@@ -45,16 +46,6 @@ def _sites(domain: str, n: int, seed: int = 0):
     return out[:n], boundary
 
 
-def _best(fn, repeat):
-    best = np.inf
-    result = None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, result
-
-
 def run_case(domain: str, n: int, repeat: int) -> dict:
     from scipy.spatial import Delaunay
 
@@ -65,10 +56,10 @@ def run_case(domain: str, n: int, repeat: int) -> dict:
     small, sb = _sites(domain, 1000, seed=1)
     compute_geometry(pebigrid.clipped_pebi_2d(small, sb))  # warm-up: compile / load cache
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_pebi, g = _best(lambda: pebigrid.clipped_pebi_2d(sites, boundary), repeat)
+    t_pebi, g = best_of(lambda: pebigrid.clipped_pebi_2d(sites, boundary), repeat)
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_geom, _ = _best(lambda: compute_geometry(g), repeat)
-    t_del, _ = _best(lambda: Delaunay(sites), repeat)
+    t_geom, _ = best_of(lambda: compute_geometry(g), repeat)
+    t_del, _ = best_of(lambda: Delaunay(sites), repeat)
     return dict(domain=domain, n=n, cells=g.num_cells, faces=g.num_faces, t_pebi=t_pebi,
                 t_delaunay=t_del, ratio=t_pebi / t_del, t_geometry=t_geom,
                 us_per_cell=1e6 * t_pebi / g.num_cells, rss_before_mb=rss0,

@@ -13,7 +13,6 @@ Reference (MRST upr in GNU Octave on this kind of machine, ../shared/NOTES.md): 
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
@@ -21,17 +20,10 @@ from scipy.spatial import Delaunay
 
 import pebigrid
 
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
+
 LINES = [np.array([[0.2, 0.2], [0.7, 0.05]]), np.array([[0.2, 0.05], [0.7, 0.2]]),
          np.array([[0.1, 0.4], [0.6, 0.6]]), np.array([[0.1, 0.7], [0.45, 0.7], [0.55, 0.3]])]
-
-
-def _best(fn, repeat=3):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def main() -> None:
@@ -62,8 +54,8 @@ def main() -> None:
           f"{'ratio':>6} {'MRST [s]':>9} {'face ratio':>11} {'MRST ratio':>10} "
           f"{'face/cell':>9}")
     for name, fn, ref_t, ref_ratio in cases:
-        t, g = _best(fn, 1 if "1e5" in name else 3)
-        td, _ = _best(lambda: Delaunay(g.sites), 3)
+        t, g = best_of(fn, 1 if "1e5" in name else 3)
+        td, _ = best_of(lambda: Delaunay(g.sites), 3)
         q = pebigrid.quality(g)
         print(f"{name:24} {g.num_cells:7d} {g.num_faces:7d} {t:9.3f} {td:12.4f} "
               f"{t / td:6.1f} {ref_t if ref_t else '':>9} {q.face_area_ratio:11.3g} "

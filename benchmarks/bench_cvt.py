@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
+
 HERE = Path(__file__).resolve().parent
 UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 LINES = [np.array([[0.2, 0.2], [0.7, 0.05]]), np.array([[0.2, 0.05], [0.7, 0.2]]),
@@ -60,16 +62,6 @@ def _sites(domain: str, n: int, seed: int = 0):
         cand = np.column_stack([rng.uniform(x0, x1, 2 * n), rng.uniform(y0, y1, 2 * n)])
         out = np.vstack([out, cand[shapely.contains_xy(poly, cand[:, 0], cand[:, 1])]])
     return out[:n], boundary
-
-
-def _best(fn, repeat):
-    best = np.inf
-    result = None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, result
 
 
 def run_case(domain: str, n: int, repeat: int) -> dict:
@@ -95,12 +87,12 @@ def run_case(domain: str, n: int, repeat: int) -> dict:
     dom = _Domain(boundary)
     local = sites - dom.c0
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_eval, (energy, _, info) = _best(lambda: pebigrid.cvt_energy_2d(sites, boundary), repeat)
-    t_inner, _ = _best(lambda: _integrate(dom, local), repeat)
-    t_dens, _ = _best(lambda: _integrate(dom, local, bump), max(1, repeat - 1))
+    t_eval, (energy, _, info) = best_of(lambda: pebigrid.cvt_energy_2d(sites, boundary), repeat)
+    t_inner, _ = best_of(lambda: _integrate(dom, local), repeat)
+    t_dens, _ = best_of(lambda: _integrate(dom, local, bump), max(1, repeat - 1))
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_pebi, g = _best(lambda: pebigrid.clipped_pebi_2d(sites, boundary), repeat)
-    t_del, _ = _best(lambda: Delaunay(sites), repeat)
+    t_pebi, g = best_of(lambda: pebigrid.clipped_pebi_2d(sites, boundary), repeat)
+    t_del, _ = best_of(lambda: Delaunay(sites), repeat)
     return dict(domain=domain, n=n, t_eval=t_eval, t_inner=t_inner, t_density=t_dens,
                 t_pebi=t_pebi, t_delaunay=t_del, cells=g.num_cells,
                 clipped_by_domain=info["num_cells_clipped_by_domain"],

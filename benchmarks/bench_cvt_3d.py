@@ -25,23 +25,14 @@ import json
 import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
+
 HERE = Path(__file__).resolve().parent
 CUBE = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-
-
-def _best(fn, repeat):
-    best = np.inf
-    result = None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, result
 
 
 def run_case(n: int, repeat: int, full: bool) -> dict:
@@ -61,17 +52,17 @@ def run_case(n: int, repeat: int, full: bool) -> dict:
     prob.integrate(small - prob.dom.centre)
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_pebi, g = _best(lambda: pebigrid.mirrored_pebi_3d(sites, CUBE), repeat)
-    t_eval, r = _best(lambda: prob.integrate(local), repeat)
+    t_pebi, g = best_of(lambda: pebigrid.mirrored_pebi_3d(sites, CUBE), repeat)
+    t_eval, r = best_of(lambda: prob.integrate(local), repeat)
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_del, _ = _best(lambda: Delaunay(sites), repeat)
+    t_del, _ = best_of(lambda: Delaunay(sites), repeat)
     diag = _mirrored_diagram(local, prob.dom, prob.r_snap, prob.tol_out)
     dist = prob.dom.local_offsets[diag.mirror_plane] - np.einsum(
         "ij,ij->i", local[diag.mirror_site], prob.dom.normals[diag.mirror_plane])
     mirrors = local[diag.mirror_site] + 2.0 * dist[:, None] * prob.dom.normals[diag.mirror_plane]
     pts = np.vstack([local, mirrors])
-    t_vor, _ = _best(lambda: Voronoi(pts), repeat)
-    t_del_m, _ = _best(lambda: Delaunay(pts), repeat)
+    t_vor, _ = best_of(lambda: Voronoi(pts), repeat)
+    t_del_m, _ = best_of(lambda: Delaunay(pts), repeat)
     out = dict(n=n, cells=g.num_cells, faces=g.num_faces, mirrors=len(mirrors), t_pebi=t_pebi,
                t_eval=t_eval, t_delaunay=t_del, t_voronoi_mirrored=t_vor,
                t_delaunay_mirrored=t_del_m, eval_over_pebi=t_eval / t_pebi,
@@ -82,7 +73,7 @@ def run_case(n: int, repeat: int, full: bool) -> dict:
                 + np.where(np.arange(3) == k, 2 * prob.dom.local_offsets[2 * k + s] *
                            (1 if s else -1), 0.0) for k in range(3) for s in (0, 1)]
         full_pts = np.vstack([local, *allm])
-        out["t_voronoi_all_mirrors"], _ = _best(lambda: Voronoi(full_pts), 1)
+        out["t_voronoi_all_mirrors"], _ = best_of(lambda: Voronoi(full_pts), 1)
         out["pebi_over_voronoi_all"] = t_pebi / out["t_voronoi_all_mirrors"]
     return out
 

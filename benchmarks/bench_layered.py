@@ -28,21 +28,12 @@ import json
 import resource
 import subprocess
 import sys
-import time
 
 import numpy as np
 
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
+
 BOX = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
-
-
-def _best(fn, repeat):
-    best, result = np.inf, None
-    for _ in range(repeat):
-        result = None                    # free the previous result before timing again
-        t = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, result
 
 
 def _rss_mb() -> float:
@@ -61,14 +52,14 @@ def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
     sites = rng.random((n, 2))
     small = pebigrid.clipped_pebi_2d(rng.random((500, 2)), BOX)      # warm-up
     compute_geometry(pebigrid.make_layered_grid(small, 1.0, num_layers=2))
-    t_del, _ = _best(lambda: Delaunay(sites), repeat)
-    t_2d, g2 = _best(lambda: pebigrid.clipped_pebi_2d(sites, BOX), repeat)
+    t_del, _ = best_of(lambda: Delaunay(sites), repeat)
+    t_2d, g2 = best_of(lambda: pebigrid.clipped_pebi_2d(sites, BOX), repeat)
     rss0 = _rss_mb()
     thickness = np.linspace(1.0, 2.0, layers)
-    t_ext, g3 = _best(lambda: pebigrid.make_layered_grid(g2, thickness), repeat)
+    t_ext, g3 = best_of(lambda: pebigrid.make_layered_grid(g2, thickness), repeat)
     rss1 = _rss_mb()
     # G.geometry is cached on the grid: time fresh copies (same arrays, no cache)
-    t_geo, geo = _best(lambda: replace(g3).geometry, repeat)
+    t_geo, geo = best_of(lambda: replace(g3).geometry, repeat)
     rss2 = _rss_mb()
     vol = float(geo.cell_volumes.sum())
     expect = float(thickness.sum())               # unit square x total thickness
@@ -82,8 +73,8 @@ def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
     nl = min(layers, generic_layers)
     if nl > 0:
         sub = pebigrid.make_layered_grid(g2, thickness[:nl])
-        t_gen, _ = _best(lambda: compute_geometry(replace(sub, _info={})), 1)
-        t_lean, _ = _best(lambda: compute_geometry(sub), repeat)
+        t_gen, _ = best_of(lambda: compute_geometry(replace(sub, _info={})), 1)
+        t_lean, _ = best_of(lambda: compute_geometry(sub), repeat)
         out.update(generic_cells=sub.num_cells, t_generic=t_gen, t_lean_same_cells=t_lean)
     return out
 

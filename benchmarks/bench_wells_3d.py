@@ -13,12 +13,13 @@ grid, labels) and, in the same process, ``scipy.spatial.Delaunay`` of the same s
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 from scipy.spatial import Delaunay
 
 import pebigrid
+
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
 
 ML_WELL = [
     [[0.5, 0.5, 1.0], [0.5, 0.5, 0.75]],
@@ -30,15 +31,6 @@ ML_WELL = [
 ]
 
 
-def _best(fn, repeat):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
-
-
 def run(cells: int, repeat: int, prot: bool) -> dict:
     n = max(2, round(cells ** (1 / 3)))
     h = 1.0 / n
@@ -48,8 +40,8 @@ def run(cells: int, repeat: int, prot: bool) -> dict:
                                                cc_factor=0.5, prot_layer=prot)
 
     build()  # warm-up (numba kernels)
-    t_build, G = _best(build, repeat)
-    t_del, _ = _best(lambda: Delaunay(G.sites), repeat)
+    t_build, G = best_of(build, repeat)
+    t_del, _ = best_of(lambda: Delaunay(G.sites), repeat)
     r = pebigrid.testing.well_cell_offsets(G, ML_WELL)
     return dict(cells=G.num_cells, well_cells=int(r.cells.size), build_s=t_build,
                 delaunay_s=t_del, ratio=t_build / t_del,
