@@ -220,19 +220,51 @@ def test_deterministic(chapter):
 
 
 # --------------------------------------------------------------------------- sharp angles
-def _crossing(deg):
-    """A horizontal rectangle and a rectangle through its mid-line at ``deg`` degrees."""
+def _crossing(deg, x0=1.5, x1=4.5, half=2.0):
+    """A horizontal rectangle and a rectangle through its mid-line at ``deg`` degrees; by
+    default the line ends inside the horizontal one (T), with ``x0=1, x1=5`` it runs
+    through both (X)."""
     t = np.radians(deg)
     c, s = np.cos(t), np.sin(t)
     return [[[1, 1, 3], [5, 1, 3], [5, 5, 3], [1, 5, 3]],
-            [[1.5, 3 - 2 * c, 3 - 2 * s], [4.5, 3 - 2 * c, 3 - 2 * s],
-             [4.5, 3 + 2 * c, 3 + 2 * s], [1.5, 3 + 2 * c, 3 + 2 * s]]]
+            [[x0, 3 - half * c, 3 - half * s], [x1, 3 - half * c, 3 - half * s],
+             [x1, 3 + half * c, 3 + half * s], [x0, 3 + half * c, 3 + half * s]]]
 
 
 @pytest.mark.parametrize("deg", [90, 80])
 def test_crossing_fractures_handled(deg):
     _, _, g2, G = build(_crossing(deg))
     _check_3d(G, g2)
+    assert G.info["surface_gamma"] == (GAMMA[2], GAMMA[2])      # no reduction needed
+
+
+@pytest.mark.parametrize("deg", [70, 45, 30])
+def test_crossing_sharp_t(deg):
+    # the line ends inside the horizontal rectangle: the end sites and the background
+    # sites near the other surface are placed so that both keep their faces
+    _, _, g2, G = build(_crossing(deg))
+    _check_3d(G, g2)
+    gam = G.info["surface_gamma"]
+    assert gam[0] == gam[1] <= GAMMA[2]
+    assert gam[0] < GAMMA[1] * np.tan(np.radians(deg) / 2)
+
+
+@pytest.mark.parametrize("deg", [60, 45, 30])
+def test_crossing_sharp_x(deg):
+    # the line runs through both rectangles (of different widths: different 2D grids)
+    _, _, g2, G = build(_crossing(deg, 1.0, 5.0, 1.7))
+    _check_3d(G, g2)
+
+
+def test_sharp_angle_min_gamma_refused():
+    # at 30 degrees the faces need gamma_3 < gamma_2 tan(15 deg): refused if not allowed
+    with pytest.raises(ConstraintConflictError,
+                       match=r"surfaces\[0\] and surfaces\[1\] meet at too sharp an "
+                             r"angle.* below min_gamma"):
+        I = surface_intersections_3d(_crossing(30))
+        g1 = line_grid_3d(I, GAMMA[0], DS)
+        g2 = surface_grid_3d(_crossing(30), g1, I, DS, GAMMA[1])
+        volume_grid_3d(SIZE, _crossing(30), g2, DS, GAMMA[2], min_gamma=GAMMA[2])
 
 
 @pytest.mark.parametrize("deg", [10, 5])

@@ -12,13 +12,19 @@ a time, each level conforming to the one below:
    equidistantly at about ``ds``.  1D cells are the 1D Voronoi cells clipped to the line.
 2. :func:`surface_grid_3d`: a 2D PEBI grid of every polygon, in the polygon's plane.  Every
    1D site is duplicated at ``+-gamma`` along the in-plane normal of its line, so the
-   bisector of the pair is the line; a site on the extension of a line that ends inside
-   the polygon stops the chain of faces at the end.  Background sites come from DistMesh
+   bisector of the pair is the line; one site on the circle through the last pair,
+   centred at the free end of a line that ends inside the polygon, stops the chain of
+   faces there (of the arc beyond the end, the point farthest from the other surface of
+   the line).  Background sites come from DistMesh
    (:func:`pebigrid.distmesh_2d`, constraint sites fixed); those inside the *vertex
    circles* (centred at a 1D node ``v``, radius ``sqrt(|v - p|^2 + gamma^2)``, ``p`` its
    1D site) are removed.  Because ``|x - y|^2 - |x - q|^2`` is affine in ``x``, a pair's
    face covers a whole 1D cell exactly when no other site lies in the circles of the
    cell's two end nodes: this is checked, and the 1D cells are checked to be faces.
+   Background sites of one surface lying in the circumsphere ``|x - v| < |v - s|`` of a
+   2D node of another surface sharing a line with it (sharp angles) would cut that
+   surface's faces in 3D at any offset: they are removed and the grid rebuilt (a few
+   rounds).
 3. :func:`volume_grid_3d`: every 2D site is duplicated at ``+-gamma`` along the surface
    normal; a *tip site* beyond every rim edge of a 2D grid (in the plane, at distance
    ``sqrt(d^2 + gamma^2)`` from the edge, ``d`` the distance of the cell's site) makes the
@@ -30,13 +36,21 @@ a time, each level conforming to the one below:
    :class:`~pebigrid.errors.ConstraintConflictError` naming both surfaces and where.
 
 The offsets must decrease with the dimension (the chapter uses ``gamma = ds / [1, 4, 8]``):
-along a line where two surfaces meet at an angle ``theta``, the surfaces keep their faces
-only while ``tan(theta / 2) > gamma_3 / gamma_2`` near the line, and the 2D sites of one
-surface stay out of the vertex balls of the other.  With the chapter's offsets, two
-rectangles crossing along a line that ends inside one of them were measured conformal at
-90 and 80 degrees and refused (raised, never silently lost) at 70 degrees and below: the
-sites that stop the chain of faces at the line's end come too close to the other
-surface.
+along a line where two surfaces meet at an angle ``theta`` the pair sites keep both
+surfaces' faces only while ``tan(theta / 2) > gamma_3 / gamma_2`` (53 degrees with the
+chapter's offsets).  :func:`volume_grid_3d` therefore computes, exactly, the largest
+offset keeping every 2D cell a face (``D / (2 c)`` over the 2D nodes ``v`` and the other
+surfaces' sites ``b``, ``D = |v - b|^2 - |v - s|^2``, ``c = |(v - b) . n_b|``) and uses
+``1 / 1.25`` of it where that is below ``gamma_3``, on the surfaces joined by lines (one
+offset per connected set: the sites around a line are cospherical only with equal
+offsets; the offset cannot vary along a surface without making its faces power cells),
+never below ``min_gamma`` (default ``gamma_3 / 4``).  Measured with the chapter's offsets
+(``ds = 0.25``): two rectangles crossing along a line through both (X) or ending inside
+one (T) are conformal from 90 down to 30 degrees (offset 0.0134 at 30, coverage 1,
+overshoot <= 0.4 %, TPFA error 1e-12); the symmetric X down to 20.  Sharper angles (or
+``min_gamma`` too large) are refused, naming both surfaces, never silently lost.  A line
+crossing a rim obliquely (the chapter's vertical rectangle turned by 60 degrees or more
+about the vertical) is still refused: the rim cells there are large.
 """
 
 from __future__ import annotations
@@ -740,15 +754,43 @@ def _surface_constraints(k, plane, poly2, grids_1d, I, gamma, tol):
                 continue
             if _polygon_distance(poly2, e)[0] >= -tol:
                 continue       # on the rim: the clipping stops the faces
-            # two sites on the circle through the pair sites centred at ``e``, square to
-            # the line: ``e`` is their Voronoi vertex, and they stay as far as they can
-            # from the plane of the surface the line ends on (its rim balls, in 3D)
+            # one site beyond ``e`` on the circle through the pair sites centred at
+            # ``e``: ``e`` is the Voronoi vertex of the pair and that site.  Of the points
+            # of the arc, the one farthest from the surface the line ends on (whose rim
+            # it crosses there: its rim balls, in 3D), inside this polygon
             rho = np.sqrt(float(np.sum((e - p) ** 2)) + gamma ** 2)
-            ends.extend([e + rho * m, e - rho * m])
+            ends.append(_end_site(e, p, rho, m, plane, poly2, I, g, k, tol))
     fixed = np.vstack(pairs + [np.asarray(ends).reshape(-1, 2)]) if pairs else np.zeros((0, 2))
     return (fixed, npair, np.vstack(cen) if cen else np.zeros((0, 2)),
             np.concatenate(rad2) if rad2 else np.zeros(0),
             np.concatenate(owner) if owner else np.zeros(0, np.int64), cells_of, lines)
+
+
+#: Directions tried for a line-end site (angles from the line's extension).
+_END_ANGLES = np.radians(np.arange(0, 181, 2.5))
+
+
+def _end_site(e, p, rho, m, plane, poly2, I, g, k, tol):
+    """The line-end site of surface ``k`` at the free end ``e`` of line grid ``g`` (``p``
+    its nearest 1D site, ``m`` the in-plane normal): on the circle of radius ``rho``
+    about ``e``, beyond the pair sites, inside the polygon, as far as possible from the
+    other surface of the line (a tie goes to the smaller angle, the line's extension
+    first, then its left)."""
+    u = (e - p) / np.linalg.norm(e - p)
+    alpha = np.arctan2(np.sqrt(max(rho * rho - float(np.sum((e - p) ** 2)), 0.0)),
+                       float(np.linalg.norm(e - p)))
+    phi = _END_ANGLES[_END_ANGLES < np.pi - alpha - np.radians(5)]
+    phi = np.concatenate([[0.0], np.ravel(np.column_stack([phi[1:], -phi[1:]]))])
+    cand = e + rho * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * m)
+    q = int(g.surfaces[0] if g.surfaces[1] == k else g.surfaces[1])
+    fq = I._frames[q]
+    x3 = plane.to_3d(cand)
+    height = (x3 - fq.centre) @ fq.normal
+    out = np.maximum(_polygon_distance(fq.to_2d(I.polygons[q]), fq.to_2d(x3)), 0.0)
+    score = np.sqrt(out ** 2 + height ** 2)
+    score[_polygon_distance(poly2, cand) > -tol] = -np.inf
+    best = int(np.argmax(np.round(score / rho, 9)))
+    return cand[best]
 
 
 def _background_2d(poly2, fixed, ds, seed):
@@ -783,9 +825,8 @@ def _face_between(G: Grid, ca: NDArray, cb: NDArray) -> NDArray[np.int64]:
     return np.where(ok, inner[order[pos]], -1)
 
 
-def _one_surface_grid(k, I, grids_1d, ds, gamma, seed):
-    from .voronoi.clipped_2d import clipped_pebi_2d
-
+def _one_surface_sites(k, I, grids_1d, ds, gamma, seed):
+    """Constraint and background sites of surface ``k`` (checked against the lines)."""
     plane = I._frames[k]
     poly2 = plane.to_2d(I.polygons[k])
     L = I.length_scale
@@ -829,6 +870,14 @@ def _one_surface_grid(k, I, grids_1d, ds, gamma, seed):
         for lst in hits:
             drop[lst] = True
         free = free[~drop]
+    return (plane, poly2, fixed, free, cells_of, lines, converged)
+
+
+def _assemble_surface_grid(k, grids_1d, tol, gamma, plane, poly2, fixed, free, cells_of,
+                           lines, converged):
+    """The clipped 2D grid of the sites, its faces along the lines checked."""
+    from .voronoi.clipped_2d import clipped_pebi_2d
+
     sites = np.vstack([fixed, free])
     G = clipped_pebi_2d(sites, poly2)
     cell_of = np.full(len(sites), -1, np.int64)
@@ -861,7 +910,8 @@ def _one_surface_grid(k, I, grids_1d, ds, gamma, seed):
 
     G = dataclasses.replace(G, face_constraint=label, kind="surfaceGrid3D")
     poly2.flags.writeable = False
-    info = dict(distmesh_converged=converged, num_background_sites=int(len(free)))
+    info = dict(distmesh_converged=converged, num_background_sites=int(len(free)),
+                gamma=float(gamma))
     return SurfaceGrid3D(k, G, plane.centre, plane.e1, plane.e2, plane.normal, poly2,
                          np.asarray(lines), tuple(line_faces), int(len(fixed)), info)
 
@@ -914,7 +964,11 @@ def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D
     -----
     Background sites: DistMesh (edge ``ds``, at most 200 steps, seeded: deterministic)
     with the constraint sites fixed; the free points inside a vertex circle (enlarged by
-    ``1e-3`` relative, against sliver faces) are removed.  Lines meeting at a 0D point at
+    ``1e-3`` relative, against sliver faces) are removed, and so are, in up to 8 rounds,
+    those closer to a 2D node of another surface sharing a line than that node's sites
+    (``|v - b|^2 - |v - s|^2 <= gamma |(v - b) . n|``: they would cut its faces in 3D
+    unless ``gamma_3 < gamma / 2``); ``info`` counts them
+    (``num_background_sites_removed_near_other_surfaces``) and holds ``gamma``.  Lines meeting at a 0D point at
     90 degrees are fine at the chapter's offsets; at angles below about
     ``2 atan(gamma / gamma_1)`` the pair sites of one line fall inside the circles of the
     other and the grid is refused.
@@ -950,7 +1004,65 @@ def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D
             f"{intersections.num_lines} lines")
     h = _positive("ds", ds)
     g = _positive("gamma", gamma)
-    return [_one_surface_grid(k, intersections, grids_1d, h, g, seed) for k in range(ns)]
+    tol = _TOL * intersections.length_scale
+    st = [list(_one_surface_sites(k, intersections, grids_1d, h, g, seed)) for k in range(ns)]
+    out = [_assemble_surface_grid(k, grids_1d, tol, g, *st[k]) for k in range(ns)]
+    # background sites of one surface inside the circumspheres of another's 2D nodes
+    # (surfaces meeting at a sharp angle) would cut its faces in 3D: drop them, rebuild
+    removed = [0] * ns
+    for _ in range(_REPAIR_ROUNDS):
+        drops = _crossing_background(out, g, [x[3] for x in st])
+        if not any(len(d) for d in drops):
+            break
+        for j, d in enumerate(drops):
+            if len(d):
+                keep = np.ones(len(st[j][3]), bool)
+                keep[d] = False
+                st[j][3] = st[j][3][keep]
+                removed[j] += len(d)
+                out[j] = _assemble_surface_grid(j, grids_1d, tol, g, *st[j])
+    for j in range(ns):
+        out[j].info["num_background_sites_removed_near_other_surfaces"] = removed[j]
+    return out
+
+
+#: Rounds of removing background sites that cross another surface's 2D grid.
+_REPAIR_ROUNDS = 8
+
+
+def _crossing_background(grids, gamma, frees):
+    """Per surface, its background sites ``b`` (indices into ``frees[j]``) too close to
+    a 2D node ``v`` of another surface sharing a line with it: ``|v - b|^2 - |v - s|^2 <=
+    gamma |(v - b) . n|`` (``s`` the node's farthest site, ``n`` the normal of ``b``'s
+    surface): with them, the 3D offset would have to fall below ``gamma / 2``
+    (see :func:`_component_gammas`)."""
+    ns = len(grids)
+    share = [[set(np.asarray(a.lines).tolist()) & set(np.asarray(b.lines).tolist())
+              for b in grids] for a in grids]
+    o = np.zeros(3)
+    data = []
+    for g2 in grids:
+        _, _, _, v, r2, _ = _surface_sites_3d(g2, 0.0, o)
+        data.append((v, r2))
+    drops = []
+    for j in range(ns):
+        gj = grids[j]
+        b = gj.to_3d(frees[j]) if len(frees[j]) else np.zeros((0, 3))
+        bad = np.zeros(len(b), bool)
+        for k in range(ns):
+            if k == j or not share[k][j] or not len(b):
+                continue
+            v, r2 = data[k]
+            hits = cKDTree(b).query_ball_point(v, np.sqrt(r2) + gamma)
+            ci = np.repeat(np.arange(len(v)), [len(x) for x in hits])
+            if not len(ci):
+                continue
+            bi = np.concatenate([np.asarray(x, np.int64) for x in hits])
+            w = v[ci] - b[bi]
+            D = np.sum(w * w, axis=1) - r2[ci]
+            bad[bi[D <= gamma * np.abs(w @ gj.normal)]] = True
+        drops.append(np.flatnonzero(bad))
+    return drops
 
 
 # ----------------------------------------------------------------------------- level 3
@@ -1003,7 +1115,8 @@ def _surface_sites_3d(g2: SurfaceGrid3D, gamma: float, o: NDArray):
 
 def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
                    grids_2d: Sequence[SurfaceGrid3D], ds: float, gamma: float, *,
-                   origin: ArrayLike = (0.0, 0.0, 0.0)) -> Grid:
+                   origin: ArrayLike = (0.0, 0.0, 0.0),
+                   min_gamma: float | None = None) -> Grid:
     """3D PEBI grid of a box whose faces trace the surfaces' 2D grids.
 
     Parameters
@@ -1020,9 +1133,16 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         axis).
     gamma : float [m]
         Offset of the 2D sites from their plane (the chapter's ``gamma(3) = ds / 8``);
-        must be smaller than the ``gamma`` of :func:`surface_grid_3d`.
+        must be smaller than the ``gamma`` of :func:`surface_grid_3d`.  Where surfaces
+        meet at a sharp angle it is lowered, on the surfaces joined by lines, to ``0.8``
+        of the largest offset keeping every 2D cell a face (about
+        ``gamma_2 tan(theta / 2)``), see ``G.info["surface_gamma"]``.
     origin : (3,) array_like of float [m], default (0, 0, 0)
         Lower corner of the box (map coordinates need no shifting).
+    min_gamma : float [m], optional
+        Smallest offset allowed near sharp angles; default ``gamma / 4`` (with the
+        chapter's offsets: angles down to about 18 degrees).  ``min_gamma = gamma`` keeps
+        the offset fixed.
 
     Returns
     -------
@@ -1033,7 +1153,8 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         ``face_constraint`` is the index of the surface a face lies on, -1 otherwise; every
         2D cell of every surface is exactly one face (its two sites are the 2D site moved
         ``+-gamma`` along the normal), lying on the plane to ``1e-9`` of the domain size.
-        ``G.info`` adds ``surface_faces`` (per surface, the face of each 2D cell),
+        ``G.info`` adds ``surface_gamma`` (per surface, the offset used),
+        ``surface_faces`` (per surface, the face of each 2D cell),
         ``surface_area_ratio`` (per surface, labelled face area over 2D grid area: above 1
         where a rim corner face runs past the rim), ``num_surface_sites``,
         ``num_tip_sites``, ``num_tip_sites_dropped`` and ``num_background_sites``.
@@ -1044,8 +1165,8 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         Bad sizes, a surface leaving the box, mismatched inputs.
     ConstraintConflictError
         A site of one surface inside a vertex ball of another: the surfaces meet at too
-        sharp an angle (with the chapter's offsets ``ds / [1, 4, 8]``: measured fine at 80
-        degrees, refused at 70 and below) or come too close; also a 2D cell that did not
+        sharp an angle (with the chapter's offsets ``ds / [1, 4, 8]``: measured fine
+        down to 30 degrees for X and T crossings, refused at 10) or come too close; also a 2D cell that did not
         become a 3D face.  The message names the two
         surfaces and where.
 
@@ -1078,6 +1199,9 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     o, size = _box(domain_size, origin)
     h = _positive("ds", ds)
     g = _positive("gamma", gamma)
+    g_min = g / 4 if min_gamma is None else _positive("min_gamma", min_gamma)
+    if g_min > g:
+        raise InvalidGeometryError(f"min_gamma = {g_min!r} exceeds gamma = {g!r}")
     try:
         ns = len(surfaces)
     except TypeError:
@@ -1095,9 +1219,10 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
                 f"surfaces[{k}] leaves the domain (a vertex lies {out:.3g} outside the box)")
         if not isinstance(grids_2d[k], SurfaceGrid3D) or grids_2d[k].surface != k:
             raise InvalidGeometryError(f"grids_2d[{k}] is not the surface grid of surfaces[{k}]")
+    gam, g_need = _component_gammas(grids_2d, g, g_min, o, tol)
     ups, dns, tips, tip_s, V, R2, V_s = [], [], [], [], [], [], []
     for k in range(ns):
-        up, dn, tp, v, r2, _ = _surface_sites_3d(grids_2d[k], g, o)
+        up, dn, tp, v, r2, _ = _surface_sites_3d(grids_2d[k], float(gam[k]), o)
         ups.append(up)
         dns.append(dn)
         tips.append(tp)
@@ -1121,11 +1246,15 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         c, p = max(bad, key=lambda cp: R2[cp[0]] - np.sum((P[cp[1]] - V[cp[0]]) ** 2))
         a, b = sorted((int(vsurf[c]), int(psurf[p])))
         x = V[c] + o
+        ga = float(gam[int(vsurf[c])])
+        need = float(min(g_need[a], g_need[b]))
+        hint = (f"the faces need gamma <= {need:.3g}, below min_gamma = {g_min:.3g}"
+                if 0 < need < g_min else "the 2D grids cross each other")
         raise ConstraintConflictError(
             f"surfaces[{a}] and surfaces[{b}] meet at too sharp an angle or come too close "
             f"near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}): the 3D sites of one break the faces "
-            f"of the other at gamma = {g:.3g} (surfaces meeting at angles well below 90 "
-            f"degrees are not supported by the hierarchy; a smaller gamma may help)")
+            f"of the other at gamma = {ga:.3g} ({hint}; pass a smaller min_gamma, or a "
+            f"larger gamma to surface_grid_3d)")
     # tips: inside the box, outside every ball
     keep = np.all((T > tol) & (T < size - tol), axis=1)
     for c, p in _empty_pairs(V, R2, T, None, _STRICT):
@@ -1158,11 +1287,80 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         surface_faces.append(f)
         ratio.append(float(fa[f].sum() / grids_2d[k].grid.geometry.cell_volumes.sum()))
     info = dict(G.info)
-    info.update(surface_faces=tuple(surface_faces), surface_area_ratio=tuple(ratio),
+    info.update(surface_gamma=tuple(float(x) for x in gam),
+                surface_faces=tuple(surface_faces), surface_area_ratio=tuple(ratio),
                 num_surface_sites=int(len(P)), num_tip_sites=int(len(T)),
                 num_tip_sites_dropped=int((~keep).sum()), num_background_sites=int(len(bg)),
                 num_background_sites_removed=int(drop.sum()))
     return dataclasses.replace(G, face_constraint=label, kind="volumeGrid3D", _info=info)
+
+
+#: The offset chosen near a sharp line keeps this factor below the largest that keeps
+#: every 2D cell a face (``2 |v - b| c > ...``, see :func:`_component_gammas`).
+_GAMMA_MARGIN = 1.25
+
+
+def _component_gammas(grids_2d, gamma, gamma_min, o, tol):
+    """The 3D offset of every surface: ``gamma``, reduced on the surfaces joined by
+    intersection lines (one offset per connected set: the sites around a line are
+    cospherical only with equal offsets) to ``1 / _GAMMA_MARGIN`` of the largest offset
+    that keeps every 2D cell of the set a face, never below ``gamma_min``.
+
+    For a vertex ``v`` of a 2D cell of surface ``k`` (site ``s``) and a 2D site ``b`` of
+    surface ``j`` with normal ``n``, the 3D sites ``b +- g n`` stay out of the ball
+    ``|x - v|^2 < |v - s|^2 + g^2`` exactly when ``D = |v - b|^2 - |v - s|^2 > 2 g c``,
+    ``c = |(v - b) . n|``: the bound is ``D / (2 c)``.  Near a line where the surfaces
+    meet at ``theta``, the pair sites give ``g < gamma_2 tan(theta / 2)``.  Also returns
+    the bound per surface (0 where none applies or a 2D site already lies in a ball:
+    the exact check that follows refuses those)."""
+    ns = len(grids_2d)
+    parent = list(range(ns))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    owner: dict[int, int] = {}
+    for k, g2 in enumerate(grids_2d):
+        for li in np.asarray(g2.lines).tolist():
+            if li in owner:
+                parent[find(k)] = find(owner[li])
+            else:
+                owner[li] = k
+    comp = np.array([find(k) for k in range(ns)], np.int64)
+    need = np.full(ns, np.inf)
+    data = []
+    for g2 in grids_2d:
+        _, _, _, v, r2, _ = _surface_sites_3d(g2, 0.0, o)
+        data.append((v, r2, g2.to_3d(g2.grid.sites) - o, g2.normal))
+    for k in range(ns):
+        v, r2, _, _ = data[k]
+        for j in range(ns):
+            if j == k or comp[j] != comp[k] or not len(v):
+                continue
+            b, n = data[j][2], data[j][3]
+            hits = cKDTree(b).query_ball_point(v, np.sqrt(r2) + 2 * gamma)
+            ci = np.repeat(np.arange(len(v)), [len(x) for x in hits])
+            if not len(ci):
+                continue
+            bi = np.concatenate([np.asarray(x, np.int64) for x in hits])
+            w = v[ci] - b[bi]
+            D = np.sum(w * w, axis=1) - r2[ci]
+            c = np.abs(w @ n)
+            lim = np.where(c > tol, D / (2 * np.maximum(c, tol)), np.inf)
+            lim = np.where(D < -r2[ci] * _STRICT - tol * tol, 0.0, lim)
+            lo = float(lim.min())
+            need[k] = min(need[k], lo)
+            need[j] = min(need[j], lo)
+    gam = np.full(ns, float(gamma))
+    for r in np.unique(comp):
+        m = comp == r
+        lo = float(need[m].min())
+        if lo < gamma * _GAMMA_MARGIN:
+            gam[m] = max(gamma_min, lo / _GAMMA_MARGIN) if lo > 0 else gamma
+    return gam, np.where(np.isfinite(need), need, 0.0)
 
 
 def _check_surface_faces(G: Grid, g2: SurfaceGrid3D, f, k, o, tol):
