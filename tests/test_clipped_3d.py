@@ -242,3 +242,45 @@ def test_single_site_is_the_domain():
     G = clipped_pebi_3d([[0.5, 0.5, 0.5]], (L_SHAPE, 0.0, 1.0))
     assert_valid_grid(G, domain_measure=3.0, pebi=False)
     assert G.num_cells == 1 and G.num_faces == 8
+
+
+# ------------------------------------------------------------------ kernel paths
+def test_same_grid_whatever_threads_and_reserve(monkeypatch):
+    """Cells are clipped in parallel parts into reserved output regions; the grid does not
+    depend on the number of threads or on items redone because a region was full."""
+    import numba
+
+    from pebigrid.voronoi import clipped_3d as C
+
+    s = np.random.default_rng(21).random((40000, 3))
+    A = clipped_pebi_3d(s, CUBE)
+    assert_valid_grid(A, domain_measure=1.0)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        B = clipped_pebi_3d(s, CUBE)
+    finally:
+        numba.set_num_threads(before)
+    monkeypatch.setattr(C, "_RESERVE", (8, 4, 20))
+    D = clipped_pebi_3d(s[:3000], CUBE)
+    monkeypatch.undo()
+    F = clipped_pebi_3d(s[:3000], CUBE)
+    for X, Y in ((A, B), (D, F)):
+        for a, b in ((X.nodes, Y.nodes), (X.neighbors, Y.neighbors),
+                     (X.face_nodes.indices, Y.face_nodes.indices),
+                     (X.cell_faces.indices, Y.cell_faces.indices)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_isolated_site_many_candidates():
+    """A site far from a dense cluster: its cell has every site as a candidate (the
+    candidate heap grows), and a non-convex prism whose pocket cells are rebuilt from
+    pieces."""
+    rng = np.random.default_rng(4)
+    s = np.vstack([rng.random((6000, 3)) * 0.1, [[0.9, 0.9, 0.9]]])
+    G = clipped_pebi_3d(s, CUBE)
+    assert_valid_grid(G, domain_measure=1.0)
+    same_as_mirrored(G, mirrored_pebi_3d(s, CUBE))
+    s, vol = prism_sites(L_SHAPE, 6000, 0.0, 1.0, 8)
+    G = clipped_pebi_3d(s, (L_SHAPE, 0.0, 1.0))
+    assert_valid_grid(G, domain_measure=vol)

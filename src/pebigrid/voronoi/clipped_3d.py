@@ -10,29 +10,39 @@ Data flow
    frame centred on the domain's bounding box; tolerances are relative to its diagonal
    ``L``.  Sites outside the domain are an error; sites closer than ``duplicate_tol · L``
    are merged (the first listed is kept).
-2. Every cell starts as the hull polyhedron and is clipped by the bisector planes of its
-   nearest sites, nearest first (numba, :mod:`._kernels_clip3d`), until the *security
-   radius* certifies it: every vertex lies closer to the site than half the distance to
-   the next unused neighbour.  Uncertified cells are redone with four times as many
-   neighbours.
+2. Every cell starts as the hull polyhedron and is clipped by the bisector planes of the
+   other sites in increasing distance (numba, :mod:`._kernels_clip3d`: a half-edge
+   polyhedron cut in place; neighbours from a grid of buckets, shell after shell, through
+   a heap), until the *security radius* certifies it: the next site is farther than
+   twice the farthest vertex.  No fixed neighbour count, no second pass.  Cells are
+   clipped in parallel parts, each into its own reserved output region, and the parts
+   put end to end in cell order, so the grid does not depend on the threads.  A cut that
+   does not close (round-off) redoes the cell with a larger clipping tolerance.
 3. Every vertex is named by the sorted quadruple of its generators (the cell's site and
    the three sites or planes whose planes meet there) and its coordinates are computed
    once from that name, so neighbouring cells share nodes bit for bit.  Vertices closer
    than ``snap_tol · L`` (cospherical sites, a plane through a Voronoi vertex) are one
    node; faces left with fewer than three nodes are dropped, so a cubic lattice gives
    cubes with six faces.  One clip plane gives one face, so coplanar Voronoi facets are
-   always one face.
+   always one face.  Vertices are named, computed, snapped and faces cleaned by
+   compiled kernels (no sort of all records: a counting sort by the smallest site, a
+   hash grid for the snapping).
 4. Non-convex prisms: cells that reach a lid of the hull (an edge of the polygon's hull
-   that is not one polygon edge) or overlap a pocket of the hull are rebuilt as
+   that is not one polygon edge) or overlap a pocket of the hull, or that see more than
+   ``_MAX_CANDIDATES`` neighbours at once (they reach far into a pocket), are rebuilt as
    *pieces*, one per triangle of a constrained Delaunay triangulation of the polygon
    that meets the cell: the cell clipped by the triangle's three vertical edge planes
-   (exact, and convex).  Pieces of one cell that share a diagonal face are joined into
+   first, then by the bisectors (exact, and convex; the order of the cuts does not
+   change the piece, and a small piece is certified sooner).  Pieces of one cell that
+   share a diagonal face are joined into
    one cell (faces on one plane merged by cancelling their common edges, nodes left in
    the middle of an edge removed); pieces that no diagonal joins stay separate cells with
    the same site (``Grid.site_index`` repeats), as in :func:`clipped_pebi_2d`.
-5. Faces are matched by their two sites and nodes; the face keeps the cycle of the side
-   ``neighbors[:, 0]``, counter-clockwise about the normal from ``neighbors[:, 0]`` to
-   ``neighbors[:, 1]``.
+5. Faces are matched by their two sites and smallest node (compiled: the partner is
+   looked up among the faces of the other site), no floating-point face merging; faces
+   are numbered cell by cell (``neighbors[:, 0]`` the lower cell), nodes in the order
+   of their names.  The face keeps the cycle of the side ``neighbors[:, 0]``,
+   counter-clockwise about the normal from ``neighbors[:, 0]`` to ``neighbors[:, 1]``.
 """
 
 from __future__ import annotations
@@ -41,7 +51,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from ..errors import InvalidGeometryError, PebigridError
 from ..geometry.graph import lowest_in_component
@@ -51,8 +60,6 @@ from ..grid import Csr, Grid, read_only
 
 __all__ = ["clipped_pebi_3d"]
 
-#: neighbours tried first per cell (random sites in 3D need ~40-60 to certify)
-_K0 = 48
 #: clipping tolerance relative to L: vertices this close to a plane are kept
 _EPS = 1e-13
 
@@ -290,141 +297,154 @@ def _check_sites(dom: _Domain, xyz, pts, tol):
 
 
 # --------------------------------------------------------------------------- clipping
-def _run(dom: _Domain, pts, n, knn, site_row, complete, item_site, item_pptr, item_planes,
-         item_sign, eps):
-    """Clip the items; returns the kernel output (CSR by item) and statuses."""
+#: sites per bucket of the neighbour grid
+_PER_BUCKET = 3.0
+#: non-convex prisms: a cell with more candidate neighbours at once is rebuilt from pieces
+_MAX_CANDIDATES = 512
+#: output records reserved per cell (vertices, faces, face entries; random sites average
+#: about 27, 15.5, 81): items that do not fit are redone in a second round
+_RESERVE = (32, 18, 96)
+
+
+@dataclass
+class _Buckets:
+    start: NDArray[np.int64]
+    ids: NDArray[np.int64]
+    grid: NDArray[np.float64]     # x0, y0, z0, h
+    dims: NDArray[np.int64]
+
+
+def _buckets(pts) -> _Buckets:
+    """A grid of cubic buckets over the sites (about ``_PER_BUCKET`` sites each)."""
     from . import _kernels_clip3d as K
 
-    m = item_site.size
+    n = len(pts)
+    lo = pts.min(axis=0)
+    ext = pts.max(axis=0) - lo
+    big = float(ext.max())
+    if big <= 0:
+        big = 1.0
+    eff = np.maximum(ext, 1e-3 * big)
+    h = float(np.prod(eff) * _PER_BUCKET / n) ** (1.0 / 3.0)
+    while True:
+        dims = np.maximum(np.ceil(ext / h).astype(np.int64), 1)
+        if np.prod(dims.astype(np.float64)) <= 4.0 * n + 64:
+            break
+        h *= 1.25
+    start, ids = K.bucket_sites(*(np.ascontiguousarray(pts[:, k]) for k in range(3)),
+                                float(lo[0]), float(lo[1]), float(lo[2]), h,
+                                int(dims[0]), int(dims[1]), int(dims[2]))
+    return _Buckets(start, ids, np.array([lo[0], lo[1], lo[2], h]), dims)
+
+
+def _clip_all(dom, pts, n, bk: _Buckets, item_site, item_pptr, item_planes, item_sign, eps,
+              max_candidates=0):
+    """Clip every item, certified by the security radius; returns the records (as
+    :func:`_concat`) of all items and the items left unfinished because they had more
+    than ``max_candidates`` (if > 0) candidate neighbours at once (their records are
+    the cell clipped so far)."""
+    import numba
+
+    from . import _kernels_clip3d as K
+
     init_vx, init_vg, init_fl, init_fptr, init_fv = dom.init
     init_vg = init_vg + n
     init_fl = init_fl + n
-    nh0 = len(init_fl)
-    maxfv0 = int(np.diff(init_fptr).max())
-    maxv, maxf, maxfv = 256 + 2 * len(init_vx), 96 + nh0, 48 + maxfv0
-    cap_v = 40 * m + 1024
-    cap_f = 20 * m + 1024
-    out = dict(vx=np.empty((cap_v, 3)), vg=np.empty((cap_v, 3), np.int64),
-               fl=np.empty(cap_f, np.int64), fv=np.empty(6 * cap_f, np.int64))
-    vptr = np.zeros(m + 1, np.int64)
-    iptr = np.zeros(m + 1, np.int64)
-    fptr = np.zeros(cap_f + 1, np.int64)
-    status = np.zeros(m, np.int64)
+    maxv, maxf = 256 + 2 * len(init_vx), 128 + len(init_fl)
+    hcap = max_candidates if max_candidates > 0 else 16 * maxv
+    big = K.STATUS_BIG if max_candidates > 0 else K.STATUS_OVERFLOW
+    big_items = []
     px, py, pz = (np.ascontiguousarray(pts[:, k]) for k in range(3))
     pn = np.ascontiguousarray(dom.normals)
     po = np.ascontiguousarray(dom.offsets)
-    args = (item_site, item_pptr, item_planes, item_sign, px, py, pz, knn, site_row,
-            complete, pn,
-            po, init_vx, init_vg, init_fl, init_fptr, init_fv, n, eps)
-    start = 0
-    while True:
-        r, cv, cf, cfv = K.clip_items(start, *args, maxv, maxf, maxfv, out["vx"], out["vg"],
-                                      vptr, out["fl"], fptr, out["fv"], iptr, status)
-        if r >= m:
-            break
-        # grow the output and continue from item r
-        grow = max(2.0, 1.5 * m / max(r, 1))
-        for key in ("vx", "vg", "fl", "fv"):
-            a = out[key]
-            b = np.empty((int(a.shape[0] * grow),) + a.shape[1:], a.dtype)
-            b[:a.shape[0]] = a
-            out[key] = b
-        f2 = np.zeros(out["fl"].size + 1, np.int64)
-        f2[:fptr.size] = fptr
-        fptr = f2
-        start = r
-    # overflowing or degenerate cells: once more with larger working arrays
-    redo = np.flatnonzero((status == K.STATUS_OVERFLOW) | (status == K.STATUS_DEGENERATE))
-    res = dict(vx=out["vx"][:cv], vg=out["vg"][:cv], vptr=vptr, fl=out["fl"][:cf],
-               fptr=fptr[:cf + 1], fv=out["fv"][:cfv], iptr=iptr, status=status)
-    return res, redo
-
-
-def _clip_all(dom, pts, n, tree, item_site, item_pptr, item_planes, item_sign, eps):
-    """Clip every item, certified (k raised until every cell is)."""
-    from . import _kernels_clip3d as K
-
-    k = min(_K0, n - 1)
+    per = np.array(_RESERVE, np.int64)
     chunks = []
     todo = np.arange(item_site.size)
     scale = 1
     while todo.size:
-        sites_needed = np.unique(item_site[todo])
-        knn = np.full((sites_needed.size, max(k, 1)), -1, np.int64)
-        site_row = np.zeros(n, np.int64)
-        site_row[sites_needed] = np.arange(sites_needed.size)
-        if k > 0:
-            _, idx = tree.query(pts[sites_needed], k=k + 1, workers=-1)
-            idx = np.asarray(idx).reshape(sites_needed.size, k + 1)
-            # drop the site itself (after merging duplicates it is the nearest)
-            self_first = idx[:, 0] == sites_needed
-            nb = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
-            knn[:] = nb
-        complete = np.full(n, k >= n - 1)
-        pptr = np.concatenate([[0], np.cumsum(np.diff(item_pptr)[todo])])
-        rows = np.concatenate([np.arange(item_pptr[t], item_pptr[t + 1]) for t in todo]) \
-            if item_planes.size else np.zeros(0, np.int64)
-        res, redo = _run(dom, pts, n, knn, site_row, complete, item_site[todo], pptr,
-                         item_planes[rows] if rows.size else item_planes,
-                         item_sign[rows] if rows.size else item_sign, eps * scale)
-        st = res["status"]
-        if redo.size:
-            if scale > 64:
-                raise _InternalTopologyError(f"the clipping of cell {int(item_site[todo[redo[0]]])}"
-                                             " failed (degenerate configuration)")
-        res["items"] = todo
-        chunks.append(res)
-        again = (st == K.STATUS_UNCERTIFIED)
-        deg = (st == K.STATUS_OVERFLOW) | (st == K.STATUS_DEGENERATE)
+        m = todo.size
+        sites = np.ascontiguousarray(item_site[todo])
+        cnt = np.diff(item_pptr)[todo]
+        pptr = _ptr(cnt)
+        if item_planes.size:
+            rows = np.repeat(item_pptr[todo] - pptr[:-1], cnt) + np.arange(pptr[-1])
+            planes, signs = item_planes[rows], item_sign[rows]
+        else:
+            planes, signs = item_planes, item_sign
+        nparts = int(max(1, min(8 * numba.get_num_threads(), m // 512)))
+        bounds = np.linspace(0, m, nparts + 1).astype(np.int64)
+        size = np.diff(bounds)
+        vb, fb, eb = (_ptr(per[c] * size + 64) for c in range(3))
+        out_vx = np.empty((vb[-1], 3))
+        # generator labels, face sizes and vertex numbers fit 32 bits (memory)
+        small = max(eb[-1], n + len(dom.normals)) < 2 ** 31
+        itype = np.int32 if small else np.int64
+        out_vg = np.empty((vb[-1], 3), itype)
+        out_fl = np.empty(fb[-1], np.int64)
+        out_flen = np.empty(fb[-1], itype)
+        out_fv = np.empty(eb[-1], itype)
+        item_nv = np.zeros(m, np.int64)
+        item_nf = np.zeros(m, np.int64)
+        status = np.full(m, K.STATUS_OVERFLOW, np.int64)
+        used = np.zeros((nparts, 3), np.int64)
+        stop = np.zeros(nparts, np.int64)
+        K.clip_parts(bounds[:-1], bounds[1:], sites, pptr, planes, signs, px, py, pz,
+                     bk.start, bk.ids, bk.grid, bk.dims, pn, po, init_vx, init_vg, init_fl,
+                     init_fptr, init_fv, n, eps * scale, maxv, maxf, hcap, big, vb, fb, eb,
+                     out_vx, out_vg, out_fl, out_flen, out_fv, item_nv, item_nf, status,
+                     used, stop)
+        cv, cf, ce = K.compact_parts(vb, fb, eb, used, out_vx, out_vg, out_fl, out_flen,
+                                     out_fv)
+        fv = out_fv[:ce]
+        K.globalize(item_nv, item_nf, out_flen, fv, 0)
+        chunks.append(dict(vx=out_vx[:cv], vg=out_vg[:cv], fl=out_fl[:cf], flen=out_flen[:cf],
+                           fv=fv, nv=item_nv, nf=item_nf, items=todo))
+        left = np.zeros(m, bool)
+        for p in range(nparts):
+            left[stop[p]:bounds[p + 1]] = True
+        ovf = ~left & (status == K.STATUS_OVERFLOW)
+        big_items.append(todo[~left & (status == K.STATUS_BIG)])
+        deg = ~left & (status == K.STATUS_DEGENERATE)
+        if left.any():
+            per *= 2
+        if ovf.any():
+            if maxv > 1 << 20:
+                raise _InternalTopologyError(f"the cell of site {int(sites[ovf][0])} is too "
+                                             "complex")
+            maxv, maxf, hcap = 2 * maxv, 2 * maxf, 2 * hcap
         if deg.any():
+            if scale > 64:
+                raise _InternalTopologyError(f"the clipping of cell {int(sites[deg][0])} failed "
+                                             "(degenerate configuration)")
             scale *= 4  # a slightly larger clipping tolerance settles round-off cycles
-        todo = todo[again | deg]
-        k = min(4 * k, n - 1)
-    return chunks
+        todo = todo[left | ovf | deg]
+    return _concat(chunks), np.sort(np.concatenate(big_items))
 
 
 def _concat(chunks):
     """Merge the kernel outputs: vertex records (coords, generators, item) and face
     records (item, label, CSR of vertex record indices)."""
-    from . import _kernels_clip3d as K
-
+    if len(chunks) == 1:
+        c = chunks[0]
+        it = c["items"]
+        return (c["vx"], c["vg"], np.repeat(it, c["nv"]), c["fl"], np.repeat(it, c["nf"]),
+                c["flen"], c["fv"])
     vx, vg, vitem, fl, fitem, fcnt, fv = [], [], [], [], [], [], []
     vbase = 0
-    for res in chunks:
-        ok = res["status"] == K.STATUS_OK
-        items = res["items"]
-        nvi = np.diff(res["vptr"])
-        nfi = np.diff(res["iptr"])
-        vx.append(res["vx"])
-        vg.append(res["vg"])
-        vitem.append(np.repeat(items, nvi))
-        fl.append(res["fl"])
-        fitem.append(np.repeat(items, nfi))
-        fcnt.append(np.diff(res["fptr"]))
-        fv.append(res["fv"] + vbase)
-        vbase += res["vx"].shape[0]
-        del ok
+    for c in chunks:
+        vx.append(c["vx"])
+        vg.append(c["vg"])
+        vitem.append(np.repeat(c["items"], c["nv"]))
+        fl.append(c["fl"])
+        fitem.append(np.repeat(c["items"], c["nf"]))
+        fcnt.append(c["flen"])
+        fv.append(c["fv"].astype(np.int64) + vbase)
+        vbase += c["vx"].shape[0]
     cat = np.concatenate
     return (cat(vx), cat(vg), cat(vitem), cat(fl), cat(fitem), cat(fcnt), cat(fv))
 
 
 # --------------------------------------------------------------------------- vertices
-def _name_vertices(vg, vsite):
-    """Id of the distinct vertex of every record (by its sorted generator quadruple)."""
-    key = np.column_stack([vsite, vg])
-    key.sort(axis=1)
-    M = np.int64(int(key.max()) + 1)
-    k1 = key[:, 0] * M + key[:, 1]
-    k2 = key[:, 2] * M + key[:, 3]
-    order = np.lexsort((k2, k1))
-    a, b = k1[order], k2[order]
-    new = np.r_[True, (a[1:] != a[:-1]) | (b[1:] != b[:-1])]
-    uid = np.empty(len(vg), np.int64)
-    uid[order] = np.cumsum(new) - 1
-    first = order[new]
-    return uid, first, key[first]
-
-
 def _vertex_coords(keys, x0, pts, dom: _Domain, n):
     """Coordinates (local) of the vertices named by ``keys`` (sorted quadruples, the first
     a site): the intersection of the three planes relative to the first site, solved by
@@ -465,18 +485,6 @@ def _ptr(counts):
     return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
 
-def _clean_faces(fcnt, nodes_of_entry):
-    """Remove cyclically repeated nodes; returns (keep-face mask, new counts, entries)."""
-    ptr = _ptr(fcnt)
-    prev = np.arange(ptr[-1]) - 1
-    ne = fcnt > 0
-    prev[ptr[:-1][ne]] = ptr[1:][ne] - 1
-    keep = nodes_of_entry != nodes_of_entry[prev]
-    row = np.repeat(np.arange(fcnt.size), fcnt)
-    cnt = np.bincount(row[keep], minlength=fcnt.size)
-    return cnt, nodes_of_entry[keep], row[keep]
-
-
 def _merge_cycles(cycles):
     """Union of coplanar polygons (node cycles, same orientation) by cancelling the
     edges they share; returns the resulting cycles."""
@@ -513,13 +521,21 @@ def _prism_candidates(dom, n, fitem_site, fl, vsite, vcoords):
     hull plane that covers several polygon edges), and those overlapping a pocket."""
     import shapely
 
-    lab = fl - n
-    hull_face = (lab >= 0) & (lab < dom.num_hull)
-    lid = hull_face & (dom.hull_seg[np.where(hull_face, lab, 0)] < 0)
-    cand = np.zeros(n, bool)
-    cand[fitem_site[lid]] = True
+    from . import _kernels_clip3d as K
+
+    cand = K.lid_sites(fl, fitem_site, n, dom.hull_seg[:dom.num_hull])
     pockets = dom.prism["pockets"]
     if len(pockets):
+        # only cells whose xy bounding box meets a pocket's
+        box = K.site_boxes(vsite, vcoords, n)
+        pb = shapely.bounds(pockets) - np.tile(dom.centre[:2], 2)
+        near = np.zeros(n, bool)
+        for x0, y0, x1, y1 in pb:
+            near |= (box[:, 0] <= x1) & (box[:, 2] >= x0) & (box[:, 1] <= y1) & \
+                (box[:, 3] >= y0)
+        sel = np.flatnonzero(near[vsite])
+        vsite, vcoords = vsite[sel], vcoords[sel]
+    if len(pockets) and vsite.size:
         o = np.argsort(vsite, kind="stable")
         xy = vcoords[o, :2] + dom.centre[:2]
         mp = shapely.multipoints(xy, indices=np.unique(vsite[o], return_inverse=True)[1])
@@ -538,7 +554,9 @@ def _piece_items(dom, cand, vsite, vcoords):
     """(site, triangle) items of the candidate cells: the triangles meeting the cell."""
     import shapely
 
-    sel = np.flatnonzero(np.isin(vsite, cand))
+    is_cand = np.zeros(int(vsite.max(initial=cand.max(initial=0))) + 1, bool)
+    is_cand[cand] = True
+    sel = np.flatnonzero(is_cand[vsite])
     sel = sel[np.argsort(vsite[sel], kind="stable")]
     xy = vcoords[sel, :2] + dom.centre[:2]
     mp = shapely.multipoints(xy, indices=np.searchsorted(cand, vsite[sel]))
@@ -646,7 +664,8 @@ def _check_tol(name, val):
 
 
 def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
-    from .mirrored_3d import _cell_faces, _merge_duplicates
+    from . import _kernels_clip3d as K
+    from .mirrored_3d import _merge_duplicates
 
     duplicate_tol = _check_tol("duplicate_tol", duplicate_tol)
     snap_tol = _check_tol("snap_tol", snap_tol)
@@ -662,70 +681,72 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
     pts_all = xyz - dom.centre
     _check_sites(dom, xyz, pts_all, max(duplicate_tol * L, r_snap))
     kept = _merge_duplicates(pts_all, duplicate_tol * L)
-    # work in Morton order (memory locality of the kNN query and the kernel); cells go
+    # work in Morton order (memory locality of the neighbour search and the kernel); cells go
     # back to the order of the input at the end
     kept = kept[_morton_order(pts_all[kept], L)]
     pts = np.ascontiguousarray(pts_all[kept])
     n = len(pts)
-    tree = cKDTree(pts)
+    bk = _buckets(pts)
     # 1. every cell clipped to the hull
     items = np.arange(n, dtype=np.int64)
     no_ptr = np.zeros(n + 1, np.int64)
     no_pl = np.zeros(0, np.int64)
     no_sg = np.zeros(0, np.float64)
-    chunks = _clip_all(dom, pts, n, tree, items, no_ptr, no_pl, no_sg, eps)
-    vx, vg, vitem, fl, fitem, fcnt, fv = _concat(chunks)
+    nonconvex = dom.prism["kind"] == "prism" and not dom.prism["convex"]
+    # non-convex prisms: cells with too many candidates at once reach far into a pocket
+    # of the hull; they are rebuilt from pieces below (whatever they are)
+    (vx, vg, vitem, fl, fitem, fcnt, fv), big = _clip_all(
+        dom, pts, n, bk, items, no_ptr, no_pl, no_sg, eps,
+        max_candidates=_MAX_CANDIDATES if nonconvex else 0)
     item_site = items
     item_tri = np.full(n, -1, np.int64)
     num_pieces = 0
     # 2. non-convex prisms: rebuild cells near pockets from pieces
-    if dom.prism["kind"] == "prism" and not dom.prism["convex"]:
-        cand = _prism_candidates(dom, n, item_site[fitem], fl, item_site[vitem], vx)
+    if nonconvex:
+        cand = np.union1d(_prism_candidates(dom, n, item_site[fitem], fl, item_site[vitem], vx),
+                          big)
         if cand.size:
             psite, ptri = _piece_items(dom, cand, item_site[vitem], vx)
             tp = dom.prism["tri_planes"][ptri].ravel()
             ts = dom.prism["tri_signs"][ptri].ravel()
             pptr = np.arange(psite.size + 1, dtype=np.int64) * 3
-            pchunks = _clip_all(dom, pts, n, tree, psite.astype(np.int64), pptr, tp, ts, eps)
+            (pvx, pvg, pvitem, pfl, pfitem, pfcnt, pfv), _ = _clip_all(
+                dom, pts, n, bk, psite.astype(np.int64), pptr, tp, ts, eps)
             # drop the candidates' whole cells, append the pieces as items n, n + 1, ...
-            for c in pchunks:
-                c["items"] = c["items"] + n
-            keep_v = ~np.isin(vitem, cand)
-            keep_f = ~np.isin(fitem, cand)
-            pvx, pvg, pvitem, pfl, pfitem, pfcnt, pfv = _concat(pchunks)
-            new_idx = np.cumsum(keep_v) - 1
-            fptr = _ptr(fcnt)
-            rows_keep = np.repeat(keep_f, fcnt)
-            fv_kept = new_idx[fv[rows_keep]]
-            nvk = int(keep_v.sum())
-            vx = np.vstack([vx[keep_v], pvx])
-            vg = np.vstack([vg[keep_v], pvg])
-            vitem = np.concatenate([vitem[keep_v], pvitem])
-            fl = np.concatenate([fl[keep_f], pfl])
-            fitem = np.concatenate([fitem[keep_f], pfitem])
-            fcnt = np.concatenate([fcnt[keep_f], pfcnt])
-            fv = np.concatenate([fv_kept, pfv + nvk])
-            del fptr
+            pvitem += n
+            pfitem += n
+            is_cand = np.zeros(n, bool)
+            is_cand[cand] = True
+            vx, vg, vitem, fl, fitem, fcnt, fv = K.merge_records(
+                is_cand, vx, vg, vitem, fl, fitem, fcnt, fv, pvx, pvg, pvitem, pfl, pfitem,
+                pfcnt, pfv)
             item_site = np.concatenate([items, psite])
             item_tri = np.concatenate([item_tri, ptri])
             num_pieces = psite.size
     # 3. name vertices, compute them once, merge the close ones
     vsite = item_site[vitem]
-    uid, first, keys = _name_vertices(vg, vsite)
-    coords = _vertex_coords(keys, vx[first], pts, dom, n)
-    pairs = cKDTree(coords).query_pairs(r_snap, output_type="ndarray")
-    if pairs.size:
-        rep = lowest_in_component(len(coords), pairs[:, 0], pairs[:, 1])
+    uid, first, keys = K.name_vertices(vg, vsite, n)
+    coords, ok = K.vertex_coords(keys, pts, dom.normals, dom.offsets, n)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        coords[bad] = _vertex_coords(keys[bad], vx[first[bad]], pts, dom, n)
+    del vx, vg, vsite, first, keys, ok
+    pa, pb = K.close_pairs(coords, r_snap)
+    if pa.size:
+        rep = lowest_in_component(len(coords), pa, pb)
+        node = rep[uid[fv]]
+        del rep
     else:
-        rep = np.arange(len(coords))
-    node = rep[uid[fv]]
-    cnt, fnode, _ = _clean_faces(fcnt, node)
+        node = uid[fv]
+    del uid, fv, pa, pb
+    cnt, fnode = K.clean_faces(fcnt, node)
+    del node, fcnt
     good = cnt >= 3
     # 4. cells: items, or pieces joined across diagonals
-    fsite = item_site[fitem]
     num_items = item_site.size
     item_cell = np.arange(num_items)
     if num_pieces:
+        fsite = item_site[fitem]
         first_diag = n + dom.prism["first_diag"]
         is_diag = fl >= first_diag
         d = np.flatnonzero(is_diag & good)
@@ -763,14 +784,20 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
                 recs_nodes.extend(cyc)
                 relabel[len(recs_cell) - 1] = fs[0]
         good &= ~piece_face
-    g = np.flatnonzero(good)
-    rows = np.repeat(good, cnt)
-    f_cell = np.concatenate([fcell[g], np.asarray(recs_cell, np.int64)])
-    f_label = np.concatenate([fl[g], np.asarray(recs_label, np.int64)])
-    f_cnt = np.concatenate([cnt[g], np.asarray(recs_cnt, np.int64)])
-    f_nodes = np.concatenate([fnode[rows], np.asarray(recs_nodes, np.int64)])
-    f_src = np.concatenate([g, np.asarray([relabel[k] for k in range(len(recs_cell))]
-                                          if num_pieces else [], np.int64)])
+    if not num_pieces and good.all():
+        f_cell, f_label, f_cnt, f_nodes = fcell, fl, cnt, fnode
+        f_src = None
+    else:
+        g = np.flatnonzero(good)
+        rows = np.repeat(good, cnt)
+        f_cell = np.concatenate([fcell[g], np.asarray(recs_cell, np.int64)])
+        f_label = np.concatenate([fl[g], np.asarray(recs_label, np.int64)])
+        f_cnt = np.concatenate([cnt[g], np.asarray(recs_cnt, np.int64)])
+        f_nodes = np.concatenate([fnode[rows], np.asarray(recs_nodes, np.int64)])
+        f_src = np.concatenate([g, np.asarray([relabel[k] for k in range(len(recs_cell))]
+                                              if num_pieces else [], np.int64)])
+        del rows
+    del fcell, cnt, fnode
     # cell ids: compact, ordered by site then first item
     used_cells = np.unique(f_cell)
     cell_first_item = used_cells
@@ -788,75 +815,43 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
             rowk = np.repeat(ok, f_cnt)
             f_cell, f_label, f_cnt, f_src = f_cell[ok], f_label[ok], f_cnt[ok], f_src[ok]
             f_nodes = f_nodes[rowk]
-    # 5. match interior faces
-    f_ptr = _ptr(f_cnt)
+    # 5. match interior faces, number the faces cell by cell
     f_site = cell_site[f_cell]
-    inner = f_label < n
-    minnode = np.minimum.reduceat(f_nodes, f_ptr[:-1]) if f_cnt.size else f_cnt
-    nsum = np.add.reduceat(f_nodes, f_ptr[:-1]) if f_cnt.size else f_cnt
-    ii = np.flatnonzero(inner)
-    lo = np.minimum(f_site[ii], f_label[ii])
-    hi = np.maximum(f_site[ii], f_label[ii])
-    order = np.lexsort((f_site[ii], minnode[ii], hi, lo))
-    ii = ii[order]
-    lo, hi = lo[order], hi[order]
-    mn = minnode[ii]
-    # pairs: consecutive records with the same (lo, hi, min node)
-    same = (lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1]) & (mn[1:] == mn[:-1])
-    first_of = np.r_[True, ~same] if ii.size else np.zeros(0, bool)
-    grp = np.cumsum(first_of) - 1
-    gsize = np.bincount(grp)
-    if np.any(gsize != 2):
-        bad = int(np.flatnonzero(gsize != 2)[0])
-        k = ii[np.flatnonzero(grp == bad)[0]]
+    err, face_rec, face_a, face_b, cf_ptr, cf_idx = K.match_faces(
+        f_cell, f_site, f_label, f_cnt, f_nodes, n, num_cells)
+    if err >= 0:
+        if face_rec[0] == 1:
+            raise _InternalTopologyError(
+                f"unmatched interior face between sites {int(kept[f_site[err]])} and "
+                f"{int(kept[f_label[err]])}; please report this input")
         raise _InternalTopologyError(
-            f"unmatched interior face between sites {int(kept[f_site[k]])} and "
-            f"{int(kept[f_label[k]])}; please report this input")
-    A = ii[first_of]
-    B = ii[np.flatnonzero(first_of) + 1]
-    if np.any((f_cnt[A] != f_cnt[B]) | (nsum[A] != nsum[B]) | (f_site[A] == f_site[B])):
-        bad = np.flatnonzero((f_cnt[A] != f_cnt[B]) | (nsum[A] != nsum[B]))[0]
-        raise _InternalTopologyError(
-            f"the face between sites {int(kept[f_site[A[bad]]])} and "
-            f"{int(kept[f_site[B[bad]]])} differs between its two cells; please report "
+            f"the face between sites {int(kept[f_site[err]])} and "
+            f"{int(kept[f_label[err]])} differs between its two cells; please report "
             "this input")
-    bnd = np.flatnonzero(~inner)
-    face_rec = np.concatenate([A, bnd])
-    face_b = np.concatenate([f_cell[B], np.full(bnd.size, -1, np.int64)])
-    face_a = f_cell[face_rec]
     # boundary_segment
     bseg = np.full(face_rec.size, -1, np.int64)
+    bf = np.flatnonzero(face_b < 0)
+    bnd = face_rec[bf]
     blab = f_label[bnd] - n
     nh = dom.num_hull
     if dom.prism["kind"] == "convex":
-        bseg[A.size:] = dom.hull_seg[blab]
+        bseg[bf] = dom.hull_seg[blab]
     else:
         E = dom.prism["num_edges"]
         seg = np.where(blab < nh, dom.hull_seg[np.minimum(blab, nh - 1)], blab - nh)
         # hull planes covering several polygon edges (or none): the piece's triangle tells
         fix = np.flatnonzero((blab < nh) & (seg < 0))
         for k in fix:
-            src = f_src[bnd[k]]
+            src = bnd[k] if f_src is None else f_src[bnd[k]]
             t = item_tri[fitem[src]]
             seg[k] = _edge_on_hull_line(dom, t, int(blab[k]))
         if np.any(seg >= E + 2) or np.any(seg < 0):
             raise _InternalTopologyError("a boundary face lies on no polygon edge")
-        bseg[A.size:] = seg
-    # sort faces by their first cell (stable, deterministic)
-    order = np.lexsort((face_rec, f_label[face_rec], face_b, face_a))
-    face_rec, face_a, face_b, bseg = face_rec[order], face_a[order], face_b[order], bseg[order]
-    cnts = f_cnt[face_rec]
-    fptr_out = _ptr(cnts)
-    starts = np.repeat(f_ptr[face_rec], cnts)
-    within = np.arange(fptr_out[-1]) - np.repeat(fptr_out[:-1], cnts)
-    fn = f_nodes[starts + within]
-    used = np.zeros(len(coords), bool)
-    used[fn] = True
-    new_node = np.cumsum(used) - 1
-    nodes = coords[used] + dom.centre
-    fn = new_node[fn]
+        bseg[bf] = seg
+    fptr_out, fn, node_old = K.gather_faces(face_rec, f_cnt, f_nodes, len(coords))
+    nodes = coords[node_old] + dom.centre
     neighbors = np.column_stack([face_a, face_b])
-    cf = _cell_faces(face_a, face_b, num_cells)
+    cf = Csr(cf_ptr, cf_idx)
     site_index = kept[cell_site]
     sites_user = xyz[site_index]
     cnt_site = np.bincount(cell_site, minlength=n)
@@ -906,12 +901,6 @@ def _edge_on_hull_line(dom, t, h):
 def _remove_edge_nodes(f_cell, f_cnt, f_nodes, num_nodes):
     """Remove the nodes that lie on at most two faces of every cell they belong to (left
     in the middle of an edge when pieces were joined)."""
-    row = np.repeat(np.arange(f_cnt.size), f_cnt)
-    cell = f_cell[row]
-    key = cell.astype(np.int64) * num_nodes + f_nodes
-    uk, inv, c = np.unique(key, return_inverse=True, return_counts=True)
-    node_of_uk = uk % num_nodes
-    real = np.zeros(num_nodes, bool)
-    real[node_of_uk[c >= 3]] = True
-    keep = real[f_nodes]
-    return np.bincount(row[keep], minlength=f_cnt.size), f_nodes[keep]
+    from . import _kernels_clip3d as K
+
+    return K.remove_edge_nodes(f_cell, f_cnt, f_nodes, num_nodes, int(f_cell.max(initial=-1)) + 1)
