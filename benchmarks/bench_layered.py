@@ -9,13 +9,13 @@ Each case runs in a fresh subprocess so its peak memory (max RSS) is its own.  P
 the same run, next to each other: scipy's Delaunay of the areal sites (the reference cost
 of one 2D triangulation), ``clipped_pebi_2d`` of them, the extrusion
 (:func:`pebigrid.make_layered_grid`), and the 3D grid's geometry (``G.geometry``: face
-areas, normals, centroids, cell volumes and centroids), which for layered grids is
-:func:`pebigrid.geometry.prism_geometry.prism_geometry` (two compiled passes, no
+areas, normals, centroids, cell volumes and centroids), which is
+:func:`pebigrid.geometry.geometry_3d.geometry_3d` (two compiled passes, no
 per-triangle arrays).  Times are the best of ``--repeat`` runs after a warm-up on a small
 grid, printed in seconds and as ratios to the Delaunay time.  The peak RSS covers the
 whole case: areal grid, extrusion and geometry of all ``--layers`` layers, checked by
-``sum(volumes) == area x thickness``.  For comparison the generic 3D geometry
-(``compute_geometry`` without the layered path: about 9 kB per cell, more memory than
+``sum(volumes) == area x thickness``.  For comparison the numpy reference geometry
+(:func:`pebigrid.geometry.grid_geometry.fan_geometry_3d`: about 9 kB per cell, more memory than
 this 23 GB machine has at 5e6 cells) runs on the top ``--generic-layers`` layers (default
 2; 0 skips it), after the peak RSS of the lean path was taken.  Target (issue 7):
 extrusion under 10 s, extrusion and geometry within 8 GB.
@@ -46,7 +46,7 @@ def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
     from scipy.spatial import Delaunay
 
     import pebigrid
-    from pebigrid.geometry.grid_geometry import compute_geometry
+    from pebigrid.geometry.grid_geometry import compute_geometry, fan_geometry_3d
 
     rng = np.random.default_rng(0)
     sites = rng.random((n, 2))
@@ -73,7 +73,7 @@ def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
     nl = min(layers, generic_layers)
     if nl > 0:
         sub = pebigrid.make_layered_grid(g2, thickness[:nl])
-        t_gen, _ = best_of(lambda: compute_geometry(replace(sub, _info={})), 1)
+        t_gen, _ = best_of(lambda: fan_geometry_3d(sub), 1)
         t_lean, _ = best_of(lambda: compute_geometry(sub), repeat)
         out.update(generic_cells=sub.num_cells, t_generic=t_gen, t_lean_same_cells=t_lean)
     return out

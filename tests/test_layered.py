@@ -175,16 +175,14 @@ def test_disv_of_an_eroded_layered_grid(tmp_path):
 
 
 def _generic(G):
-    """The generic 3D geometry (compute_geometry of a copy without the layered info)."""
-    from dataclasses import replace
+    """The numpy reference 3D geometry."""
+    from pebigrid.geometry.grid_geometry import fan_geometry_3d
 
-    from pebigrid.geometry.grid_geometry import compute_geometry
-
-    return compute_geometry(replace(G, _info={}))
+    return fan_geometry_3d(G)
 
 
 def test_lean_geometry_of_folded_eroded_grids_matches_the_generic_one():
-    from pebigrid.geometry.prism_geometry import is_layered, prism_geometry
+    from pebigrid.geometry.geometry_3d import geometry_3d
 
     g2 = areal()
     G = make_layered_grid(g2, [0.05, 0.1, 0.08, 0.06], z_top=2.0)
@@ -199,16 +197,14 @@ def test_lean_geometry_of_folded_eroded_grids_matches_the_generic_one():
                                  remove_bottom=(np.arange(ncomp) + 1) % 2)
     assert H.num_cells < G.num_cells
     for X in (G, H):
-        assert is_layered(X)
         lean, ref = X.geometry, _generic(X)
         for name in ("face_areas", "face_normals", "face_centroids", "cell_volumes",
                      "cell_centroids"):
             a, b = getattr(lean, name), getattr(ref, name)
             scale = np.abs(b).max()
             assert np.abs(a - b).max() <= 1e-13 * scale, name
-        assert np.array_equal(prism_geometry(X).cell_volumes, lean.cell_volumes)
+        assert np.array_equal(geometry_3d(X).cell_volumes, lean.cell_volumes)
         assert lean.cell_volumes.min() > 0
-    assert not is_layered(pebigrid.testing.example_grid_2d(2, 2))
 
 
 def test_lean_geometry_of_a_degenerate_face_matches_the_generic_one():

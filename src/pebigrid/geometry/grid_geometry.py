@@ -12,7 +12,7 @@ import numpy as np
 
 from ..grid import Geometry, Grid
 
-__all__ = ["compute_geometry"]
+__all__ = ["compute_geometry", "fan_geometry_3d"]
 
 
 def _row_sum(values: np.ndarray, rows: np.ndarray, num_rows: int) -> np.ndarray:
@@ -65,18 +65,34 @@ def compute_geometry(g: Grid) -> Geometry:
     Notes
     -----
     In 2D the shoelace formula over the faces, oriented outward from the cell and taken
-    relative to the cell's first node (a compiled loop); in 3D cells are split into tetrahedra from the mean of its face centroids to each fan triangle of each
-    face.  Both are exact for any polygon/polyhedron that is star-shaped with respect to
-    that point and remain correct (signed areas cancel) otherwise.  Layered 3D grids
-    (:func:`pebigrid.make_layered_grid`, also folded or eroded) get the same numbers from
-    :func:`~pebigrid.geometry.prism_geometry.prism_geometry`, which needs no per-triangle
-    arrays (millions of prisms).
+    relative to the cell's first node (a compiled loop); in 3D
+    (:func:`~pebigrid.geometry.geometry_3d.geometry_3d`, compiled) cells are split into
+    tetrahedra from the mean of their face centroids to each fan triangle of each face,
+    the fans centred at the mean of the face's nodes.  Both are exact for any
+    polygon/polyhedron that is star-shaped with respect to that point and remain correct
+    (signed areas cancel) otherwise.
     """
     if g.dim == 3:
-        from .prism_geometry import is_layered, prism_geometry
+        from .geometry_3d import geometry_3d
 
-        if is_layered(g):
-            return prism_geometry(g)
+        return geometry_3d(g)
+    from .._threads import serial_below
+    from ._kernels import cell_geometry_2d, face_geometry_2d
+
+    cf = g.cell_faces
+    nb = g.neighbors
+    fn = g.face_nodes.indices.reshape(-1, 2)
+    with serial_below(g.num_cells):
+        length, normals, fcent = face_geometry_2d(fn, g.nodes)
+        vol, cent = cell_geometry_2d(cf.indptr, cf.indices, nb, fn, g.nodes)
+    return Geometry(length, normals, fcent, vol, cent)
+
+
+def fan_geometry_3d(g: Grid) -> Geometry:
+    """The 3D geometry in numpy (the reference the compiled
+    :func:`~pebigrid.geometry.geometry_3d.geometry_3d` is checked against): every
+    (cell, face) entry expanded into the fan triangles of the face, cones from the mean of
+    the cell's face centroids; about 9 kB of temporaries per cell."""
     cf = g.cell_faces
     faces = cf.indices
     cell_of = cf.row_of_entry
@@ -84,17 +100,6 @@ def compute_geometry(g: Grid) -> Geometry:
     sign = np.where(nb[faces, 0] == cell_of, 1.0, -1.0)
     counts = np.maximum(cf.counts, 1)[:, None]
     nc = g.num_cells
-
-    if g.dim == 2:
-        from .._threads import serial_below
-        from ._kernels import cell_geometry_2d, face_geometry_2d
-
-        fn = g.face_nodes.indices.reshape(-1, 2)
-        with serial_below(nc):
-            length, normals, fcent = face_geometry_2d(fn, g.nodes)
-            vol, cent = cell_geometry_2d(cf.indptr, cf.indices, nb, fn, g.nodes)
-        return Geometry(length, normals, fcent, vol, cent)
-
     area, normals, fcent, (face_of, x, x_next, c, tri_vec, tri_cent) = _face_geometry_3d(g)
     ref = _row_sum(fcent[faces], cell_of, nc) / counts
     # Expand every (cell, face) entry into the fan triangles of that face.

@@ -1,18 +1,14 @@
-"""Lean geometry of layered (2.5D) grids: prisms over an areal grid, folded or eroded.
+"""Geometry of 3D grids in two compiled passes: face areas, normals and centroids, then
+cell volumes and centroids.
 
-:func:`pebigrid.geometry.grid_geometry.compute_geometry` expands every (cell, face) entry
-of a 3D grid into the fan triangles of the face and holds ten or so ``(n, 3)`` arrays of
-them at once: about 9 kB per cell of a layered grid, too much for the 5e6 cells of a
-1e5-cell areal grid in 50 layers.  :func:`prism_geometry` gives the same numbers from the
-same decomposition (faces fanned from the mean of their nodes, cells coned from the mean
-of their face centroids, so non-planar faces after folding are treated exactly as the
-generic code treats them), with two compiled passes that hold no per-triangle arrays:
-one over the faces, one over the cells.  Its memory is the output (56 bytes per face,
-32 per cell) and nothing else.
-
-:func:`compute_geometry` uses it for every 3D grid that :func:`pebigrid.make_layered_grid`
-built (``G.info["num_layers"]`` and ``G.cell_layer`` set), also after
-:func:`pebigrid.shift_depth` and :func:`pebigrid.remove_cells` / erosion, which keep both.
+The decomposition is the one the numpy reference
+(:func:`pebigrid.geometry.grid_geometry.fan_geometry_3d`) uses: every face is a fan of
+triangles around the mean of its nodes (so non-planar faces, e.g. of folded layered
+grids, are treated alike), every cell a union of cones from the mean of its face
+centroids over those triangles.  Both agree to round-off (about 1e-15 relative); this one
+holds no per-triangle arrays -- its memory is the output (56 bytes per face, 32 per
+cell) -- and is about ten times faster: millions of cells (a 1e5-cell areal grid in 50
+layers) fit where the numpy path's ~9 kB per cell do not.
 """
 
 from __future__ import annotations
@@ -20,14 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["is_layered", "prism_geometry"]
+__all__ = ["geometry_3d"]
 
-
-def is_layered(g) -> bool:
-    """Whether ``g`` is a 3D grid from :func:`pebigrid.make_layered_grid` (possibly folded
-    or with cells removed): the grids :func:`prism_geometry` is used for."""
-    return (g.dim == 3 and g.info.get("num_layers") is not None and g.num_cells > 0
-            and bool(np.all(g.cell_layer >= 0)))
 
 
 @njit(cache=True, inline="always")
@@ -173,15 +163,14 @@ def _cells(cptr, cidx, neighbors, fptr, fidx, nodes, fcent, vol, cent):
             cent[c, 2] = np.nan
 
 
-def prism_geometry(g):
+def geometry_3d(g):
     """Face and cell geometry of a 3D grid in two compiled passes, without temporaries.
 
     Parameters
     ----------
     g : Grid
-        A 3D grid; meant for layered grids (see the module docstring), but correct for any
-        3D grid, as it computes what :func:`~pebigrid.geometry.grid_geometry.compute_geometry`
-        does (the same fan triangles and cones, summed in the same order).
+        A 3D grid (:func:`~pebigrid.geometry.grid_geometry.compute_geometry`, hence
+        ``G.geometry``, uses this for every 3D grid).
 
     Returns
     -------
@@ -189,13 +178,12 @@ def prism_geometry(g):
 
     Examples
     --------
-    >>> from dataclasses import replace
     >>> from pebigrid.testing import example_grid_2d
     >>> from pebigrid.layered import make_layered_grid
-    >>> from pebigrid.geometry.grid_geometry import compute_geometry
+    >>> from pebigrid.geometry.grid_geometry import fan_geometry_3d
     >>> G = make_layered_grid(example_grid_2d(3, 2), [1.0, 2.0])
-    >>> geo = prism_geometry(G)
-    >>> ref = compute_geometry(replace(G, _info={}))        # the generic path
+    >>> geo = geometry_3d(G)
+    >>> ref = fan_geometry_3d(G)                            # the numpy reference
     >>> bool(np.allclose(geo.cell_centroids, ref.cell_centroids, rtol=0, atol=1e-14))
     True
     """
@@ -203,7 +191,7 @@ def prism_geometry(g):
     from ..grid import Geometry
 
     if g.dim != 3:
-        raise ValueError("prism_geometry needs a 3D grid")
+        raise ValueError("geometry_3d needs a 3D grid")
     fn, cf = g.face_nodes, g.cell_faces
     nf, nc = g.num_faces, g.num_cells
     area = np.empty(nf)
