@@ -284,3 +284,68 @@ def test_isolated_site_many_candidates():
     s, vol = prism_sites(L_SHAPE, 6000, 0.0, 1.0, 8)
     G = clipped_pebi_3d(s, (L_SHAPE, 0.0, 1.0))
     assert_valid_grid(G, domain_measure=vol)
+
+
+# ------------------------------------------------------------------ near-degenerate sites
+def _same_cells(G, M, atol):
+    """Same cells and neighbours; volumes to ``atol`` (map coordinates: the input's
+    round-off, about 1e-10 at 5e5, moves the vertices by more)."""
+    assert G.num_cells == M.num_cells
+    assert pairs(G) == pairs(M)
+    np.testing.assert_array_equal(G.site_index, M.site_index)
+    np.testing.assert_allclose(G.geometry.cell_volumes, M.geometry.cell_volumes, rtol=0,
+                               atol=atol)
+
+
+@pytest.mark.parametrize("shift", [0.0, 5e5])
+def test_hierarchy_sites_cospherical(shift):
+    """0D-3D hierarchy: eight sites on one sphere around every node of an intersection
+    line (round-off splits of one vertex must collapse alike in every cell)."""
+    import pebigrid
+
+    surf = [pebigrid.elliptic_surface_3d([3, 3, 3], 1.5, 1.5, 0, 0, np.pi / 2),
+            [[2, 2, 3.3], [5, 2, 3.3], [5, 4, 3.3], [2, 4, 3.3]],
+            [[3, 1, 1], [3, 5, 1], [3, 5, 5], [3, 1, 5]]]
+    ds = 0.3
+    inter = pebigrid.surface_intersections_3d(surf)
+    g1 = pebigrid.line_grid_3d(inter, ds)
+    g2 = pebigrid.surface_grid_3d(surf, g1, inter, ds, ds / 4)
+    V = pebigrid.volume_grid_3d([6, 6, 6], surf, g2, ds, ds / 8)
+    box = np.array([[x, y, z] for x in (0, 6) for y in (0, 6) for z in (0, 6)], float)
+    G = clipped_pebi_3d(V.sites + shift, box + shift)
+    assert_valid_grid(G, domain_measure=216.0)
+    _same_cells(G, V if shift == 0 else mirrored_pebi_3d(V.sites + shift, box + shift),
+                atol=1e-10 if shift == 0 else 1e-9)
+
+
+@pytest.mark.parametrize("jitter, shift", [(1e-12, 0.0), (1e-13, 0.0), (1e-9, 5e5),
+                                           (1e-12, 5e5)])
+def test_jittered_lattice(jitter, shift):
+    s = lattice(8) + jitter * np.random.default_rng(1).uniform(-1, 1, (512, 3))
+    G = clipped_pebi_3d(s + shift, CUBE + shift)
+    assert_valid_grid(G, domain_measure=1.0)
+    # the round-off splits are merged away: cubes again, as mirrored_pebi_3d gives
+    assert set(G.cell_faces.counts.tolist()) == {6}
+    _same_cells(G, mirrored_pebi_3d(s + shift, CUBE + shift),
+                atol=1e-13 if shift == 0 else 1e-10)
+    G2 = clipped_pebi_3d(s + shift, CUBE + shift)
+    np.testing.assert_array_equal(G.nodes, G2.nodes)
+    np.testing.assert_array_equal(G.face_nodes.indices, G2.face_nodes.indices)
+
+
+@pytest.mark.parametrize("shift", [0.0, 5e5])
+def test_composite_fault_sites(shift):
+    import pebigrid
+
+    C = pebigrid.composite_pebi_grid_3d(
+        0.1, (1, 1, 1), face_constraints=[[[0.5, -1, -1], [0.5, 2, -1], [0.5, 2, 2],
+                                           [0.5, -1, 2]]])
+    G = clipped_pebi_3d(C.sites + shift, CUBE + shift)
+    assert_valid_grid(G, domain_measure=1.0)
+    M = mirrored_pebi_3d(C.sites + shift, CUBE + shift)
+    assert G.num_cells == M.num_cells
+    np.testing.assert_array_equal(G.site_index, M.site_index)
+    # map coordinates: a round-off face or two of mirrored_pebi_3d may be merged away
+    assert pairs(G) <= pairs(M) and len(pairs(M) - pairs(G)) <= 4
+    np.testing.assert_allclose(G.geometry.cell_volumes, M.geometry.cell_volumes, rtol=0,
+                               atol=1e-13 if shift == 0 else 1e-10)

@@ -36,6 +36,9 @@ STATUS_EMPTY = 2  # nothing left (a piece of a prism that misses the cell)
 STATUS_OVERFLOW = 3  # working arrays too small: retry with larger capacities
 STATUS_DEGENERATE = 4  # the cut did not close into one cycle (round-off); retry
 STATUS_BIG = 5  # more than ``hcap`` candidate neighbours: the cell so far is returned
+#: a cut puts its new vertex on an end of the edge within this many clipping tolerances of
+#: the plane (not interpolated: a grazing edge would put it anywhere along the edge)
+_GRAZE = 10.0
 
 
 # --------------------------------------------------------------------------- half-edge cell
@@ -144,7 +147,15 @@ def _he_clip(vx, vi, he, fa, d, vl, flst, vfree, hfree, ffree, touched, dele, ne
                 else:
                     return 3
                 tw = he[h, 2]
-                t = d[w] / (d[w] - d[v])
+                # an end within _GRAZE * eps of the plane is the new vertex: an edge
+                # (nearly) in the plane meets it anywhere (round-off), and w may lie
+                # just outside (0 < d[w] <= eps), where the line meets the plane beyond w
+                if d[v] <= _GRAZE * eps:
+                    t = 1.0
+                elif d[w] >= -_GRAZE * eps:
+                    t = 0.0
+                else:
+                    t = d[w] / (d[w] - d[v])
                 vx[x, 0] = vx[w, 0] + t * (vx[v, 0] - vx[w, 0])
                 vx[x, 1] = vx[w, 1] + t * (vx[v, 1] - vx[w, 1])
                 vx[x, 2] = vx[w, 2] + t * (vx[v, 2] - vx[w, 2])
@@ -760,16 +771,77 @@ def name_vertices(vg, vsite, num_sites):
     return uid, first, keys
 
 
+@njit(cache=True, inline="always")
+def _two_sum(a, b):
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True, inline="always")
+def _two_prod(a, b):
+    p = a * b
+    c = 134217729.0 * a
+    ah = c - (c - a)
+    al = a - ah
+    c = 134217729.0 * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
 @njit(cache=True)
-def vertex_coords(keys, pts, normals, offsets, n):
+def _residuals(keys_i, pts, normals, offsets, n, y, w, r):
+    """Residuals ``r[j] = w[j] (b_j - a_j . y)`` of the three plane equations of a vertex
+    (``y`` relative to its first site), the products and sums compensated (about twice
+    the working precision), ``w[j]`` the row scale."""
+    s0 = keys_i[0]
+    for j in range(3):
+        lab = keys_i[j + 1]
+        acc = 0.0
+        cmp = 0.0
+        if lab < n:
+            # (u . u) / 2 - u . y, u = p_lab - p_s0 as an unevaluated sum uh + ul
+            for k in range(3):
+                uh, ul = _two_sum(pts[lab, k], -pts[s0, k])
+                p, e = _two_prod(uh, 0.5 * uh)
+                acc, e2 = _two_sum(acc, p)
+                cmp += e + e2 + uh * ul
+                p, e = _two_prod(uh, -y[k])
+                acc, e2 = _two_sum(acc, p)
+                cmp += e + e2 - ul * y[k]
+        else:
+            pl = lab - n
+            acc = offsets[pl]
+            for k in range(3):
+                p, e = _two_prod(-normals[pl, k], pts[s0, k] + y[k])
+                # (pts + y) rounded: its error enters through a second product
+                sh, sl = _two_sum(pts[s0, k], y[k])
+                acc, e2 = _two_sum(acc, p)
+                cmp += e + e2 - normals[pl, k] * sl
+        r[j] = w[j] * (acc + cmp)
+
+
+@njit(cache=True)
+def vertex_coords(keys, pts, normals, offsets, n, x0, tol):
     """Coordinates of the vertices named by ``keys`` (sorted quadruples, the first a site):
-    the three planes relative to the first site, solved by Cramer's rule.  ``ok`` is False
-    where the system is ill-conditioned (|det| <= 1e-6 of unit normals)."""
+    the three planes relative to the first site, solved by Cramer's rule and refined with
+    compensated residuals, so near-degenerate vertices (slivers of near-cospherical
+    sites) are as accurate as the data allow.
+
+    The name is trusted only where it is certified: the system is not singular and its
+    solution lies within ``tol`` of ``x0`` (where the cell's clipping put the vertex).
+    Elsewhere the vertex keeps ``x0`` (``ok`` False): near a degenerate vertex the
+    clipping's combinatorics are those of a tiny perturbation, and the intersection of
+    the three planes named may be anywhere."""
     u = keys.shape[0]
     out = np.empty((u, 3))
     ok = np.ones(u, np.bool_)
     A = np.empty((3, 3))
     b = np.empty(3)
+    w = np.empty(3)
+    r = np.empty(3)
+    y = np.empty(3)
     for i in range(u):
         s0 = keys[i, 0]
         bx = pts[s0, 0]
@@ -786,6 +858,7 @@ def vertex_coords(keys, pts, normals, offsets, n):
                 A[j, 1] = uy / nu
                 A[j, 2] = uz / nu
                 b[j] = 0.5 * nu
+                w[j] = 1.0 / nu
             else:
                 pl = lab - n
                 A[j, 0] = normals[pl, 0]
@@ -793,15 +866,15 @@ def vertex_coords(keys, pts, normals, offsets, n):
                 A[j, 2] = normals[pl, 2]
                 b[j] = offsets[pl] - (normals[pl, 0] * bx + normals[pl, 1] * by +
                                       normals[pl, 2] * bz)
+                w[j] = 1.0
         c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
         c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
         c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
         det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-        if not abs(det) > 1e-6:
+        if not abs(det) > 1e-13:
             ok[i] = False
-            out[i, 0] = 0.0
-            out[i, 1] = 0.0
-            out[i, 2] = 0.0
+            for a in range(3):
+                out[i, a] = x0[i, a]
             continue
         c10 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
         c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
@@ -809,10 +882,29 @@ def vertex_coords(keys, pts, normals, offsets, n):
         c20 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
         c21 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
         c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-        # inverse = adjugate / det; x = inv @ b
-        out[i, 0] = bx + (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
-        out[i, 1] = by + (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
-        out[i, 2] = bz + (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+        # inverse = adjugate / det; y = inv @ b
+        y[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
+        y[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
+        y[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+        if abs(det) < 1e-3:
+            # iterative refinement (the error shrinks by about cond * 1e-16 a step)
+            for _ in range(3):
+                _residuals(keys[i], pts, normals, offsets, n, y, w, r)
+                y[0] += (c00 * r[0] + c10 * r[1] + c20 * r[2]) / det
+                y[1] += (c01 * r[0] + c11 * r[1] + c21 * r[2]) / det
+                y[2] += (c02 * r[0] + c12 * r[1] + c22 * r[2]) / det
+        x = bx + y[0]
+        yy = by + y[1]
+        z = bz + y[2]
+        dd = (x - x0[i, 0]) ** 2 + (yy - x0[i, 1]) ** 2 + (z - x0[i, 2]) ** 2
+        if not dd <= tol * tol:
+            ok[i] = False
+            for a in range(3):
+                out[i, a] = x0[i, a]
+            continue
+        out[i, 0] = x
+        out[i, 1] = yy
+        out[i, 2] = z
     return out, ok
 
 

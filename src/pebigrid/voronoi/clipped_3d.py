@@ -24,7 +24,15 @@ Data flow
    than ``snap_tol · L`` (cospherical sites, a plane through a Voronoi vertex) are one
    node; faces left with fewer than three nodes are dropped, so a cubic lattice gives
    cubes with six faces.  One clip plane gives one face, so coplanar Voronoi facets are
-   always one face.  Vertices are named, computed, snapped and faces cleaned by
+   always one face.  Near-degenerate vertices (sites cospherical up to round-off):
+   a cut puts its new vertex on an end of an edge lying within the tolerance of the
+   plane (never interpolated along a grazing edge); a name's coordinates are refined
+   with compensated residuals and kept only if they lie within ``_CERT`` snapping radii
+   of where the clipping put the vertex (a flat quadruple's planes may meet anywhere),
+   else the clipped position is kept; if the two sides of a face still differ, the
+   snapping is redone with a radius ``_SNAP_GROWTH`` times larger (at most
+   ``_SNAP_RETRIES`` times), then an InvalidGeometryError names the sites.
+   Vertices are named, computed, snapped and faces cleaned by
    compiled kernels (no sort of all records: a counting sort by the smallest site, a
    hash grid for the snapping).
 4. Non-convex prisms: cells that reach a lid of the hull (an edge of the polygon's hull
@@ -62,6 +70,13 @@ __all__ = ["clipped_pebi_3d"]
 
 #: clipping tolerance relative to L: vertices this close to a plane are kept
 _EPS = 1e-13
+#: a vertex takes the intersection of the three planes that name it only if that lies
+#: within this many snapping radii of where the clipping put it
+_CERT = 0.25
+#: when the two sides of a face differ, the assembly is redone with the snapping radius
+#: this many times larger, at most this many times
+_SNAP_GROWTH = 4.0
+_SNAP_RETRIES = 3
 
 
 class _InternalTopologyError(PebigridError):
@@ -444,42 +459,6 @@ def _concat(chunks):
     return (cat(vx), cat(vg), cat(vitem), cat(fl), cat(fitem), cat(fcnt), cat(fv))
 
 
-# --------------------------------------------------------------------------- vertices
-def _vertex_coords(keys, x0, pts, dom: _Domain, n):
-    """Coordinates (local) of the vertices named by ``keys`` (sorted quadruples, the first
-    a site): the intersection of the three planes relative to the first site, solved by
-    Cramer's rule; ill-conditioned ones as a least-norm correction of the kernel's ``x0``."""
-    s0 = keys[:, 0]
-    base = pts[s0]
-    A = np.empty((len(keys), 3, 3))
-    b = np.empty((len(keys), 3))
-    for j in range(3):
-        lab = keys[:, j + 1]
-        site = lab < n
-        u = pts[np.where(site, lab, 0)] - base
-        nu = np.linalg.norm(u, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            us = u / nu[:, None]
-        pl = np.where(site, 0, lab - n)
-        nrm = dom.normals[pl]
-        A[:, j] = np.where(site[:, None], us, nrm)
-        b[:, j] = np.where(site, 0.5 * nu, dom.offsets[pl] - np.einsum("ij,ij->i", nrm, base))
-    det = np.linalg.det(A)
-    good = np.abs(det) > 1e-6
-    y = np.empty((len(keys), 3))
-    if good.any():
-        y[good] = np.linalg.solve(A[good], b[good][:, :, None])[:, :, 0]
-    bad = np.flatnonzero(~good)
-    if bad.size:
-        y0 = x0[bad] - base[bad]
-        res = b[bad] - np.einsum("kij,kj->ki", A[bad], y0)
-        with np.errstate(all="ignore"):
-            dy = np.einsum("kij,kj->ki", np.linalg.pinv(A[bad], rcond=1e-8), res)
-        ok = np.isfinite(dy).all(axis=1)
-        y[bad] = y0 + np.where(ok[:, None], dy, 0.0)
-    return base + y
-
-
 # --------------------------------------------------------------------------- faces
 def _ptr(counts):
     return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -723,111 +702,120 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
             item_site = np.concatenate([items, psite])
             item_tri = np.concatenate([item_tri, ptri])
             num_pieces = psite.size
+    # 3-5 (retried with a larger snapping radius when the two sides of a face differ:
+    # near-degenerate vertices split above the radius, resolved differently by the
+    # clipping of the two cells)
     # 3. name vertices, compute them once, merge the close ones
     vsite = item_site[vitem]
     uid, first, keys = K.name_vertices(vg, vsite, n)
-    coords, ok = K.vertex_coords(keys, pts, dom.normals, dom.offsets, n)
-    bad = np.flatnonzero(~ok)
-    if bad.size:
-        coords[bad] = _vertex_coords(keys[bad], vx[first[bad]], pts, dom, n)
+    coords, ok = K.vertex_coords(keys, pts, dom.normals, dom.offsets, n,
+                                 np.ascontiguousarray(vx[first]), _CERT * r_snap)
     del vx, vg, vsite, first, keys, ok
-    pa, pb = K.close_pairs(coords, r_snap)
-    if pa.size:
-        rep = lowest_in_component(len(coords), pa, pb)
-        node = rep[uid[fv]]
-        del rep
+    r_snap0 = r_snap
+    for attempt in range(_SNAP_RETRIES + 1):
+        r_snap = r_snap0 * _SNAP_GROWTH ** attempt
+        pa, pb = K.close_pairs(coords, r_snap)
+        if pa.size:
+            rep = lowest_in_component(len(coords), pa, pb)
+            node = rep[uid[fv]]
+            del rep
+        else:
+            node = uid[fv]
+        del pa, pb
+        cnt, fnode = K.clean_faces(fcnt, node)
+        del node
+        good = cnt >= 3
+        # 4. cells: items, or pieces joined across diagonals
+        num_items = item_site.size
+        item_cell = np.arange(num_items)
+        if num_pieces:
+            fsite = item_site[fitem]
+            first_diag = n + dom.prism["first_diag"]
+            is_diag = fl >= first_diag
+            d = np.flatnonzero(is_diag & good)
+            key = fsite[d] * np.int64(fl.max() + 1) + fl[d]
+            order = np.argsort(key, kind="stable")
+            ks = key[order]
+            same = np.flatnonzero(ks[1:] == ks[:-1])
+            a, b = fitem[d[order[same]]], fitem[d[order[same + 1]]]
+            comp = lowest_in_component(num_items, a, b)
+            # drop items that produced nothing
+            has = np.bincount(fitem[good], minlength=num_items) > 0
+            comp = np.where(has, comp, -1)
+            item_cell = comp
+            good &= ~is_diag
+        # faces: item -> cell; one record per (cell, label) unless merged pieces need union
+        cptr_nodes = _ptr(cnt)
+        fcell = item_cell[fitem]
+        good &= fcell >= 0
+        recs_cell, recs_label, recs_cnt, recs_nodes = [], [], [], []
+        if num_pieces:
+            piece_face = good & (fitem >= n)
+            idx = np.flatnonzero(piece_face)
+            groups = {}
+            for f in idx:
+                groups.setdefault((int(fcell[f]), int(fl[f])), []).append(f)
+            # boundary labels of pieces on hull planes that are not exactly one polygon edge
+            relabel = {}
+            for (c, lab), fs in groups.items():
+                cycles = [fnode[cptr_nodes[f]:cptr_nodes[f + 1]].tolist() for f in fs]
+                merged = cycles if len(cycles) == 1 else _merge_cycles(cycles)
+                for cyc in merged:
+                    recs_cell.append(c)
+                    recs_label.append(lab)
+                    recs_cnt.append(len(cyc))
+                    recs_nodes.extend(cyc)
+                    relabel[len(recs_cell) - 1] = fs[0]
+            good &= ~piece_face
+        if not num_pieces and good.all():
+            f_cell, f_label, f_cnt, f_nodes = fcell, fl, cnt, fnode
+            f_src = None
+        else:
+            g = np.flatnonzero(good)
+            rows = np.repeat(good, cnt)
+            f_cell = np.concatenate([fcell[g], np.asarray(recs_cell, np.int64)])
+            f_label = np.concatenate([fl[g], np.asarray(recs_label, np.int64)])
+            f_cnt = np.concatenate([cnt[g], np.asarray(recs_cnt, np.int64)])
+            f_nodes = np.concatenate([fnode[rows], np.asarray(recs_nodes, np.int64)])
+            f_src = np.concatenate([g, np.asarray([relabel[k] for k in range(len(recs_cell))]
+                                                  if num_pieces else [], np.int64)])
+            del rows
+        del fcell, cnt, fnode
+        # cell ids: compact, ordered by site then first item
+        used_cells = np.unique(f_cell)
+        cell_first_item = used_cells
+        cell_site = item_site[cell_first_item]
+        order = np.lexsort((cell_first_item, kept[cell_site]))
+        cell_new = np.full(num_items, -1, np.int64)
+        cell_new[used_cells[order]] = np.arange(used_cells.size)
+        f_cell = cell_new[f_cell]
+        cell_site = cell_site[order]
+        num_cells = cell_site.size
+        if num_pieces:
+            f_cnt, f_nodes = _remove_edge_nodes(f_cell, f_cnt, f_nodes, len(coords))
+            ok = f_cnt >= 3
+            if not ok.all():
+                rowk = np.repeat(ok, f_cnt)
+                f_cell, f_label, f_cnt, f_src = f_cell[ok], f_label[ok], f_cnt[ok], f_src[ok]
+                f_nodes = f_nodes[rowk]
+        # 5. match interior faces, number the faces cell by cell
+        f_site = cell_site[f_cell]
+        err, face_rec, face_a, face_b, cf_ptr, cf_idx = K.match_faces(
+            f_cell, f_site, f_label, f_cnt, f_nodes, n, num_cells)
+        if err >= 0:
+            bad_pair = (int(kept[f_site[err]]), int(kept[f_label[err]]))
+            bad_code = int(face_rec[0])
+            continue
+        break
     else:
-        node = uid[fv]
-    del uid, fv, pa, pb
-    cnt, fnode = K.clean_faces(fcnt, node)
-    del node, fcnt
-    good = cnt >= 3
-    # 4. cells: items, or pieces joined across diagonals
-    num_items = item_site.size
-    item_cell = np.arange(num_items)
-    if num_pieces:
-        fsite = item_site[fitem]
-        first_diag = n + dom.prism["first_diag"]
-        is_diag = fl >= first_diag
-        d = np.flatnonzero(is_diag & good)
-        key = fsite[d] * np.int64(fl.max() + 1) + fl[d]
-        order = np.argsort(key, kind="stable")
-        ks = key[order]
-        same = np.flatnonzero(ks[1:] == ks[:-1])
-        a, b = fitem[d[order[same]]], fitem[d[order[same + 1]]]
-        comp = lowest_in_component(num_items, a, b)
-        # drop items that produced nothing
-        has = np.bincount(fitem[good], minlength=num_items) > 0
-        comp = np.where(has, comp, -1)
-        item_cell = comp
-        good &= ~is_diag
-    # faces: item -> cell; one record per (cell, label) unless merged pieces need union
-    cptr_nodes = _ptr(cnt)
-    fcell = item_cell[fitem]
-    good &= fcell >= 0
-    recs_cell, recs_label, recs_cnt, recs_nodes = [], [], [], []
-    if num_pieces:
-        piece_face = good & (fitem >= n)
-        idx = np.flatnonzero(piece_face)
-        groups = {}
-        for f in idx:
-            groups.setdefault((int(fcell[f]), int(fl[f])), []).append(f)
-        # boundary labels of pieces on hull planes that are not exactly one polygon edge
-        relabel = {}
-        for (c, lab), fs in groups.items():
-            cycles = [fnode[cptr_nodes[f]:cptr_nodes[f + 1]].tolist() for f in fs]
-            merged = cycles if len(cycles) == 1 else _merge_cycles(cycles)
-            for cyc in merged:
-                recs_cell.append(c)
-                recs_label.append(lab)
-                recs_cnt.append(len(cyc))
-                recs_nodes.extend(cyc)
-                relabel[len(recs_cell) - 1] = fs[0]
-        good &= ~piece_face
-    if not num_pieces and good.all():
-        f_cell, f_label, f_cnt, f_nodes = fcell, fl, cnt, fnode
-        f_src = None
-    else:
-        g = np.flatnonzero(good)
-        rows = np.repeat(good, cnt)
-        f_cell = np.concatenate([fcell[g], np.asarray(recs_cell, np.int64)])
-        f_label = np.concatenate([fl[g], np.asarray(recs_label, np.int64)])
-        f_cnt = np.concatenate([cnt[g], np.asarray(recs_cnt, np.int64)])
-        f_nodes = np.concatenate([fnode[rows], np.asarray(recs_nodes, np.int64)])
-        f_src = np.concatenate([g, np.asarray([relabel[k] for k in range(len(recs_cell))]
-                                              if num_pieces else [], np.int64)])
-        del rows
-    del fcell, cnt, fnode
-    # cell ids: compact, ordered by site then first item
-    used_cells = np.unique(f_cell)
-    cell_first_item = used_cells
-    cell_site = item_site[cell_first_item]
-    order = np.lexsort((cell_first_item, kept[cell_site]))
-    cell_new = np.full(num_items, -1, np.int64)
-    cell_new[used_cells[order]] = np.arange(used_cells.size)
-    f_cell = cell_new[f_cell]
-    cell_site = cell_site[order]
-    num_cells = cell_site.size
-    if num_pieces:
-        f_cnt, f_nodes = _remove_edge_nodes(f_cell, f_cnt, f_nodes, len(coords))
-        ok = f_cnt >= 3
-        if not ok.all():
-            rowk = np.repeat(ok, f_cnt)
-            f_cell, f_label, f_cnt, f_src = f_cell[ok], f_label[ok], f_cnt[ok], f_src[ok]
-            f_nodes = f_nodes[rowk]
-    # 5. match interior faces, number the faces cell by cell
-    f_site = cell_site[f_cell]
-    err, face_rec, face_a, face_b, cf_ptr, cf_idx = K.match_faces(
-        f_cell, f_site, f_label, f_cnt, f_nodes, n, num_cells)
-    if err >= 0:
-        if face_rec[0] == 1:
-            raise _InternalTopologyError(
-                f"unmatched interior face between sites {int(kept[f_site[err]])} and "
-                f"{int(kept[f_label[err]])}; please report this input")
-        raise _InternalTopologyError(
-            f"the face between sites {int(kept[f_site[err]])} and "
-            f"{int(kept[f_label[err]])} differs between its two cells; please report "
-            "this input")
+        what = "has no partner in the other cell" if bad_code == 1 else \
+            "differs between its two cells"
+        raise InvalidGeometryError(
+            f"near-degenerate sites: the face between sites {bad_pair[0]} and {bad_pair[1]} "
+            f"{what} even with the vertex snapping radius raised to {r_snap:.3g} "
+            "(cospherical sites perturbed by more than round-off); use mirrored_pebi_3d "
+            "(convex domains), a larger snap_tol, or move the sites apart")
+    del uid, fv, fcnt
     # boundary_segment
     bseg = np.full(face_rec.size, -1, np.int64)
     bf = np.flatnonzero(face_b < 0)
