@@ -125,6 +125,13 @@ def test_horizontal_well_on_lattice_line_is_centred():
     assert float(np.median(r.ratio)) < 1e-9
 
 
+def _face_order(G, shift=(0, 0, 0)):
+    """Faces sorted by their two cells, then by centroid (a numbering-free order)."""
+    nb = np.sort(G.neighbors, axis=1)
+    c = np.round((G.geometry.face_centroids - shift) * 1e6)
+    return np.lexsort((c[:, 2], c[:, 1], c[:, 0], nb[:, 1], nb[:, 0]))
+
+
 def test_map_coordinates_same_topology():
     for prot in (False, True):
         G0 = _build(ML_WELL, prot_layer=prot)
@@ -132,13 +139,15 @@ def test_map_coordinates_same_topology():
         assert_valid_grid(G1, domain_measure=1.0)
         assert (G0.num_cells, G0.num_faces, G0.num_nodes) == \
             (G1.num_cells, G1.num_faces, G1.num_nodes)
-        np.testing.assert_array_equal(G0.neighbors, G1.neighbors)
+        # the same topology (face and node numbering may differ); the geometry too
+        o0, o1 = _face_order(G0), _face_order(G1, [5e5, 5e5, 0])
+        np.testing.assert_array_equal(np.sort(G0.neighbors[o0], axis=1),
+                                      np.sort(G1.neighbors[o1], axis=1))
         np.testing.assert_array_equal(G0.cell_constraint, G1.cell_constraint)
         for a, b in zip(G0.info["well_cells"], G1.info["well_cells"]):
             np.testing.assert_array_equal(a, b)
-        # node numbering may differ; the geometry may not
-        np.testing.assert_allclose(G1.geometry.face_centroids - [5e5, 5e5, 0],
-                                   G0.geometry.face_centroids, atol=1e-8)
+        np.testing.assert_allclose(G1.geometry.face_centroids[o1] - [5e5, 5e5, 0],
+                                   G0.geometry.face_centroids[o0], atol=1e-8)
         np.testing.assert_allclose(G1.geometry.cell_volumes, G0.geometry.cell_volumes,
                                    rtol=1e-6, atol=1e-12)
 

@@ -13,7 +13,9 @@ Data flow
    surfaces come first: their pair and tip sites are fixed, well and background sites
    inside a vertex sphere are removed, and ``face_constraint`` labels the face between
    the two sites of every triangle (checked: it exists and lies on the triangle's plane).
-4. The mirrored 3D PEBI grid (:func:`pebigrid.mirrored_pebi_3d`) of all sites; cells are
+4. The 3D PEBI grid of all sites in the box (:func:`pebigrid.clipped_pebi_3d`;
+   :func:`pebigrid.mirrored_pebi_3d` where near-cospherical sites defeat the clipping
+   kernel, ``G.info["builder"]`` says which); cells are
    labelled with the path that generated them (``cell_constraint``) and
    ``G.info["well_cells"]`` lists the cells along every path, in order.
 """
@@ -190,7 +192,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     1.0
     """
     from .sites.cell_sites_3d import _conflict_mask_3d, line_sites_3d
-    from .voronoi.mirrored_3d import mirrored_pebi_3d
+    from .voronoi.clipped_3d import box_pebi_3d
 
     if face_constraints is None:
         face_constraints = ()
@@ -270,8 +272,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     nf = fs.num_sites if fs is not None else 0
     fsites = fs.sites + o if fs is not None else np.zeros((0, 3))
     sites = np.vstack([fsites, ws.sites[wsite], prot, bg_kept])
-    g = mirrored_pebi_3d(sites, np.array([[x, y, z] for x in (lo[0], hi[0])
-                                           for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]))
+    g = box_pebi_3d(sites, np.array([[x, y, z] for x in (lo[0], hi[0])
+                                     for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]))
     # cell of every input site (-1 for merged duplicates)
     cell_of_input = np.full(len(sites), -1, np.int64)
     cell_of_input[g.site_index] = np.arange(g.num_cells)

@@ -64,9 +64,9 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     Returns
     -------
     Grid
-        ``kind="volumeGrid3D"``, built by :func:`pebigrid.mirrored_pebi_3d` (the
-        many cospherical sites along the lines and at the 0D points, on a Cartesian
-        background, defeat :func:`pebigrid.clipped_pebi_3d`'s clipping kernel today).
+        ``kind="volumeGrid3D"``, built by :func:`pebigrid.clipped_pebi_3d`
+        (:func:`pebigrid.mirrored_pebi_3d` where its kernel cannot resolve the
+        cospherical sites along the lines; ``G.info["builder"]`` says which).
         ``face_constraint`` is the index of the surface a face lies on, -1 otherwise; every
         2D cell of every surface is exactly one face (its two sites are the 2D site moved
         ``+-gamma`` along the normal), lying on the plane to ``1e-9`` of the domain size.
@@ -112,7 +112,7 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     """
     import dataclasses
 
-    from ..voronoi.mirrored_3d import mirrored_pebi_3d
+    from ..voronoi.clipped_3d import box_pebi_3d
 
     o, size = _box(domain_size, origin)
     h = _positive("ds", ds)
@@ -187,7 +187,7 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     bg = bg[~drop]
     sites = np.vstack([P, T, bg]) + o
     corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]) * size + o
-    G = mirrored_pebi_3d(sites, corners)
+    G = box_pebi_3d(sites, corners)
     cell_of = np.full(len(sites), -1, np.int64)
     cell_of[G.site_index] = np.arange(G.num_cells)
     label = np.full(G.num_faces, -1, np.int64)

@@ -83,6 +83,30 @@ class _InternalTopologyError(PebigridError):
     pass
 
 
+class _NearDegenerateSites(InvalidGeometryError):
+    """Faces of near-cospherical sites the kernel could not make agree (the Qhull-based
+    :func:`~pebigrid.voronoi.mirrored_3d.mirrored_pebi_3d` takes them, in convex
+    domains)."""
+
+
+def box_pebi_3d(sites, corners):
+    """The PEBI grid of ``sites`` in a convex box (its 8 ``corners``) for the builders:
+    :func:`clipped_pebi_3d` (about four times faster), and
+    :func:`~pebigrid.voronoi.mirrored_3d.mirrored_pebi_3d` where the clipping kernel
+    cannot resolve near-cospherical sites (``G.info["builder"]`` says which)."""
+    import dataclasses
+
+    try:
+        g = clipped_pebi_3d(sites, corners)
+        builder = "clipped_pebi_3d"
+    except (_NearDegenerateSites, _InternalTopologyError):
+        from .mirrored_3d import mirrored_pebi_3d
+
+        g = mirrored_pebi_3d(sites, corners)
+        builder = "mirrored_pebi_3d"
+    return dataclasses.replace(g, _info=dict(g.info, builder=builder))
+
+
 @dataclass
 class _Domain:
     normals: NDArray[np.float64]      # plane table (hull planes, then cut planes), local
@@ -810,7 +834,7 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
     else:
         what = "has no partner in the other cell" if bad_code == 1 else \
             "differs between its two cells"
-        raise InvalidGeometryError(
+        raise _NearDegenerateSites(
             f"near-degenerate sites: the face between sites {bad_pair[0]} and {bad_pair[1]} "
             f"{what} even with the vertex snapping radius raised to {r_snap:.3g} "
             "(cospherical sites perturbed by more than round-off); use mirrored_pebi_3d "
