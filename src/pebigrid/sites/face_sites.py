@@ -534,7 +534,6 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     base_at_nodes = field_(nodes)
     h_node = np.minimum(h_node, base_at_nodes)
     # node-level feature size: nearest other (non-incident) edge or boundary
-    R_node = cf * h_node
     # arm directions and angular gaps at nodes
     first_dir = np.zeros((ne, 2, 2))
     for e, cv in enumerate(net.edge_curve):
@@ -567,6 +566,8 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
             # other arms need room for their own sites (half the gap each); the boundary
             # and the tip direction need only a margin
             alpha[e, s] = min(alpha_u, 0.4 * gap)
+    h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
+    R_node = cf * h_node
     # first vertices next to the nodes, then fine evaluation points along every edge
     plan = []
     fine_pts, fine_edge, fine_known = [], [], []
@@ -762,6 +763,36 @@ def _equidistribute(s, h, sA, sB):
     pos = np.interp(np.arange(m + 1) * w[-1] / m, w, s)
     pos[0], pos[-1] = sA, sB
     return pos
+
+
+def _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen):
+    """Node sizes lowered until, along every edge, the first vertex next to one node is
+    no larger than the first vertex next to the other plus ``g`` times the distance
+    between them (else the march between them jumps in size and the vertex circles
+    there swallow their neighbours' sites).
+
+    The first vertex at an end with node size ``h`` and half-angle ``a`` has size
+    ``h sin(a) / sin(alpha_u)`` and lies ``cf h (cos a + sin(a) cot(alpha_u))`` from
+    the node (``alpha``: (ne, 2), per edge end).  Sizes only decrease, so the loop ends.
+    """
+    sa = np.sin(alpha) / np.sin(alpha_u)
+    dist = cf * (np.cos(alpha) + sa * np.cos(alpha_u))
+    A, B = en[:, 0], en[:, 1]
+    h = h_node.copy()
+    for _ in range(64):
+        hA, hB = h[A], h[B]
+        sizeA, sizeB = hA * sa[:, 0], hB * sa[:, 1]
+        gap = np.maximum(elen - hA * dist[:, 0] - hB * dist[:, 1], 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fA = np.minimum(1.0, (sizeB + g * gap) / sizeA)
+            fB = np.minimum(1.0, (sizeA + g * gap) / sizeB)
+        fA = np.where(np.isfinite(fA), fA, 1.0)
+        fB = np.where(np.isfinite(fB), fB, 1.0)
+        if fA.min() >= 1 - 1e-9 and fB.min() >= 1 - 1e-9:
+            break
+        np.minimum.at(h, A, hA * fA)
+        np.minimum.at(h, B, hB * fB)
+    return h
 
 
 def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
