@@ -349,3 +349,49 @@ def test_strongly_clustered_sites(snap):
     g = clipped_pebi_2d(sites, UNIT)
     assert_valid_grid(g, domain_measure=1.0)
     assert g.num_cells == len(np.unique(sites, axis=0))
+
+
+FAULT_PAIRS = Path(__file__).parent / "data" / "clipped2d_fault_pairs_239.npy"
+
+
+def _site_pairs(g):
+    """Neighbouring sites (input indices) of every interior face."""
+    inner = g.neighbors[(g.neighbors >= 0).all(axis=1)]
+    return set(map(tuple, np.sort(g.site_index[inner], axis=1).tolist()))
+
+
+def test_fault_pair_sites_in_map_coordinates():
+    """Regression: 239 sites of a fault sweep in a 1000 m square at 5e5 (pairs of sites
+    1e-4 of the domain apart about 1D cells, so nearly cocircular quadruples).  The cell
+    of a third site saw the pair's bisectors meet at a tiny angle and dropped a 5e-12 edge
+    the pair's cells kept; their vertices were not flagged alike, so the face did not
+    match ("unmatched interior face between sites 5 and 36")."""
+    X = np.load(FAULT_PAIRS)
+    g = clipped_pebi_2d(X, UNIT * 1e3 + 5e5)
+    assert_valid_grid(g, domain_measure=1e6)
+    u = clipped_pebi_2d((X - 5e5) / 1e3, UNIT)
+    assert_valid_grid(u, domain_measure=1.0)
+    assert np.array_equal(g.site_index, u.site_index)
+    assert _site_pairs(g) == _site_pairs(u)
+
+
+@pytest.mark.parametrize("clustered", [False, True])
+def test_fault_pair_sites_at_any_offset_and_scale(clustered, monkeypatch):
+    """The same sites (those inside the square: three lie outside by 2e-11, which is on
+    the boundary at 5e5 with a 1 m square, where coordinates resolve only 1e-10) under
+    several offsets and scales, through the bucket kernel and the k-nearest fallback:
+    always a valid grid with the same topology."""
+    if clustered:
+        from pebigrid.voronoi.clipped_2d import _Buckets
+
+        monkeypatch.setattr(_Buckets, "clustered", property(lambda self: True))
+    P = (np.load(FAULT_PAIRS) - 5e5) / 1e3
+    P = P[((P >= 0.0) & (P <= 1.0)).all(axis=1)]
+    ref = clipped_pebi_2d(P, UNIT)
+    assert_valid_grid(ref, domain_measure=1.0)
+    assert ref.num_cells == len(P)
+    for scale, offset in [(1e3, 5e5), (1.0, 5e5), (1e3, 0.0), (1e-3, 0.0), (7.3, -2e4)]:
+        g = clipped_pebi_2d(P * scale + offset, UNIT * scale + offset)
+        assert_valid_grid(g, domain_measure=scale * scale)
+        assert np.array_equal(g.site_index, ref.site_index)
+        assert _site_pairs(g) == _site_pairs(ref), (scale, offset)

@@ -68,7 +68,8 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
 
     Writes, per entry ``c`` of ``cells``: the vertex count, up to ``maxout`` edge labels and
     degeneracy flags (a vertex is flagged when a site other than its three defining ones is
-    equidistant to within ``tol_flag``, or when it lies within ``tol_flag`` of a hull
+    equidistant to within ``tol_flag`` over the sine of the smallest angle between the
+    vertex's lines, ``_triple_sine``, or when it lies within ``tol_flag`` of a hull
     corner), the status (``STATUS_*``) and the squared radius of the cell about its site.
     """
     nh = hull_x.size
@@ -101,13 +102,16 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
             vy = py[k]
             rv = np.sqrt(vx * vx + vy * vy)
             flag = False
+            # widened where the vertex is ill-conditioned (as in ``_grid_cell``)
+            tol_v = tol_flag / max(_triple_sine(a, b, n_sites, sx, sy, xi, yi, hull_x,
+                                                hull_y), 1e-4)
             for jj in range(nbr.size):
                 j = nbr[jj]
                 if j == i or j == a or j == b:
                     continue
                 ex = vx - (sx[j] - xi)
                 ey = vy - (sy[j] - yi)
-                if abs(np.sqrt(ex * ex + ey * ey) - rv) <= tol_flag:
+                if abs(np.sqrt(ex * ex + ey * ey) - rv) <= tol_v:
                     flag = True
                     break
             if not flag and (a >= n_sites) != (b >= n_sites):
@@ -464,15 +468,17 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
     for k in range(nv):
         out_lab[c, k] = Lb[cur, k]
         out_flag[c, k] = False
-        # Conditioning: where the two lines through the vertex meet at a small angle phi,
+        # Conditioning: where two lines through the vertex meet at a small angle phi,
         # a round-off-sized change of a distance test moves the vertex by ~1/sin(phi);
-        # widen the tolerance accordingly (nd is free scratch space here).
+        # widen the tolerance accordingly (nd is free scratch space here).  All three
+        # lines of the vertex count, not only this cell's two: where two sites of the
+        # triple nearly coincide (a fault pair), their cells' lines meet well, but in the
+        # third cell the two bisectors are nearly parallel and its clipping tolerance,
+        # magnified by 1/sin, decides whether a tiny edge survives; every cell must flag
+        # the vertex alike for the merge to resolve it.
         a = Lb[cur, k - 1] if k > 0 else Lb[cur, nv - 1]
-        ax_, ay_ = _line_normal(a, n, sx, sy, xi, yi, hull_x, hull_y)
-        bx_, by_ = _line_normal(Lb[cur, k], n, sx, sy, xi, yi, hull_x, hull_y)
-        sphi = abs(ax_ * by_ - ay_ * bx_) / max(np.sqrt((ax_ * ax_ + ay_ * ay_) *
-                                                        (bx_ * bx_ + by_ * by_)), 1e-300)
-        nd[k] = tol_flag / max(sphi, 1e-4)
+        nd[k] = tol_flag / max(_triple_sine(a, Lb[cur, k], n, sx, sy, xi, yi, hull_x,
+                                            hull_y), 1e-4)
     for yy in range(max(by - rlast + 1, 0), min(by + rlast, nby)):
         for xx in range(max(bx - rlast + 1, 0), min(bx + rlast, nbx)):
             b = yy * nbx + xx
@@ -529,6 +535,32 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
             dv = ((X[cur, k] + xi - hull_x[hh]) * uy - (Y[cur, k] + yi - hull_y[hh]) * ux) / ul
             if abs(dv) <= nd[k]:
                 out_flag[c, k] = True
+
+
+@njit(cache=True, inline="always")
+def _sine(ux, uy, vx, vy):
+    """Sine of the angle between two vectors (1 for a zero vector)."""
+    nn = np.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy))
+    if nn == 0.0:
+        return 1.0
+    return abs(ux * vy - uy * vx) / nn
+
+
+@njit(cache=True, inline="always")
+def _triple_sine(a, b, n, sx, sy, xi, yi, hull_x, hull_y):
+    """Conditioning of the vertex of the cell of the site at ``(xi, yi)`` where edges
+    ``a`` and ``b`` meet: the sine of the smallest angle between the lines that pass
+    through it.  When ``a`` and ``b`` are both sites, the bisector of ``a`` and ``b`` passes
+    through it too; it is one of the vertex's two lines in the cells of ``a`` and ``b``, so
+    every cell sharing the vertex sees the same conditioning (as ``_vertex_sine``)."""
+    ax_, ay_ = _line_normal(a, n, sx, sy, xi, yi, hull_x, hull_y)
+    bx_, by_ = _line_normal(b, n, sx, sy, xi, yi, hull_x, hull_y)
+    s = _sine(ax_, ay_, bx_, by_)
+    if a < n and b < n:
+        cx_ = sx[b] - sx[a]
+        cy_ = sy[b] - sy[a]
+        s = min(s, min(_sine(ax_, ay_, cx_, cy_), _sine(bx_, by_, cx_, cy_)))
+    return s
 
 
 @njit(cache=True, inline="always")

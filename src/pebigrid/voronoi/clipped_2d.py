@@ -137,7 +137,10 @@ def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np.n
         cr = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
         nn_ = np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            s = np.minimum(s, np.where(nn_ > 0, cr / nn_, 1.0))
+            sp = np.where(nn_ > 0, cr / nn_, 1.0)
+        if q == 2:  # without three sites there is no third line (lines[2] is lines[1])
+            sp = np.where(both, sp, 1.0)
+        s = np.minimum(s, sp)
     return s
 
 
@@ -331,7 +334,9 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
         near = near.reshape(len(xy), kq)
         other = (near != owner[:, None])
         viol = other & (dist < rv[:, None] - tol_flag)
-        tie = other & (np.abs(dist - rv[:, None]) <= tol_flag) & \
+        # ties widened where the vertex is ill-conditioned, as in the kernels
+        tol_v = tol_flag / np.maximum(_vertex_sine(keys, pts, hull, n), 1e-4)
+        tie = other & (np.abs(dist - rv[:, None]) <= tol_v[:, None]) & \
             (near != keys[:, [0]]) & (near != keys[:, [1]]) & (near != keys[:, [2]])
         flags = flags | tie.any(axis=1) | (dist[:, -1] <= rv + tol_flag)
         nxt = []
