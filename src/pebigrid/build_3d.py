@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InvalidGeometryError
+from .errors import ConstraintConflictError, InvalidGeometryError
 from .grid import Grid
 
 __all__ = ["composite_pebi_grid_3d"]
@@ -193,6 +193,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     """
     from .sites.cell_sites_3d import _conflict_mask_3d, line_sites_3d
     from .voronoi.clipped_3d import box_pebi_3d
+    from .voronoi.mirrored_3d import mirrored_pebi_3d
 
     if face_constraints is None:
         face_constraints = ()
@@ -272,16 +273,28 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     nf = fs.num_sites if fs is not None else 0
     fsites = fs.sites + o if fs is not None else np.zeros((0, 3))
     sites = np.vstack([fsites, ws.sites[wsite], prot, bg_kept])
-    g = box_pebi_3d(sites, np.array([[x, y, z] for x in (lo[0], hi[0])
-                                     for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]))
-    # cell of every input site (-1 for merged duplicates)
-    cell_of_input = np.full(len(sites), -1, np.int64)
-    cell_of_input[g.site_index] = np.arange(g.num_cells)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    g = box_pebi_3d(sites, corners)
+    for attempt in (0, 1):
+        # cell of every input site (-1 for merged duplicates)
+        cell_of_input = np.full(len(sites), -1, np.int64)
+        cell_of_input[g.site_index] = np.arange(g.num_cells)
+        fc_label, fault_faces = None, None
+        if fs is None:
+            break
+        try:
+            fc_label, fault_faces = _label_fault_faces(g, fs, cell_of_input[:nf], o, L)
+            break
+        except ConstraintConflictError:
+            if attempt or g.info.get("builder") != "clipped_pebi_3d":
+                raise
+            # the clipping kernel places the vertices of near-degenerate faces to ~1e-9
+            # of the domain; Qhull's vertices of the mirrored grid lie on the planes
+            g = mirrored_pebi_3d(sites, corners)
+            g = dataclasses.replace(g, _info=dict(g.info, builder="mirrored_pebi_3d"))
     cell_of_well = np.full(ws.num_sites, -1, np.int64)
     cell_of_well[wsite] = cell_of_input[nf:nf + wsite.size]
-    fc_label, fault_faces = None, None
-    if fs is not None:
-        fc_label, fault_faces = _label_fault_faces(g, fs, cell_of_input[:nf], o, L)
     label = np.full(g.num_cells, -1, np.int64)
     ok = cell_of_well >= 0
     label[cell_of_well[ok]] = ws.site_constraint[ok]

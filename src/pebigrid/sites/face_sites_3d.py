@@ -18,10 +18,11 @@ Data flow of :func:`surface_sites_3d`
 -------------------------------------
 1. Every surface becomes a triangulation: a planar polygon ``(k, 3)`` is clipped to the
    domain box (if given) in its own plane and triangulated with a lattice of equilateral
-   triangles of side ``cell_size`` (the rim subdivided, a point over every rim segment
-   at 0.9 times its length inside, lattice points closer than ``1.4 cell_size`` to the
-   rim dropped, Delaunay): the rim triangles are tall, so their sites stay inside the
-   box where the surface meets a box face at 60 degrees or more (sharper angles raise
+   triangles of side ``cell_size`` (the rim subdivided; over every rim segment on the
+   box a point at 0.9 times its length inside; lattice points closer than
+   ``1.4 cell_size`` to the rim on the box, ``0.6 cell_size`` to the free rim, dropped;
+   Delaunay): the rim triangles on the box are tall, so their sites stay inside the box
+   where the surface meets a box face at 60 degrees or more (sharper angles raise
    :class:`~pebigrid.errors.ConstraintConflictError` naming the face and the angle); a
    triangulated surface ``(points, triangles)`` loses the triangles with a vertex outside
    the box.
@@ -53,9 +54,11 @@ from ..errors import ConstraintConflictError, InvalidGeometryError
 __all__ = ["SurfaceSites3D", "surface_sites_3d", "surface_conflict_removal_3d",
            "triangulate_polygon_3d"]
 
-#: Lattice points of a polygon's triangulation keep this many cell sizes from its rim, so
-#: no rim triangle is obtuse at the vertex opposite the rim edge.
+#: Lattice points of a polygon's triangulation keep this many cell sizes from its rim on
+#: the box (which has a row of tall triangles) and from its free rim, so no rim triangle
+#: is obtuse at the vertex opposite the rim edge.
 _RIM_CLEAR = 1.4
+_RIM_CLEAR_FREE = 0.6
 #: Height of the rim triangles over their rim segment, relative to the segment's length.
 _APEX_HEIGHT = 0.9
 #: A site closer than this fraction of the radius inside a sphere is a conflict (ties from
@@ -276,7 +279,15 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
         t = np.arange(m)[:, None] / m
         rim.append(a + t * (b - a))
     rim = np.vstack(rim)
-    apex = _rim_apexes(rim, poly, h)
+    # rim segments on the box get a tall triangle each (their sites must stay inside
+    # the box where the surface meets it at an angle); the free rim keeps the lattice
+    nxt_r = np.roll(rim, -1, axis=0)
+    on_box_seg = np.zeros(len(rim), bool)
+    if box2 is not None:
+        mid_r = 0.5 * (rim + nxt_r)
+        on_box_seg = shapely.distance(shapely.points(mid_r), box2.exterior) <= \
+            1e-9 * max(h, float(np.ptp(ring, axis=0).max()))
+    apex = _rim_apexes(rim, poly, h, on_box_seg)
     # equilateral lattice
     x0, y0, x1, y1 = poly.bounds
     dy = h * np.sqrt(3) / 2
@@ -291,7 +302,11 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
     lat = lat[inside]
     if len(lat):
         dist = shapely.distance(shapely.points(lat), poly.exterior)
-        lat = lat[dist >= _RIM_CLEAR * h]
+        lat = lat[dist >= _RIM_CLEAR_FREE * h]
+    if len(lat) and on_box_seg.any():
+        box_rim = shapely.multilinestrings(
+            [np.stack([rim[i], nxt_r[i]]) for i in np.flatnonzero(on_box_seg)])
+        lat = lat[shapely.distance(shapely.points(lat), box_rim) >= _RIM_CLEAR * h]
     if len(lat) and len(apex):
         lat = lat[cKDTree(apex).query(lat)[0] >= 0.6 * h]
     xy = np.vstack([rim, apex, lat])
@@ -338,12 +353,13 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
     return P, tri, on_box
 
 
-def _rim_apexes(rim, poly, h):
-    """A point over every rim segment, on its perpendicular bisector at height
-    :data:`_APEX_HEIGHT` times its length inside the polygon (where no other side is
-    near): the rim triangles are then tall isosceles ones, whose circumcentres (the
-    fault sites' feet) lie well inside -- sites stay inside the domain and off the box
-    planes even where the surface meets the box at a sharp angle."""
+def _rim_apexes(rim, poly, h, which):
+    """A point over every rim segment ``which`` (those on the box), on its perpendicular
+    bisector at height :data:`_APEX_HEIGHT` times its length inside the polygon (where
+    no other side is near): the rim triangles are then tall isosceles ones, whose
+    circumcentres (the fault sites' feet) lie well inside -- sites stay inside the
+    domain and off the box planes even where the surface meets the box at a sharp
+    angle."""
     import shapely
 
     nxt = np.roll(rim, -1, axis=0)
@@ -356,7 +372,7 @@ def _rim_apexes(rim, poly, h):
         inward = -inward
     height = _APEX_HEIGHT * s
     apex = 0.5 * (rim + nxt) + height[:, None] * inward
-    ok = shapely.contains_xy(poly, apex[:, 0], apex[:, 1])
+    ok = which & shapely.contains_xy(poly, apex[:, 0], apex[:, 1])
     ok[ok] = shapely.distance(shapely.points(apex[ok]), poly.exterior) >= 0.9 * height[ok]
     apex = apex[ok]
     # apexes of neighbouring sides closer than half a cell: keep the first
