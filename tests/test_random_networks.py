@@ -1,0 +1,84 @@
+"""Random fault and well networks (a sweep that found real bugs): every case gives a
+valid, conforming grid or a clear ConstraintConflictError -- never an internal error."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pebigrid
+from pebigrid.errors import ConstraintConflictError
+from pebigrid.testing import assert_face_conformity, assert_valid_grid
+
+
+def _network_2d(seed):
+    """Up to 6 polylines of 2-4 segments turning by ~35 degrees, starting inside the
+    unit square (they may leave it); a cell size and whether to interpolate."""
+    rng = np.random.default_rng(seed)
+    lines = []
+    for _ in range(rng.integers(1, 7)):
+        pts = [rng.random(2) * 0.9 + 0.05]
+        ang = rng.random() * 2 * np.pi
+        for _ in range(rng.integers(2, 5) - 1):
+            ang += rng.normal() * 0.6
+            step = rng.choice([0.1, 0.2, 0.4]) * np.array([np.cos(ang), np.sin(ang)])
+            pts.append(pts[-1] + step)
+        lines.append(np.array(pts))
+    return lines, float(rng.choice([0.05, 0.08, 0.12])), bool(rng.random() < 0.3)
+
+
+# 122: a polyline whose first vertices jumped in size (failed after 16 refinements);
+# 270: a near-cocircular fault-site quadruple that broke clipped_pebi_2d in map coordinates
+@pytest.mark.parametrize("seed", [122, 270, 3, 11, 17, 29, 44, 58])
+@pytest.mark.parametrize("frame", ["unit", "map"])
+def test_random_fault_networks_2d(seed, frame):
+    lines, h, interp = _network_2d(seed)
+    scale, shift = (1e3, 5e5) if frame == "map" else (1.0, 0.0)
+    lines = [p * scale + shift for p in lines]
+    box = np.array([[0, 0], [1, 0], [1, 1], [0, 1]]) * scale + shift
+    build = pebigrid.pebi_grid_2d if seed % 2 == 0 else pebigrid.composite_pebi_grid_2d
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            G = build(h * scale, boundary=box, face_constraints=lines, interpolate_fc=interp)
+    except ConstraintConflictError:
+        assert seed not in (122, 270)
+        return
+    assert_valid_grid(G, domain_measure=scale * scale)
+    if not interp:
+        assert_face_conformity(G, lines, boundary=box)
+
+
+def _network_3d(seed):
+    rng = np.random.default_rng(seed)
+    faults = []
+    for _ in range(rng.integers(0, 3)):
+        c = rng.random(3) * 0.6 + 0.2
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        e1 = np.cross(n, [0, 0, 1.0])
+        e1 = e1 / np.linalg.norm(e1) if np.linalg.norm(e1) > 1e-3 else np.array([1.0, 0, 0])
+        e2 = np.cross(n, e1)
+        r = rng.choice([0.2, 0.3, 2.0])
+        faults.append(np.array([c + r * (a * e1 + b * e2)
+                                for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]))
+    wells = [np.array([rng.random(3) * 0.8 + 0.1, rng.random(3) * 0.8 + 0.1])
+             for _ in range(rng.integers(0, 3))]
+    if not faults and not wells:
+        wells = [np.array([[0.2, 0.5, 0.5], [0.8, 0.5, 0.5]])]
+    return faults, wells, float(rng.choice([0.08, 0.1, 0.125]))
+
+
+# 9, 25, 58: the clipping kernel's vertices of a near-degenerate fault face sat 4e-9 off
+# the plane (the builder falls back to mirrored_pebi_3d there)
+@pytest.mark.parametrize("seed", [9, 25, 58, 2, 3, 6, 12, 21])
+def test_random_faults_and_wells_3d(seed):
+    faults, wells, h = _network_3d(seed)
+    try:
+        G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
+                                            cell_constraints=wells)
+    except ConstraintConflictError:
+        assert seed not in (9, 58)
+        return
+    assert_valid_grid(G, domain_measure=1.0)
+    assert G.info["builder"] in ("clipped_pebi_3d", "mirrored_pebi_3d")
