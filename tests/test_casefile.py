@@ -685,3 +685,40 @@ def test_build_command_3d_case(tmp_path):
     assert pebigrid.read(tmp_path / "g.vtu").dim == 3
     assert (tmp_path / "g.png").stat().st_size > 0
     assert "| cells |" in (tmp_path / "r.md").read_text()
+
+
+CASE_FRACTURES = """\
+[domain]
+size = [6.0, 6.0, 6.0]
+
+[grid]
+builder = "fracture3d"
+cell_size = 0.3
+
+[[faults]]
+name = "horizontal"
+points = [[2, 2, 3.3], [5, 2, 3.3], [5, 4, 3.3], [2, 4, 3.3]]
+
+[[faults]]
+name = "vertical"
+points = [[3, 1, 1], [3, 5, 1], [3, 5, 5], [3, 1, 5]]
+"""
+
+
+def test_fracture3d_case_builds_the_hierarchy(tmp_path):
+    """builder = "fracture3d": intersecting fractures by the 0D-3D hierarchy (1.4.3)."""
+    (tmp_path / "f.toml").write_text(CASE_FRACTURES)
+    case = load_case(tmp_path / "f.toml")
+    assert case.dim == 3
+    G = build_case(case)
+    assert G.kind == "volumeGrid3D"
+    assert G.geometry.cell_volumes.sum() == pytest.approx(216.0, rel=1e-12)
+    assert len(G.info["intersections"].lines) >= 1
+    for k, x in ((0, 2), (1, 0)):        # the plane z = 3.3, then x = 3
+        fc = G.geometry.face_centroids[G.face_constraint == k]
+        assert np.allclose(fc[:, x], [3.3, 3.0][k], atol=1e-9)
+    # wells are refused with a message naming the builder to use
+    bad = CASE_FRACTURES + '\n[[wells]]\npoints = [[1, 1, 1], [2, 2, 2]]\n'
+    (tmp_path / "w.toml").write_text(bad)
+    with pytest.raises(PebigridError, match="composite_pebi_grid_3d"):
+        build_case(load_case(tmp_path / "w.toml"))

@@ -49,6 +49,7 @@ _LAZY = {
     "surface_conflict_removal_3d": "pebigrid.sites.face_sites_3d",
     "composite_pebi_grid_3d": "pebigrid.build_3d",
     "elliptic_surface_3d": "pebigrid.hierarchy_3d",
+    "fracture_grid_3d": "pebigrid.hierarchy_3d",
     "surface_intersections_3d": "pebigrid.hierarchy_3d",
     "line_grid_3d": "pebigrid.hierarchy_3d",
     "surface_grid_3d": "pebigrid.hierarchy_3d",

@@ -79,9 +79,10 @@ __all__ = ["Case", "CaseFileError", "Layers", "build_case", "case_to_toml", "exa
 Progress = Callable[[str, int, "int | None"], Any]
 
 BUILDERS = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d",
-            "composite3d": "composite_pebi_grid_3d"}
-#: builders of 3D grids (a box, 3D wells and fault surfaces; no [layers] or [optimize])
-BUILDERS_3D = ("composite3d",)
+            "composite3d": "composite_pebi_grid_3d", "fracture3d": "fracture_grid_3d"}
+#: builders of 3D grids (a box, 3D wells and fault surfaces; no [layers] or [optimize]);
+#: ``fracture3d``: intersecting planar fractures by the 0D-3D hierarchy, no wells
+BUILDERS_3D = ("composite3d", "fracture3d")
 _TOP_KEYS = ("title", "description", "domain", "faults", "face_constraints", "wells",
              "cell_constraints", "grid", "optimize", "layers", "output")
 # builder parameters that other sections set
@@ -158,7 +159,7 @@ class Case:
         The case file's path as given (``"<case>"`` for a mapping), used in messages.
     folder : Path
         Relative paths of the case are relative to this folder.
-    builder : {"pebi", "composite", "composite3d"}
+    builder : {"pebi", "composite", "composite3d", "fracture3d"}
         :func:`~pebigrid.build.pebi_grid_2d`, :func:`~pebigrid.build.composite_pebi_grid_2d`
         or (3D) :func:`~pebigrid.build_3d.composite_pebi_grid_3d`.
     cell_size : float or (2,) / (3,) tuple of float [m]
@@ -212,7 +213,7 @@ class Case:
 
     @property
     def dim(self) -> int:
-        """2, or 3 for a 3D builder (``composite3d``)."""
+        """2, or 3 for a 3D builder (``composite3d``, ``fracture3d``)."""
         return 3 if self.builder in BUILDERS_3D else 2
 
     @property
@@ -694,6 +695,10 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
 
 
 def _builder_function(name: str) -> Callable[..., Grid]:
+    if name == "fracture3d":
+        from . import hierarchy_3d
+
+        return getattr(hierarchy_3d, BUILDERS[name])
     if name in BUILDERS_3D:
         from . import build_3d
 

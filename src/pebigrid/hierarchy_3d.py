@@ -53,7 +53,8 @@ crossing a rim obliquely (the chapter's vertical rectangle turned by 60 degrees 
 about the vertical) is still refused: the rim cells there are large.
 
 The code lives in :mod:`pebigrid.hierarchy`, one module per level: ``intersections``
-(level 0), ``line_grid`` (1), ``surface_grid`` (2), ``volume_grid`` (3).
+(level 0), ``line_grid`` (1), ``surface_grid`` (2), ``volume_grid`` (3);
+:func:`fracture_grid_3d` (``pipeline``) runs them all in one call.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ from __future__ import annotations
 from .hierarchy.intersections import (SurfaceIntersections3D, elliptic_surface_3d,
                                       surface_intersections_3d)
 from .hierarchy.line_grid import LineGrid3D, line_grid_3d
+from .hierarchy.pipeline import fracture_grid_3d
 from .hierarchy.surface_grid import SurfaceGrid3D, surface_grid_3d
 from .hierarchy.volume_grid import volume_grid_3d
 
@@ -69,6 +71,7 @@ __all__ = [
     "SurfaceGrid3D",
     "SurfaceIntersections3D",
     "elliptic_surface_3d",
+    "fracture_grid_3d",
     "line_grid_3d",
     "surface_grid_3d",
     "surface_intersections_3d",
