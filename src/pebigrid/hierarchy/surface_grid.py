@@ -428,16 +428,21 @@ def _crossing_background(grids, gamma, frees):
             if k == j or not share[k][j] or not len(b):
                 continue
             v, r2 = data[k]
-            hits = cKDTree(b).query_ball_point(v, np.sqrt(r2) + gamma)
-            ci = np.repeat(np.arange(len(v)), [len(x) for x in hits])
-            if not len(ci):
-                continue
-            bi = np.concatenate([np.asarray(x, np.int64) for x in hits])
-            w = v[ci] - b[bi]
-            D = np.sum(w * w, axis=1) - r2[ci]
+            ci, bi, w, D = _near_balls(v, r2, b, gamma)
             bad[bi[D <= gamma * np.abs(w @ gj.normal)]] = True
         drops.append(np.flatnonzero(bad))
     return drops
+
+
+def _near_balls(v, r2, b, reach):
+    """Pairs (ball ``ci``, point ``bi``) of the balls ``(v, r2)`` (centres, squared
+    radii) and the points ``b`` within ``sqrt(r2) + reach`` of a centre, with ``w = v -
+    b`` and the power ``D = |w|^2 - r2`` of every pair."""
+    hits = cKDTree(b).query_ball_point(v, np.sqrt(r2) + reach)
+    ci = np.repeat(np.arange(len(v)), [len(x) for x in hits])
+    bi = np.concatenate([np.asarray(x, np.int64) for x in hits]) if len(ci) else ci
+    w = v[ci] - b[bi]
+    return ci, bi, w, np.sum(w * w, axis=1) - r2[ci]
 
 
 # ----------------------------------------------------------------------------- level 3

@@ -14,7 +14,8 @@ from ..errors import ConstraintConflictError, InvalidGeometryError
 from ..grid import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, _as_polygon
 from .line_grid import _positive
-from .surface_grid import SurfaceGrid3D, _empty_pairs, _face_between, _surface_sites_3d
+from .surface_grid import (SurfaceGrid3D, _empty_pairs, _face_between, _near_balls,
+                           _surface_sites_3d)
 
 
 def _box(domain_size, origin):
@@ -259,13 +260,9 @@ def _component_gammas(grids_2d, gamma, gamma_min, o, tol):
             if j == k or comp[j] != comp[k] or not len(v):
                 continue
             b, n = data[j][2], data[j][3]
-            hits = cKDTree(b).query_ball_point(v, np.sqrt(r2) + 2 * gamma)
-            ci = np.repeat(np.arange(len(v)), [len(x) for x in hits])
+            ci, bi, w, D = _near_balls(v, r2, b, 2 * gamma)
             if not len(ci):
                 continue
-            bi = np.concatenate([np.asarray(x, np.int64) for x in hits])
-            w = v[ci] - b[bi]
-            D = np.sum(w * w, axis=1) - r2[ci]
             c = np.abs(w @ n)
             lim = np.where(c > tol, D / (2 * np.maximum(c, tol)), np.inf)
             lim = np.where(D < -r2[ci] * _STRICT - tol * tol, 0.0, lim)
