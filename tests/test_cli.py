@@ -169,7 +169,7 @@ def _boom(*args, **kwargs):
 def test_internal_error_exits_1_with_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
-    assert main(["demo", "--no-plot"]) == 1
+    assert main(["demo", "--no-plot", "--cells", "10"]) == 1
     assert_one_line_error(capsys.readouterr().err, "internal error", "RuntimeError: boom",
                           "--debug")
 
@@ -178,8 +178,8 @@ def test_internal_error_exits_1_with_one_line(tmp_path, monkeypatch, capsys):
 def test_debug_shows_traceback(tmp_path, monkeypatch, capsys, where):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
-    args = ["--debug", "demo", "--no-plot"] if where == "before" else \
-        ["demo", "--no-plot", "--debug"]
+    args = ["--debug", "demo", "--no-plot", "--cells", "10"] if where == "before" else \
+        ["demo", "--no-plot", "--cells", "10", "--debug"]
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err
@@ -334,3 +334,16 @@ def test_readme_python_quickstart_runs(tmp_path, monkeypatch, capsys):
     assert printed[2] == "(41, 2) 21"
     for name in ("grid.vtu", "grid.mat", "grid.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_demo_default_builds_the_example_with_its_faults(tmp_path, capsys):
+    """Without --cells the demo is the worked example itself: every fault traced by
+    labelled faces (the settings of `pebigrid example NAME`)."""
+    out = tmp_path / "f.npz"
+    assert main(["demo", "fractures", "-o", str(out), "--no-plot"]) == 0
+    said = capsys.readouterr().out
+    assert "composite_pebi_grid_2d with 51 faults" in said
+    G = pebigrid.read(out)
+    labels = set(G.face_constraint[G.face_constraint >= 0].tolist())
+    assert labels == set(range(51))
+    pebigrid.testing.assert_valid_grid(G)

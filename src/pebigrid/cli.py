@@ -48,6 +48,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -160,12 +161,14 @@ def _add_demo(sub: Any, common: argparse.ArgumentParser) -> None:
     names = ", ".join(list_examples())
     p = sub.add_parser(
         "demo", parents=[common],
-        help="build a clipped PEBI grid of a bundled example, write it and a picture",
+        help="build the grid of a bundled example (faults and wells traced), write it and "
+             "a picture",
         description=(
-            "Build a clipped PEBI (Voronoi) grid of random sites in the boundary of a "
-            "bundled example, write it to a grid file (format chosen by the extension: "
-            ".vtu, .mat, .npz) and draw it to a PNG. The example's faults and wells are not "
-            f"honoured yet. Examples: {names}."),
+            "Build the grid of a bundled worked example -- its faults traced by cell faces, "
+            "its wells by cells, with the settings of `pebigrid example NAME` -- write it "
+            "to a grid file (format chosen by the extension: .vtu, .mat, .npz) and draw it "
+            "to a PNG. With --cells N, a clipped PEBI grid of N random sites in the "
+            f"example's boundary instead (no faults). Examples: {names}."),
     )
     p.add_argument("name", nargs="?", default="branets", metavar="NAME",
                    help=f"bundled example ({names}; default: branets)")
@@ -174,12 +177,11 @@ def _add_demo(sub: Any, common: argparse.ArgumentParser) -> None:
     pic = p.add_mutually_exclusive_group()
     pic.add_argument("--plot", metavar="PNG", help="picture to write (default: NAME.png)")
     pic.add_argument("--no-plot", action="store_true", help="write no picture")
-    p.add_argument("--cells", type=_positive_int, default=3000, metavar="N",
-                   help="random sites drawn in the boundary's bounding box; those outside "
-                        "the boundary are dropped, so the grid has fewer cells "
-                        "(default: 3000)")
+    p.add_argument("--cells", type=_positive_int, default=None, metavar="N",
+                   help="instead: a clipped PEBI grid of N random sites drawn in the "
+                        "boundary's bounding box (those outside are dropped)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
-                   help="seed of the random sites (default: 0)")
+                   help="seed of the random sites of --cells (default: 0)")
     p.set_defaults(func=_run_demo)
 
 
@@ -196,16 +198,35 @@ def _run_demo(args: argparse.Namespace) -> int:
         _need_matplotlib("--plot")
 
     t0 = time.perf_counter()
-    grid = demo_grid(name, args.cells, args.seed)
-    t_build = time.perf_counter() - t0
-    info = grid.info
-    dropped = f"{int(info.get('num_sites_outside', 0))} sites outside the boundary dropped"
-    if info.get("num_duplicate_sites", 0):
-        dropped += f", {int(info['num_duplicate_sites'])} duplicate sites merged"
-    _say(args, f"{name}: clipped PEBI grid of {args.cells} random sites (seed {args.seed}) "
-               f"in {_seconds(t_build)}")
-    _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes {grid.num_nodes}"
-               f" ({dropped})")
+    if args.cells is None:
+        from .casefile import build_case, example_case, parse_case
+
+        case = parse_case(example_case(name), source=f"example {name}")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            grid = build_case(case, layers=False)
+        t_build = time.perf_counter() - t0
+        what = f"{BUILDER_NAMES.get(case.builder, case.builder)}, {len(case.faults)} faults"
+        _say(args, f"{name}: {BUILDER_NAMES.get(case.builder, case.builder)} with "
+                   f"{len(case.faults)} faults and {len(case.wells)} wells traced, cell size "
+                   f"{case.cell_size:g}, in {_seconds(t_build)}")
+        _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes "
+                   f"{grid.num_nodes}; fault faces {int((grid.face_constraint >= 0).sum())}, "
+                   f"well cells {int((grid.cell_constraint >= 0).sum())}")
+        for w in {str(w.message).split(";")[0] for w in caught}:
+            _say(args, f"  note: {w}")
+    else:
+        grid = demo_grid(name, args.cells, args.seed)
+        t_build = time.perf_counter() - t0
+        what = "clipped PEBI grid"
+        info = grid.info
+        dropped = f"{int(info.get('num_sites_outside', 0))} sites outside the boundary dropped"
+        if info.get("num_duplicate_sites", 0):
+            dropped += f", {int(info['num_duplicate_sites'])} duplicate sites merged"
+        _say(args, f"{name}: clipped PEBI grid of {args.cells} random sites (seed "
+                   f"{args.seed}) in {_seconds(t_build)}")
+        _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes "
+                   f"{grid.num_nodes} ({dropped})")
 
     from .io import write
 
@@ -216,9 +237,12 @@ def _run_demo(args: argparse.Namespace) -> int:
         from .plot import save_grid_png
 
         t0 = time.perf_counter()
-        save_grid_png(grid, png, title=f"{name}: clipped PEBI grid, {grid.num_cells} cells")
+        save_grid_png(grid, png, title=f"{name}: {what}, {grid.num_cells} cells")
         _say(args, f"  wrote {png} ({_seconds(time.perf_counter() - t0)})")
     return EXIT_OK
+
+
+BUILDER_NAMES = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d"}
 
 
 # ------------------------------------------------------------------------- progress

@@ -161,7 +161,8 @@ def load_example(name: str) -> dict[str, Any]:
 
 
 def demo_grid(name: str = "branets", num_sites: int = 3000, seed: int | None = 0) -> Grid:
-    """Clipped PEBI grid of random sites in a bundled example's boundary (``pebigrid demo``).
+    """Clipped PEBI grid of random sites in a bundled example's boundary (``pebigrid demo
+    --cells N``).
 
     ``num_sites`` points are drawn uniformly in the bounding box of the example's boundary
     polygon; :func:`~pebigrid.voronoi.clipped_2d.clipped_pebi_2d` drops those outside, so the
