@@ -722,3 +722,12 @@ def test_fracture3d_case_builds_the_hierarchy(tmp_path):
     (tmp_path / "w.toml").write_text(bad)
     with pytest.raises(PebigridError, match="composite_pebi_grid_3d"):
         build_case(load_case(tmp_path / "w.toml"))
+
+
+def test_hierarchy_example_case_file():
+    """examples/hierarchy_3d.toml: the chapter's three fractures of 1.4.3 (six lines)."""
+    G = build_case(load_case(EXAMPLES / "hierarchy_3d.toml"))
+    assert G.kind == "volumeGrid3D"
+    assert len(G.info["intersections"].lines) == 6
+    assert set(G.face_constraint[G.face_constraint >= 0].tolist()) == {0, 1, 2}
+    assert G.geometry.cell_volumes.sum() == pytest.approx(216.0, rel=1e-12)
