@@ -34,6 +34,23 @@ def _node_mean(nodes, fidx, s, e):
     return cx / m, cy / m, cz / m
 
 
+@njit(cache=True, inline="always")
+def _fan_triangle(nodes, fidx, s, e, t, cx, cy, cz):
+    """Area vector and centroid of the fan triangle (centre, node ``t``, next node) of
+    the face ``fidx[s:e]`` around ``(cx, cy, cz)``."""
+    u = fidx[t]
+    v = fidx[t + 1] if t + 1 < e else fidx[s]
+    px = nodes[u, 0] - cx
+    py = nodes[u, 1] - cy
+    pz = nodes[u, 2] - cz
+    qx = nodes[v, 0] - cx
+    qy = nodes[v, 1] - cy
+    qz = nodes[v, 2] - cz
+    return (0.5 * (py * qz - pz * qy), 0.5 * (pz * qx - px * qz), 0.5 * (px * qy - py * qx),
+            (nodes[u, 0] + nodes[v, 0] + cx) / 3.0, (nodes[u, 1] + nodes[v, 1] + cy) / 3.0,
+            (nodes[u, 2] + nodes[v, 2] + cz) / 3.0)
+
+
 @njit(cache=True, parallel=True)
 def _faces(fptr, fidx, nodes, area, normal, centroid):
     nf = fptr.size - 1
@@ -52,17 +69,10 @@ def _faces(fptr, fidx, nodes, area, normal, centroid):
         ay = 0.0
         az = 0.0
         for t in range(s, e):
-            u = fidx[t]
-            v = fidx[t + 1] if t + 1 < e else fidx[s]
-            px = nodes[u, 0] - cx
-            py = nodes[u, 1] - cy
-            pz = nodes[u, 2] - cz
-            qx = nodes[v, 0] - cx
-            qy = nodes[v, 1] - cy
-            qz = nodes[v, 2] - cz
-            ax += 0.5 * (py * qz - pz * qy)
-            ay += 0.5 * (pz * qx - px * qz)
-            az += 0.5 * (px * qy - py * qx)
+            tx, ty, tz, _, _, _ = _fan_triangle(nodes, fidx, s, e, t, cx, cy, cz)
+            ax += tx
+            ay += ty
+            az += tz
         a = np.sqrt(ax * ax + ay * ay + az * az)
         area[f] = a
         nx = ax / a if a > 0 else np.nan
@@ -76,19 +86,11 @@ def _faces(fptr, fidx, nodes, area, normal, centroid):
         gy = 0.0
         gz = 0.0
         for t in range(s, e):
-            u = fidx[t]
-            v = fidx[t + 1] if t + 1 < e else fidx[s]
-            px = nodes[u, 0] - cx
-            py = nodes[u, 1] - cy
-            pz = nodes[u, 2] - cz
-            qx = nodes[v, 0] - cx
-            qy = nodes[v, 1] - cy
-            qz = nodes[v, 2] - cz
-            w = (0.5 * (py * qz - pz * qy) * nx + 0.5 * (pz * qx - px * qz) * ny
-                 + 0.5 * (px * qy - py * qx) * nz)
-            gx += (nodes[u, 0] + nodes[v, 0] + cx) / 3.0 * w
-            gy += (nodes[u, 1] + nodes[v, 1] + cy) / 3.0 * w
-            gz += (nodes[u, 2] + nodes[v, 2] + cz) / 3.0 * w
+            tx, ty, tz, mx, my, mz = _fan_triangle(nodes, fidx, s, e, t, cx, cy, cz)
+            w = tx * nx + ty * ny + tz * nz
+            gx += mx * w
+            gy += my * w
+            gz += mz * w
         gx /= a
         gy /= a
         gz /= a
@@ -133,20 +135,7 @@ def _cells(cptr, cidx, neighbors, fptr, fidx, nodes, fcent, vol, cent):
                 continue
             cx, cy, cz = _node_mean(nodes, fidx, fs, fe)
             for k in range(fs, fe):
-                u = fidx[k]
-                w = fidx[k + 1] if k + 1 < fe else fidx[fs]
-                px = nodes[u, 0] - cx
-                py = nodes[u, 1] - cy
-                pz = nodes[u, 2] - cz
-                qx = nodes[w, 0] - cx
-                qy = nodes[w, 1] - cy
-                qz = nodes[w, 2] - cz
-                tx = 0.5 * (py * qz - pz * qy)
-                ty = 0.5 * (pz * qx - px * qz)
-                tz = 0.5 * (px * qy - py * qx)
-                gx = (nodes[u, 0] + nodes[w, 0] + cx) / 3.0
-                gy = (nodes[u, 1] + nodes[w, 1] + cy) / 3.0
-                gz = (nodes[u, 2] + nodes[w, 2] + cz) / 3.0
+                tx, ty, tz, gx, gy, gz = _fan_triangle(nodes, fidx, fs, fe, k, cx, cy, cz)
                 tv = sg * (tx * (gx - rx) + ty * (gy - ry) + tz * (gz - rz)) / 3.0
                 v += tv
                 mx += (0.25 * rx + 0.75 * gx) * tv
