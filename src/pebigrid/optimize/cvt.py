@@ -66,6 +66,7 @@ from scipy.spatial import cKDTree
 from ..errors import InvalidGeometryError
 from ..geometry.polygons import as_boundary, as_points
 from ..grid import Grid
+from ._lbfgs import lbfgs_direction
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["CIRCLE_MARGIN", "cpg_2d", "cvt_energy_2d"]
@@ -649,26 +650,6 @@ def _random_sites(n: int, dom: _Domain, feas: _Feasible, seed) -> NDArray[np.flo
     return np.vstack(out)[:n]
 
 
-def _lbfgs_direction(g, dinv, mem):
-    """-H g by the two-loop recursion with initial inverse Hessian gamma · diag(dinv)."""
-    q = g.copy()
-    alphas = []
-    for s, y, rho in reversed(mem):
-        a = rho * float(np.sum(s * q))
-        q -= a * y
-        alphas.append(a)
-    if mem:
-        s, y, _ = mem[-1]
-        gamma = float(np.sum(s * y)) / float(np.sum(y * y * dinv))
-    else:
-        gamma = 1.0
-    r = gamma * dinv * q
-    for (s, y, rho), a in zip(mem, reversed(alphas)):
-        b = rho * float(np.sum(y * r))
-        r += (a - b) * s
-    return -r
-
-
 def _lloyd_targets(x, r: _Integrals, nfix: int, feas: _Feasible):
     """Mass centroids ``c`` of the free cells, their feasible versions ``P(c)`` and the rows
     where the two differ (a constraint stops the Lloyd step)."""
@@ -698,7 +679,7 @@ def _lbfgs_step(x, E, g, r: _Integrals, nfix: int, mem: list, feas: _Feasible, e
     ga[blocked] = 0.0
     lloyd_blocked = pc[blocked] - x[blocked]
     for _attempt in range(2):
-        d = _lbfgs_direction(ga, dinv, mem) if mem else -dinv * ga
+        d = lbfgs_direction(ga, dinv, mem) if mem else -dinv * ga
         if blocked.size:
             d[blocked] = lloyd_blocked
         gd = float(np.sum(g * d))

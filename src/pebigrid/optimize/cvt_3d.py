@@ -37,6 +37,7 @@ from ..voronoi.mirrored_3d import (
     _mirrored_diagram,
     _sites_inside,
 )
+from ._lbfgs import lbfgs_direction
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["cpg_3d", "cvt_energy_3d"]
@@ -158,23 +159,6 @@ def _project(dom: ConvexPolyhedron, x: NDArray[np.float64], margin: float,
         y[still] = interior + np.minimum(t, 1.0)[:, None] * v * (1.0 - 1e-12)
     x[bad] = y
     return x
-
-
-def _lbfgs_direction(g, dinv, mem):
-    """Two-loop recursion with the diagonal initial inverse Hessian ``dinv``."""
-    q = g.copy()
-    alphas = []
-    for s, y, rho in reversed(mem):
-        a = rho * float(np.sum(s * q))
-        q -= a * y
-        alphas.append(a)
-    s, y, _ = mem[-1]
-    gamma = float(np.sum(s * y)) / float(np.sum(y * y * dinv))
-    r = gamma * dinv * q
-    for (s, y, rho), a in zip(mem, reversed(alphas)):
-        b = rho * float(np.sum(y * r))
-        r += (a - b) * s
-    return -r
 
 
 def _prepare_sites(prob: _Problem, sites, fixed_points):
@@ -396,7 +380,7 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
             dinv = (0.5 / r.mass[nfix:])[:, None]
             accepted = None
             for _attempt in range(2):
-                d = _lbfgs_direction(g, dinv, mem) if mem else -dinv * g
+                d = lbfgs_direction(g, dinv, mem) if mem else -dinv * g
                 gd = float(np.sum(g * d))
                 if not gd < 0:
                     mem.clear()
