@@ -56,6 +56,10 @@ class EdgeNetwork:
         Nodes on the domain boundary.
     node_tangents : list of (k, 2) float
         Directions of the boundary at boundary nodes (empty elsewhere).
+    edge_stops : list of (m,) float
+        Per edge, the arc lengths of the polyline corners inside it that must be vertices
+        of the 1D cells (exact constraints whose mild corners do not make nodes; empty
+        for interpolated and straight edges).
     """
 
     nodes: NDArray[np.float64]
@@ -66,6 +70,7 @@ class EdgeNetwork:
     node_free: NDArray[np.bool_]
     node_boundary: NDArray[np.bool_]
     node_tangents: list
+    edge_stops: list = field(default_factory=list)
 
 
 def _boundary_tangents(p, bnd, tol):
@@ -86,17 +91,33 @@ def _boundary_tangents(p, bnd, tol):
     return np.array(out).reshape(-1, 2)
 
 
-def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> EdgeNetwork:
-    """Nodes and straight edges of constraint pieces (see :class:`EdgeNetwork`).
+#: Corners of exact constraints that turn by less than this [rad] are vertices of the 1D
+#: cells inside one edge rather than nodes (a node would shrink the 1D cells near it).
+MAX_CHAIN_TURN = np.deg2rad(45.0)
+
+
+def _turns(poly):
+    """Turning angle [rad] at every interior vertex of a polyline."""
+    d = np.diff(poly, axis=0)
+    a = np.arctan2(d[:, 1], d[:, 0])
+    return np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def edge_network(pieces, constraint, *, interpolate, boundary=None, tol,
+                 max_turn: float = MAX_CHAIN_TURN) -> EdgeNetwork:
+    """Nodes and edges of constraint pieces (see :class:`EdgeNetwork`).
 
     ``interpolate[c]`` true makes constraint ``c``'s pieces single edges that follow the
-    curve (corners are not nodes).
+    curve (corners are not nodes).  Otherwise a piece is cut into edges at its corners
+    that turn by ``max_turn`` or more (those are nodes); the milder corners stay inside
+    an edge as stops, vertices that the 1D cells must have.
     """
     pts = []
     edges = []
     cons = []
     piece_of = []
     curves = []
+    stops = []
     for k, (poly, c) in enumerate(zip(pieces, constraint)):
         poly = np.asarray(poly, dtype=float)
         if interpolate[c]:
@@ -105,14 +126,17 @@ def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> Edge
             curves.append(poly)
             cons.append(c)
             piece_of.append(k)
+            stops.append(np.zeros(0))
             continue
-        base = len(pts)
-        pts += list(poly)
-        for i in range(len(poly) - 1):
-            edges.append((base + i, base + i + 1))
-            curves.append(poly[i:i + 2])
+        cuts = np.r_[0, 1 + np.flatnonzero(_turns(poly) >= max_turn), len(poly) - 1]
+        for i0, i1 in zip(cuts[:-1], cuts[1:]):
+            cv = poly[i0:i1 + 1]
+            pts += [cv[0], cv[-1]]
+            edges.append((len(pts) - 2, len(pts) - 1))
+            curves.append(cv)
             cons.append(c)
             piece_of.append(k)
+            stops.append(np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))[:-1])
     pts = np.asarray(pts).reshape(-1, 2)
     # merge coincident end points into nodes
     tree = cKDTree(pts)
@@ -124,6 +148,7 @@ def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> Edge
     keep = edge_nodes[:, 0] != edge_nodes[:, 1]
     edge_nodes = edge_nodes[keep]
     curves = [c for c, k in zip(curves, keep) if k]
+    stops = [st for st, k in zip(stops, keep) if k]
     cons = np.asarray(cons, dtype=np.int64)[keep]
     piece_of = np.asarray(piece_of, dtype=np.int64)[keep]
     # curve end points snap to their nodes
@@ -140,7 +165,7 @@ def edge_network(pieces, constraint, *, interpolate, boundary=None, tol) -> Edge
     tangents = [(_boundary_tangents(nodes[i], boundary, tol) if on_b[i] else
                  np.zeros((0, 2))) for i in range(len(nodes))]
     return EdgeNetwork(nodes, edge_nodes, cons, piece_of, curves, (degree == 1) & ~on_b,
-                       on_b, tangents)
+                       on_b, tangents, stops)
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,6 +191,10 @@ class FaceSites:
         Rows of ``sites`` that are tip sites (at free ends).
     site_constraint : (num_sites,) int
         Constraint each site belongs to.
+    site_circles : (num_sites, 3) int
+        The vertex circles each site lies on by construction (-1 pads): two for a site
+        of one 1D cell, three for the site a merged acute wedge shares between two arms
+        (the node's and both first vertices'), one for a tip site.
     traced : list of (k, 2) float
         Per user constraint, the 1D cells actually traced (corners are cut where the
         constraint was interpolated), as an array of segments (k, 2, 2).
@@ -245,6 +274,10 @@ def _point_at(curve, cum, s):
 
 
 _FEATURE_INDEX: dict = {}
+
+#: Interpolated constraints: the traced chords stay within this fraction of the requested
+#: size of the curve (refined where they would not: sharp bends).
+MAX_CHORD_DEVIATION = 0.1
 
 
 def _feature_index(net: EdgeNetwork, bnd, step):
@@ -358,7 +391,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
         suited to curves made of many short segments) instead of keeping every corner.
         This is the equilibrium of MRST's force-balance smoothing along the curve with
         the size function, solved directly.  The traced chords (``FaceSites.traced``)
-        stay within 5% of the requested local cell size of the input curve: where they
+        stay within 10% of the requested local cell size of the input curve: where they
         would not (sharp bends), the size is refined there.
     size_function : callable, optional
         ``size_function(xy) -> factor`` multiplying ``cell_size`` (MRST ``distFun``/
@@ -446,10 +479,16 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     lfs = np.split(lfs_all, np.cumsum([len(p) for p in samp])[:-1])
 
     fine_cache: dict = {}
+    # nodes whose merged wedges keep conflicting next to them get one site per arm again
+    # (a conflict that follows a node down every refinement is the node's arrangement)
+    node_tree = cKDTree(net.nodes)
+    near_count = np.zeros(len(net.nodes), np.int64)
+    no_merge = np.zeros(len(net.nodes), bool)
     for attempt in range(max_refinements + 1):
         try:
             fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                        grading, bnd, tol, nlines, step, fine_cache=fine_cache)
+                        grading, bnd, tol, nlines, step, fine_cache=fine_cache,
+                        no_merge=no_merge)
         except _Retry as r:
             field_.add(r.where[None], 0.5 * field_(r.where[None]))
             continue
@@ -460,6 +499,11 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
             return fs if attempt == 0 else _with_refinements(fs, attempt)
         where, local_h = conflicts
         field_.add(where, 0.5 * local_h)
+        d, n = node_tree.query(where)
+        hit = np.zeros(len(net.nodes), bool)
+        hit[n[d <= 4.0 * local_h]] = True
+        near_count = np.where(hit, near_count + 1, 0)
+        no_merge |= near_count >= 2
     # still conflicting: report
     if conflicts is None:  # the last attempts could not even place the vertices
         raise ConstraintConflictError(
@@ -484,12 +528,14 @@ def _spread(fs, num_nodes, cf, bnd, tol, base):
     deg = np.bincount(S.ravel(), minlength=len(V))
     movable = (np.arange(len(V)) >= num_nodes) & (deg == 2)
     sc = fs.site_circles
+    shared = sc[:, 2] >= 0      # a merged wedge's site: its three circles stay as they are
+    movable[sc[shared].ravel()] = False
     r_site = np.where(sc >= 0, R[np.maximum(sc, 0)], np.inf).min(axis=1)
     inside = None if bnd is None else \
         (lambda p: shapely.intersects_xy(bnd.polygon, p[:, 0], p[:, 1]))
     R2, X2, changed = spread_near_cocircular(fs.sites, V, R, S, sc, movable, r_site / cf,
                                              requested_size=base(fs.sites), inside=inside,
-                                             tol=tol)
+                                             tol=tol, pairs=fs.pairs)
     if changed == 0:
         return fs
     out = FaceSites(X2, fs.pairs, V, R2, S, fs.segment_constraint, fs.tips,
@@ -506,19 +552,28 @@ def _with_refinements(fs, k):
 
 
 def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines,
-           g_step, symmetric=True, fine_cache=None):
+           g_step, symmetric=True, fine_cache=None, merge_wedges=True, no_merge=None):
     """Tessellate every edge and place the sites (one attempt).
 
     ``fine_cache`` (a dict, edge -> sorted arc lengths and their feature sizes) carries
     the feature sizes of the fine evaluation points from one attempt to the next: a
     point at the same arc length of the same edge is the same point, so its value is
     reused exactly (the attempts differ only near the refinements).
+
+    ``merge_wedges``: an acute wedge between two arms of a node gets one site on its
+    bisector, shared by both arms' first 1D cells (see :func:`_merged_wedges`), instead
+    of one site per arm -- one cell spanning the wedge instead of two needles; not at
+    the nodes flagged in ``no_merge``.
     """
     nodes = net.nodes
     en = net.edge_nodes
     ne = len(en)
     nn = len(nodes)
     elen = np.array([np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in net.edge_curve])
+    stops = net.edge_stops if net.edge_stops else [np.zeros(0)] * ne
+    # distance from each end to its first stop (the first vertex may not lie beyond it)
+    first_stop = np.array([[st[0], elen[e] - st[-1]] if len(st) else [np.inf, np.inf]
+                           for e, st in enumerate(stops)]).reshape(-1, 2)
     # sizes along edges
     hs = []
     for e in range(ne):
@@ -530,7 +585,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         for side, idx in ((0, 0), (1, -1)):
             n = en[e, side]
             h_node[n] = min(h_node[n], hs[e][idx] if np.isfinite(hs[e][idx]) else np.inf,
-                            elen[e] / 3.0)
+                            elen[e] / 3.0, first_stop[e, side])
     base_at_nodes = field_(nodes)
     h_node = np.minimum(h_node, base_at_nodes)
     # node-level feature size: nearest other (non-incident) edge or boundary
@@ -540,7 +595,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         for side in (0, 1):
             a = cv[0] if side == 0 else cv[-1]
             # direction from the node toward the curve at distance ~h_node
-            s_target = min(h_node[en[e, side]], elen[e] / 2)
+            s_target = min(h_node[en[e, side]], elen[e] / 2, first_stop[e, side])
             cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
             s = s_target if side == 0 else elen[e] - s_target
             q = _point_at(cv, cum, np.array([s]))[0]
@@ -549,6 +604,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
                 u = (cv[1] - cv[0]) if side == 0 else (cv[-2] - cv[-1])
             first_dir[e, side] = u / np.linalg.norm(u)
     alpha = np.full((ne, 2), alpha_u)
+    merged = []   # acute wedges with one shared site: ((e1, side1), (e2, side2))
     for n in range(nn):
         inc = np.argwhere(en == n)
         dirs = [first_dir[e, s] for e, s in inc]
@@ -566,6 +622,11 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
             # other arms need room for their own sites (half the gap each); the boundary
             # and the tip direction need only a margin
             alpha[e, s] = min(alpha_u, 0.4 * gap)
+        if merge_wedges and len(dirs) >= 2 and not (no_merge is not None and no_merge[n]):
+            for k, l, a in _merged_wedges(ang, len(dirs), alpha_u):
+                (e1, s1), (e2, s2) = inc[k], inc[l]
+                alpha[e1, s1] = alpha[e2, s2] = a
+                merged.append(((int(e1), int(s1)), (int(e2), int(s2))))
     h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
     R_node = cf * h_node
     # first vertices next to the nodes, then fine evaluation points along every edge
@@ -582,6 +643,14 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         d1A = RA * np.cos(aA) + R1A * np.cos(alpha_u)
         d1B = RB * np.cos(aB) + R1B * np.cos(alpha_u)
         L = elen[e]
+        # a first vertex just short of the first stop goes onto it (no sliver 1D cell);
+        # its circle still passes through the node circle's sites at angle aA
+        if first_stop[e, 0] - d1A < 0.5 * R1A / cf:
+            d1A = first_stop[e, 0]
+            R1A = float(np.sqrt(RA * RA + d1A * d1A - 2 * RA * d1A * np.cos(aA)))
+        if first_stop[e, 1] - d1B < 0.5 * R1B / cf:
+            d1B = first_stop[e, 1]
+            R1B = float(np.sqrt(RB * RB + d1B * d1B - 2 * RB * d1B * np.cos(aB)))
         sA, sB = d1A, L - d1B
         if sB - sA <= 1e-9 * L:
             raise _Retry(nodes[A] if d1A >= d1B else nodes[B])
@@ -590,11 +659,17 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         # known), the first vertices, and finer samples near them
         su = samp_s[e]
         mid = (su > sA) & (su < sB)
-        sf = [su[mid], [sA, sB]]
+        st = stops[e][(stops[e] > sA) & (stops[e] < sB)]
+        # stops and the middle of every piece between them carry the pieces' lengths
+        cut = np.r_[sA, st, sB]
+        sf = [su[mid], [sA, sB], st, 0.5 * (cut[1:] + cut[:-1])]
         for s0, hend, sgn in ((sA, R1A / cf, 1.0), (sB, R1B / cf, -1.0)):
             dsp = 0.25 * hend * 1.2 ** np.arange(64)
             dsp = dsp[np.cumsum(dsp) < min(8 * step, 0.5 * (sB - sA))]
             sf.append(s0 + sgn * np.cumsum(dsp))
+        # around every refinement point near the edge, samples as fine as its cone, so
+        # the sizes see its dip from both sides
+        sf += _cap_samples(field_, cv, cum, sA, sB, step)
         known = np.r_[lfs[e][mid], np.full(sum(len(x) for x in sf[1:]), np.nan)]
         sf, first = np.unique(np.concatenate(sf), return_index=True)
         known = known[first]
@@ -625,6 +700,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     vrad = [R_node]
     segs = []
     seg_con = []
+    edge_segs = np.zeros((ne, 2), np.int64)  # first and last 1D cell of every edge
     nv = nn
     # sizes along every edge: cones from both first vertices, then graded
     sizes = []
@@ -633,20 +709,35 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         h = fine_h[e].copy()
         h = np.minimum(h, R1A / cf + g * np.abs(s - sA))
         h = np.minimum(h, R1B / cf + g * np.abs(sB - s))
+        st = stops[e][(stops[e] > sA) & (stops[e] < sB)]
+        if st.size:  # no 1D cell longer than the piece between two stops it lies in
+            cut = np.r_[sA, st, sB]
+            k = np.clip(np.searchsorted(cut, s, side="right") - 1, 0, len(cut) - 2)
+            piece = np.diff(cut)
+            cap = piece[k]
+            at = np.isin(s, st)  # a stop: the shorter of its two pieces
+            cap[at] = np.minimum(cap[at], piece[k[at] - 1])
+            h = np.minimum(h, cap)
         sizes.append(_graded(s, h, g))
     lock = [[None, None] for _ in range(ne)]
     if symmetric:
         lock = _symmetrise(plan, sizes, en, elen, nn, g, alpha, first_dir, field_.base(nodes))
     for e in range(ne):
         cv, cum, A, B, R1A, R1B, sA, sB, s = plan[e]
-        pos = _march(s, sizes[e], sA, sB, lock[e][0], lock[e][1], elen[e]) if symmetric else \
-            _equidistribute(s, sizes[e], sA, sB)
+        st = stops[e][(stops[e] > sA) & (stops[e] < sB)]
+        if st.size:
+            pos = _march_stops(s, sizes[e], sA, sB, st, lock[e][0], lock[e][1], elen[e])
+        elif symmetric:
+            pos = _march(s, sizes[e], sA, sB, lock[e][0], lock[e][1], elen[e])
+        else:
+            pos = _equidistribute(s, sizes[e], sA, sB)
         m = len(pos) - 1
         pts = _point_at(cv, cum, pos)
-        if len(cv) > 2:  # interpolated curve: the traced chords must stay close to it
+        if len(cv) > 2 and not len(stops[e]):
+            # interpolated curve: the traced chords must stay close to it
             chain = np.vstack([nodes[A], pts, nodes[B]])
             dev, near_len = _deviation(cv[1:-1], chain)
-            bad = dev > 0.05 * field_.base(cv[1:-1])  # 5% of the requested size there
+            bad = dev > MAX_CHORD_DEVIATION * field_.base(cv[1:-1])
             if bad.any():
                 dev_pts.append(cv[1:-1][bad])
                 dev_h.append(near_len[bad])
@@ -659,41 +750,177 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
         verts.append(pts)
         vrad.append(r)
         nv += m + 1
+        first = sum(len(x) for x in segs)
+        edge_segs[e] = (first, first + m + 1)
         segs.append(np.column_stack([ids[:-1], ids[1:]]))
         seg_con.append(np.full(m + 2, net.edge_constraint[e]))
     V = np.vstack(verts)
     R = np.concatenate(vrad)
     S = np.vstack(segs)
     SC = np.concatenate(seg_con)
+    if merged:
+        R = _wedge_radii(merged, edge_segs, V, R, S, en)
     # sites at circle intersections
     left, right, ok = circle_sites(V, R, S)
     ns = len(S)
     sites = [left, right]
     pairs = np.column_stack([np.arange(ns), ns + np.arange(ns)])
-    circles = np.vstack([S, S])
+    circles = np.column_stack([np.vstack([S, S]), np.full(2 * ns, -1)])
     # tips
     tips = []
     tip_circ = []
     for n in np.flatnonzero(net.node_free):
         e, side = np.argwhere(en == n)[0]
         tips.append(nodes[n] - R[n] * first_dir[e, side])
-        tip_circ.append([n, -1])
+        tip_circ.append([n, -1, -1])
     tips = np.array(tips).reshape(-1, 2)
     allsites = np.vstack(sites + [tips])
     site_con = np.concatenate([SC, SC, [net.edge_constraint[np.argwhere(en == n)[0][0]]
                                         for n in np.flatnonzero(net.node_free)]]).astype(np.int64)
-    site_circ = np.vstack([circles, np.array(tip_circ, dtype=np.int64).reshape(-1, 2)])
+    site_circ = np.vstack([circles, np.array(tip_circ, dtype=np.int64).reshape(-1, 3)])
+    num_tips = len(tips)
+    if merged:
+        allsites, pairs, site_con, site_circ, tip_rows = _share_wedge_sites(
+            merged, edge_segs, allsites, pairs, site_con, site_circ, S, 2 * ns)
+    else:
+        tip_rows = 2 * ns + np.arange(num_tips)
     traced = []
     for c in range(nlines):
         sel = SC == c
         traced.append(np.stack([V[S[sel, 0]], V[S[sel, 1]]], axis=1))
-    fs = FaceSites(allsites, pairs, V, R, S, SC, 2 * ns + np.arange(len(tips)), site_con,
-                   site_circ, traced, 0)
+    fs = FaceSites(allsites, pairs, V, R, S, SC, tip_rows, site_con, site_circ, traced, 0)
     if not ok.all():
         object.__setattr__(fs, "_bad_pairs", np.flatnonzero(~ok))
     if dev_pts:
         object.__setattr__(fs, "_deviation", (np.vstack(dev_pts), np.concatenate(dev_h)))
     return fs
+
+
+#: Wedges between two arms of a node narrower than this [rad] but at least
+#: ``MIN_MERGE_WEDGE`` share one site (see :func:`_merged_wedges`); narrower wedges are
+#: refined instead (one shared site there makes the first vertices' circles too tight).
+MERGE_WEDGE = np.deg2rad(60.0)
+MIN_MERGE_WEDGE = np.deg2rad(12.0)
+
+
+def _merged_wedges(ang, num_arms, alpha_u):
+    """Acute wedges at a node that get one shared site on their bisector.
+
+    ``ang``: directions [rad] of the node's arms (the first ``num_arms``) and of its
+    other directions (boundary tangents, the tip).  Consecutive arms ``k, l`` at angle
+    ``MIN_MERGE_WEDGE <= theta <= MERGE_WEDGE`` qualify when ``theta / 2`` also fits both arms' other side
+    (at most 40% of the gap there) and neither arm shares a site with another wedge of
+    a different angle; narrowest wedges first.  Returns ``(k, l, theta / 2)`` triples:
+    the half-angle is both arms' site angle, so their wedge sites coincide.
+    """
+    n = len(ang)
+    order = np.argsort(ang, kind="stable")
+    a = ang[order]
+    gaps = (np.roll(a, -1) - a) % (2 * np.pi)   # gap i: from item order[i] to the next
+    if n == 2:
+        gaps = np.array([gaps[0], 2 * np.pi - gaps[0]])
+    out = []
+    used = {}
+    for i in np.argsort(gaps, kind="stable"):
+        k, l = int(order[i]), int(order[(i + 1) % n])
+        theta = float(gaps[i])
+        if not MIN_MERGE_WEDGE <= theta <= MERGE_WEDGE or k >= num_arms or l >= num_arms \
+                or k == l:
+            continue
+        half = 0.5 * theta
+        if half > alpha_u:
+            continue
+        ok = True
+        for arm, other_gap in ((k, gaps[(i - 1) % n]), (l, gaps[(i + 1) % n])):
+            if n == 2:
+                other_gap = 2 * np.pi - theta
+            if arm in used and abs(used[arm] - half) > 1e-12:
+                ok = False
+            if half > 0.4 * other_gap and not (arm in used and abs(used[arm] - half) <= 1e-12):
+                ok = False
+        if ok:
+            used[k] = used[l] = half
+            out.append((k, l, half))
+    return out
+
+
+def _wedge_radii(merged, edge_segs, V, R, S, en):
+    """Radii of the first vertices of merged wedges' arms set so that both arms' wedge
+    sites are one point: on the node circle, on the bisector of the two first 1D cells
+    as placed (curved arms start a little off their initial direction)."""
+    R = R.copy()
+    for (e1, s1), (e2, s2) in merged:
+        n = en[e1, s1]
+        c1, c2 = edge_segs[e1, s1], edge_segs[e2, s2]
+        v1 = S[c1, 1] if S[c1, 0] == n else S[c1, 0]
+        v2 = S[c2, 1] if S[c2, 0] == n else S[c2, 0]
+        u1 = V[v1] - V[n]
+        u2 = V[v2] - V[n]
+        b = u1 / np.linalg.norm(u1) + u2 / np.linalg.norm(u2)
+        w = V[n] + R[n] * b / np.linalg.norm(b)
+        R[v1] = np.linalg.norm(w - V[v1])
+        R[v2] = np.linalg.norm(w - V[v2])
+    return R
+
+
+def _share_wedge_sites(merged, edge_segs, sites, pairs, site_con, site_circ, S, num_pair_sites):
+    """One site per merged wedge: of the two arms' first 1D cells, the two sites in the
+    wedge (they coincide to round-off) become the first one; the site lies on three
+    circles (the node's and both first vertices').  Returns the compacted ``sites,
+    pairs, site_con, site_circ`` and the rows of the tip sites."""
+    pairs = pairs.copy()
+    site_circ = site_circ.copy()
+    gone = np.zeros(len(sites), bool)
+    for (e1, s1), (e2, s2) in merged:
+        c1 = edge_segs[e1, s1]
+        c2 = edge_segs[e2, s2]
+        a, b = pairs[c1], pairs[c2]
+        d = np.linalg.norm(sites[a][:, None, :] - sites[b][None, :, :], axis=-1)
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        keep, drop = int(a[i]), int(b[j])
+        if keep == drop or gone[drop]:
+            continue
+        pairs[c2, j] = keep
+        gone[drop] = True
+        own = set(int(v) for v in S[c1]) | set(int(v) for v in S[c2])
+        site_circ[keep] = sorted(own)[:3] + [-1] * (3 - min(3, len(own)))
+    new = np.cumsum(~gone) - 1
+    rows = np.flatnonzero(~gone)
+    tips = new[np.arange(num_pair_sites, len(sites))]
+    return sites[rows], new[pairs], site_con[rows], site_circ[rows], tips
+
+
+def _cap_samples(field_, cv, cum, sA, sB, step):
+    """Arc lengths in ``(sA, sB)`` around the projections onto the curve ``cv`` of the
+    refinement points of ``field_`` that lower the size there: steps growing from a
+    quarter of the cone's value at the curve, out to where the cone no longer matters."""
+    if field_.caps.size == 0:
+        return []
+    lo, hi = cv.min(axis=0), cv.max(axis=0)
+    reach = 8.0 * step
+    near = np.all((field_.pts >= lo - reach) & (field_.pts <= hi + reach), axis=1)
+    if not near.any():
+        return []
+    P, C = field_.pts[near], field_.caps[near]
+    a, b = cv[:-1], cv[1:]
+    d = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    t = np.clip(np.einsum("pij,ij->pi", P[:, None, :] - a[None], d) / L2[None], 0.0, 1.0)
+    x = a[None] + t[..., None] * d[None]
+    dist = np.linalg.norm(x - P[:, None, :], axis=-1)
+    k = dist.argmin(axis=1)
+    dmin = dist[np.arange(len(P)), k]
+    s_c = cum[k] + t[np.arange(len(P)), k] * np.sqrt(L2[k])
+    v = C + field_.g * dmin
+    out = []
+    for sc, vc in zip(s_c, v):
+        if vc >= reach:
+            continue
+        dsp = np.cumsum(0.25 * vc * 1.2 ** np.arange(64))
+        dsp = dsp[dsp < reach]
+        pts = np.concatenate([[sc], sc + dsp, sc - dsp])
+        out.append(pts[(pts > sA) & (pts < sB)])
+    return out
 
 
 def _graded(s, h, g):
@@ -730,16 +957,21 @@ def _symmetrise(plan, sizes, en, elen, nn, g, alpha, first_dir, h_base, reach_fa
             theta = np.arccos(cosang.max())  # the closest pair of arms in the group
             reach = min(min(elen[e] for e, _ in inc),
                         reach_factor * h_base[n] / max(np.sin(0.5 * theta), 1e-3))
-            prof = _symmetrise_arms(plan, sizes, elen, g, inc, reach)
+            prof = _symmetrise_arms(plan, sizes, elen, g, inc, reach,
+                                    2.0 * np.sin(0.5 * theta) / (2.0 * reach_factor))
             if prof is not None:
                 for e, side in inc:
-                    lock[e][side] = (reach,) + prof
+                    lock[e][side] = prof
     return lock
 
 
-def _symmetrise_arms(plan, sizes, elen, g, inc, reach):
+def _symmetrise_arms(plan, sizes, elen, g, inc, reach, width_factor):
     """Arms ``inc`` (edge, side) of one node get the smallest of their (graded) size
-    profiles up to ``reach`` from the node; returns that profile ``(t, size)``."""
+    profiles up to ``reach`` from the node, and no further than where the wedge between
+    them (``t * 2 sin(theta / 2)``) is wider than ``2 reach_factor`` times that profile
+    (there the arms' sites no longer see each other; ``width_factor`` is the ratio of
+    the two), so a refinement along one arm beyond that is not copied onto the others.
+    Returns ``(reach, t, size)`` or None."""
     ts = [(plan[e][8] if side == 0 else elen[e] - plan[e][8]) for e, side in inc]
     grid_t = np.unique(np.concatenate(ts))
     grid_t = grid_t[grid_t <= reach]
@@ -749,11 +981,17 @@ def _symmetrise_arms(plan, sizes, elen, g, inc, reach):
     for (e, side), t in zip(inc, ts):
         o = np.argsort(t)
         prof = np.minimum(prof, np.interp(grid_t, t[o], sizes[e][o]))
+    apart = np.flatnonzero(grid_t * width_factor > prof)
+    if apart.size:
+        reach = float(grid_t[apart[0]])
+        grid_t, prof = grid_t[:apart[0] + 1], prof[:apart[0] + 1]
+        if grid_t.size < 2:
+            return None
     for (e, side), t in zip(inc, ts):
         near = t <= reach
         sizes[e][near] = np.minimum(sizes[e][near], np.interp(t[near], grid_t, prof))
         sizes[e] = _graded(plan[e][8], sizes[e], g)
-    return grid_t, prof
+    return reach, grid_t, prof
 
 
 def _equidistribute(s, h, sA, sB):
@@ -841,6 +1079,27 @@ def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
     return np.concatenate([fwd, middle, bwd[::-1]])
 
 
+def _march_stops(s, h, sA, sB, stops, lock_a, lock_b, length):
+    """:func:`_march` through mandatory vertices ``stops`` (sorted, inside ``(sA, sB)``):
+    the pieces next to the nodes are marched from their node, the others spaced evenly
+    by the size."""
+    cut = np.r_[sA, stops, sB]
+    parts = []
+    for k in range(len(cut) - 1):
+        lo, hi = cut[k], cut[k + 1]
+        if k == 0 or k == len(cut) - 2:
+            la = lock_a if k == 0 else None
+            lb = lock_b if k == len(cut) - 2 else None
+            p = _march(s, h, lo, hi, la, lb, length)
+        else:
+            inner = (s > lo) & (s < hi)
+            ss = np.r_[lo, s[inner], hi]
+            p = _equidistribute(ss, np.interp(ss, s, h), lo, hi)
+        p[0], p[-1] = lo, hi
+        parts.append(p if k == 0 else p[1:])
+    return np.concatenate(parts)
+
+
 def _deviation(points, chain):
     """Distance of ``points`` to the polyline ``chain`` and the length of the nearest
     chord (the local 1D cell size there)."""
@@ -883,7 +1142,7 @@ def _conflicts(fs: FaceSites, bnd, tol):
     if lens.sum():
         site = np.concatenate([np.asarray(x, np.int64) for x in hits if len(x)])
         vert = np.repeat(np.arange(len(V)), lens)
-        own = (fs.site_circles[site, 0] == vert) | (fs.site_circles[site, 1] == vert)
+        own = (fs.site_circles[site] == vert[:, None]).any(axis=1)
         foreign = ~own
         if foreign.any():
             v_bad = np.unique(vert[foreign])
@@ -919,18 +1178,15 @@ def _conflicts(fs: FaceSites, bnd, tol):
             continue
         v = inc_v[a]
         segs = inc_s[a:z]
-        own_sites = np.concatenate([fs.pairs[segs, 0], fs.pairs[segs, 1]])
-        ang = _angles(fs.sites[own_sites] - V[v])
-        owner = np.concatenate([segs, segs])
-        o = np.argsort(ang)
-        ow = owner[o]
+        # the sites around the node in angular order (a site shared by two arms' first
+        # cells, in a merged wedge, once)
+        uniq = np.unique(fs.pairs[segs].ravel())
+        ang = _angles(fs.sites[uniq] - V[v])
+        pos_of = dict(zip(uniq[np.argsort(ang)].tolist(), range(len(uniq))))
+        m = len(uniq)
         # each segment's two sites must be cyclically adjacent
-        m = len(ow)
         for sgm in segs:
-            pos = np.flatnonzero(ow == sgm)
-            if len(pos) != 2:
-                continue
-            i, j = pos
+            i, j = sorted((pos_of[int(fs.pairs[sgm, 0])], pos_of[int(fs.pairs[sgm, 1])]))
             if not (j - i == 1 or (i == 0 and j == m - 1)):
                 bad_pts.append(V[v])
                 bad_h.append(vh[v])

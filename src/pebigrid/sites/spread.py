@@ -202,11 +202,11 @@ def on_common_circle(site_circles, a, b, c, d):
     edge is an exact degeneracy: one grid node)."""
     sc = site_circles
     out = np.zeros(len(a), bool)
-    for col in (0, 1):
+    for col in range(sc.shape[1]):
         k = sc[a, col]
         hit = k >= 0
         for o in (b, c, d):
-            hit &= (sc[o, 0] == k) | (sc[o, 1] == k)
+            hit &= (sc[o] == k[:, None]).any(axis=1)
         out |= hit
     return out
 
@@ -215,7 +215,7 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
                            local_size, *, short: float = 0.02,
                            min_half_angle: float = 0.2,
                            reach: float = 2.0, requested_size=None,
-                           rounds: int = 5, inside=None, tol: float = 0.0):
+                           rounds: int = 5, inside=None, tol: float = 0.0, pairs=None):
     """Radii that leave no face-site Voronoi edge shorter than ``short`` local sizes.
 
     Parameters
@@ -226,7 +226,7 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         Vertex circles.
     segments : (k, 2) int
         1D cells (the pairs: sites ``i`` and ``k + i``).
-    site_circles : (n, 2) int
+    site_circles : (n, 2) or (n, 3) int
         The two circles of every site (``-1`` for the second circle of a tip).
     movable : (m,) bool
         Vertices whose radius may change (not the constraint nodes, whose circles carry
@@ -248,6 +248,8 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         ``inside(points) -> bool array``: moved sites must stay in the domain.
     tol : float
         Absolute tolerance of "inside a circle".
+    pairs : (k, 2) int, optional
+        The two sites (rows) of every segment; default ``(i, k + i)``.
 
     Returns
     -------
@@ -261,6 +263,8 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         requested_size = local_size
     S = segments
     ns = len(S)
+    if pairs is None:
+        pairs = np.column_stack([np.arange(ns), ns + np.arange(ns)])
     V = vertices
     seg_of_vertex = [[] for _ in range(len(V))]
     for s, (p, q) in enumerate(S):
@@ -326,9 +330,8 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
                 continue
             local = _Local(topo, edges, local_size, short)
             P = X[local.vert]
-            loc_all = np.unique(np.r_[loc, local.vert, np.concatenate(
-                [seg_of_vertex[k] for k in cands]), ns + np.concatenate(
-                [seg_of_vertex[k] for k in cands])])
+            loc_all = np.unique(np.r_[loc, local.vert, pairs[np.concatenate(
+                [seg_of_vertex[k] for k in cands])].ravel()])
             base = local.badness(P)
             best = (base - np.log(1.5), None)  # a move must cut the badness clearly
             vloc = np.sort(vtree.query(mid, min(len(V), 60))[1])
@@ -337,7 +340,7 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
             dlt = np.clip(0.03 * h / R[ks], 0.08, 0.25)
             ks = np.repeat(ks, 2)
             rks = R[ks] * (1 + np.repeat(dlt, 2) * np.tile([-1.0, 1.0], len(dlt)))
-            trials = _trials(R, V, S, ns, ks, rks, seg_of_vertex, min_half_angle)
+            trials = _trials(R, V, S, pairs, ks, rks, seg_of_vertex, min_half_angle)
             if not trials:
                 continue
             scores = local.badness_batch(
@@ -375,7 +378,7 @@ def _everywhere(points):
     return np.ones(len(points), bool)
 
 
-def _trials(R, V, S, ns, ks, rks, seg_of_vertex, min_half_angle):
+def _trials(R, V, S, pairs, ks, rks, seg_of_vertex, min_half_angle):
     """Sites of the two segments of each vertex ``ks[i]`` with radius ``rks[i]``: a list
     of ``(k, rk, idx, pts)`` for the admissible trials (the circles cut at a half-angle
     of at least ``min_half_angle``, the sites clearly off the constraint)."""
@@ -396,7 +399,8 @@ def _trials(R, V, S, ns, ks, rks, seg_of_vertex, min_half_angle):
     right = foot - b[..., None] * nrm
     out = []
     for i in np.flatnonzero(ok):
-        out.append((int(ks[i]), float(rks[i]), np.concatenate([segs[i], ns + segs[i]]),
+        out.append((int(ks[i]), float(rks[i]), np.concatenate([pairs[segs[i], 0],
+                                                               pairs[segs[i], 1]]),
                     np.vstack([left[i], right[i]])))
     return out
 
@@ -409,7 +413,7 @@ def _empty(Q, loc, R, V, site_circles, k, rk, vloc, tol):
     d = np.linalg.norm(Q[:, None, :] - V[vloc][None], axis=2)
     inside = d < Rl[None] * (1 - 1e-9) - tol
     sc = site_circles[loc]
-    own = (sc[:, :1] == vloc[None]) | (sc[:, 1:] == vloc[None])
+    own = (sc[:, :, None] == vloc[None, None, :]).any(axis=1)
     return not np.any(inside & ~own)
 
 
