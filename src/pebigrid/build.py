@@ -80,23 +80,52 @@ class _Constraints:
 
     def __init__(self, bnd, face_constraints, cell_constraints, h_fc, h_cc, *,
                  circle_factor, interpolate_fc, interpolate_cc, prot_layer, prot_d,
-                 fc_size_function=None, cc_size_function=None):
+                 fc_size_function=None, cc_size_function=None, join_gaps=0.0,
+                 gradation=None, corner_size=None):
+        from .geometry.gaps import join_gaps_2d
         from .sites.cell_sites import line_sites_2d
         from .sites.conflicts import conflict_mask
         from .sites.face_sites import surface_sites_2d
 
         self.num_faces = len(face_constraints)
         self.num_cells = len(cell_constraints)
+        self.circle_factor = circle_factor
         self.paths = list(cell_constraints)
         self.fs = None
-        if self.num_faces:
-            self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
-                                       interpolate=interpolate_fc, boundary=bnd.polygon,
-                                       size_function=fc_size_function)
-        self.cs = None
+        self.joins = []
+        self.joined_lines = None
+        if self.num_faces and join_gaps > 0:
+            def gap_tolerance(x):
+                f = np.ones(len(x)) if fc_size_function is None else np.asarray(
+                    fc_size_function(x), dtype=float).reshape(-1)
+                return join_gaps * h_fc * f
+            face_constraints, self.joins = join_gaps_2d(face_constraints, bnd,
+                                                        gap_tolerance)
+            if self.joins:
+                self.joined_lines = [np.asarray(ln) for ln in face_constraints]
+        cs = None
         if self.num_cells:
             cs = line_sites_2d(cell_constraints, h_cc, prot_layer=prot_layer, prot_d=prot_d,
                                interpolate=interpolate_cc, size_function=cc_size_function)
+        if self.num_faces:
+            fc_size = fc_size_function
+            if cs is not None and gradation is not None:
+                # one size field: where a well (with its finer spacing) comes near a
+                # fault, the fault's 1D cells grade down to the well's size
+                from .sites.size_field import SizeField
+
+                wells = SizeField(h_fc, gradation, np.vstack([cs.sites, cs.protection]),
+                                  np.concatenate([cs.spacing, cs.protection_spacing]))
+
+                def fc_size(x, _user=fc_size_function, _wells=wells):
+                    f = np.ones(len(x)) if _user is None else np.asarray(
+                        _user(x), dtype=float).reshape(-1)
+                    return np.minimum(f, _wells(x) / h_fc)
+            self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
+                                       interpolate=interpolate_fc, boundary=bnd.polygon,
+                                       size_function=fc_size)
+        self.cs = None
+        if self.num_cells:
             import shapely
 
             inside = shapely.intersects_xy(bnd.polygon, cs.sites[:, 0], cs.sites[:, 1])
@@ -131,22 +160,117 @@ class _Constraints:
             self.prot_sites = np.zeros((0, 2))
             self.prot_spacing = np.zeros(0)
         self.face_sites = self.fs.sites if self.fs is not None else np.zeros((0, 2))
-        self.fixed = np.vstack([self.face_sites, self.cell_sites, self.prot_sites])
+        self.corners = None
+        self.corner_sites = np.zeros((0, 2))
+        if corner_size is not None:
+            # convex cells at the reflex corners of the outline
+            from .sites.corner_sites import reflex_corner_sites
+
+            avoid = [self.face_sites, self.cell_sites, self.prot_sites]
+            radii = [np.zeros(len(a)) for a in avoid]
+            if self.fs is not None:
+                avoid.append(self.fs.vertices)
+                radii.append(self.fs.radii * 1.02)
+            self.corners = reflex_corner_sites(bnd, corner_size, avoid=np.vstack(avoid),
+                                               avoid_radii=np.concatenate(radii))
+            self.corner_sites = self.corners.sites
+        self.fixed = np.vstack([self.face_sites, self.cell_sites, self.prot_sites,
+                                self.corner_sites])
+
+    def sources(self):
+        """Where the constraint sites demand a size: every 1D vertex of the face
+        constraints with the size its circle stands for, every well and protection site
+        with its spacing -- the sources of the grid's size field."""
+        pts, hs = [np.zeros((0, 2))], [np.zeros(0)]
+        if self.fs is not None:
+            # the size a vertex's circle stands for: its radius over the circle factor
+            # (the longer of its 1D cells; at a node, the node's size) -- background
+            # cells much smaller than a circle would crowd around its rim
+            pts.append(self.fs.vertices)
+            hs.append(self.fs.radii / self.circle_factor)
+        if len(self.cell_sites):
+            pts.append(self.cell_sites)
+            hs.append(self.cell_spacing)
+        if len(self.prot_sites):
+            pts.append(self.prot_sites)
+            hs.append(self.prot_spacing)
+        if len(self.corner_sites):
+            c = self.corners
+            pts.append(c.centres)
+            hs.append(2.0 * c.radii)
+        return np.vstack(pts), np.concatenate(hs)
 
     def remove_background_conflicts(self, bg, h_bg):
-        """Background sites that keep every constraint conformal and do not crowd it."""
+        """Background sites that keep every constraint conformal and do not crowd it
+        (``h_bg``: the local size at every site, or one size for all)."""
+        return bg[self.keep_background(bg, h_bg)]
+
+    def refinements(self, field_, fraction=0.5):
+        """Where the face constraints' 1D cells are below ``fraction`` of the requested
+        size, one entry per cluster (its smallest 1D cell), with the likely reason."""
+        from .sites.size_field import SizeRefinement
+
+        if self.fs is None:
+            return []
+        V, S, SC = self.fs.vertices, self.fs.segments, self.fs.segment_constraint
+        L = np.linalg.norm(V[S[:, 1]] - V[S[:, 0]], axis=1)
+        vs = np.full(len(V), np.inf)
+        np.minimum.at(vs, S[:, 0], L)
+        np.minimum.at(vs, S[:, 1], L)
+        want = field_.requested(V)
+        small = np.flatnonzero(vs < fraction * want)
+        if small.size == 0:
+            return []
+        vcons = np.full(len(V), -1, np.int64)
+        vcons[S[:, 0]] = SC
+        vcons[S[:, 1]] = SC
+        deg = np.bincount(S.ravel(), minlength=len(V))
+        # clusters: small vertices closer than the request to one another
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        pairs = cKDTree(V[small]).query_pairs(float(want[small].max()), output_type="ndarray")
+        n = small.size
+        _, lab = connected_components(coo_matrix(
+            (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)))
+        tree = cKDTree(V)
+        out = []
+        for c in np.unique(lab):
+            m = small[lab == c]
+            k = int(m[np.argmin(vs[m])])
+            near = tree.query_ball_point(V[k], 2.0 * want[k])
+            near = np.asarray(near, np.int64)
+            others = sorted({int(x) for x in vcons[near] if x >= 0 and x != vcons[k]})
+            if (deg[near] >= 3).any():
+                cs = sorted({int(vcons[k])} | set(others))
+                why = f"junction of face_constraints{cs}"
+            elif others:
+                why = f"face_constraints[{int(vcons[k])}] close to face_constraints{others}"
+            elif (deg[near] == 1).any():
+                why = f"end of face_constraints[{int(vcons[k])}] (tip or boundary)"
+            else:
+                why = f"bend or short piece of face_constraints[{int(vcons[k])}]"
+            out.append(SizeRefinement(point=(float(V[k, 0]), float(V[k, 1])),
+                                      size=float(vs[k]), requested=float(want[k]),
+                                      reason=why))
+        return out
+
+    def keep_background(self, bg, h_bg):
+        """Mask of the background sites :meth:`remove_background_conflicts` keeps."""
         from .sites.conflicts import conflict_mask
 
         keep = np.ones(len(bg), bool)
         if self.fs is not None:
-            keep &= ~conflict_mask(bg, self.fs.vertices, self.fs.radii)
+            keep &= ~conflict_mask(bg, self.fs.vertices, self.fs.radii * 1.02)
             d, _ = cKDTree(self.face_sites).query(bg)
             keep &= d > 0.5 * h_bg
         if len(self.cell_sites):
             keep &= ~conflict_mask(bg, self.cell_sites, self.cell_spacing)
         if len(self.prot_sites):
             keep &= ~conflict_mask(bg, self.prot_sites, 0.75 * self.prot_spacing)
-        return bg[keep]
+        if len(self.corner_sites):
+            keep &= ~conflict_mask(bg, self.corners.centres, self.corners.radii * 1.02)
+        return keep
 
     def forbidden_circles(self):
         """Circles no background site may enter: the fault circles (conformity), and
@@ -163,12 +287,16 @@ class _Constraints:
         if len(self.prot_sites):
             cen.append(self.prot_sites)
             rad.append(0.75 * self.prot_spacing)
+        if len(self.corner_sites):
+            cen.append(self.corners.centres)
+            rad.append(self.corners.radii)
         return np.vstack(cen), np.concatenate(rad)
 
-    def optimize_background(self, bg, bnd, optimize, options):
+    def optimize_background(self, bg, bnd, optimize, options, field_=None):
         """Background sites moved to (near) their cells' centroids by CVT energy
-        minimisation (:func:`pebigrid.cpg_2d`) with every constraint site fixed and kept
-        out of the constraint circles; returns ``(bg, info)``."""
+        minimisation (:func:`pebigrid.cpg_2d`, density ``h^-4`` of the size field
+        ``field_`` unless the options give one) with every constraint site fixed and
+        kept out of the constraint circles; returns ``(bg, info)``."""
         if _check_optimize(optimize) is None:
             return bg, None
         from .optimize.cvt import cpg_2d
@@ -176,6 +304,8 @@ class _Constraints:
         if len(bg) == 0:
             return bg, None
         opts = dict(max_iter=50)
+        if field_ is not None:
+            opts["density"] = field_.density()
         opts.update(options or {})
         cen, rad = self.forbidden_circles()
         # background sites on the boundary (DistMesh puts some there) stay put too
@@ -261,12 +391,17 @@ class _Constraints:
         cell_label[cells[ok]] = self.cell_owner[ok]
         info = dict(g.info)
         info.update(num_face_sites=nfs, num_cell_sites=ncs,
-                    num_protection_sites=len(self.prot_sites), num_background_sites=len(bg),
+                    num_protection_sites=len(self.prot_sites),
+                    num_corner_sites=len(self.corner_sites), num_background_sites=len(bg),
                     num_background_sites_dropped_for_short_faces=dropped)
+        info["joined_gaps"] = [j.as_dict() for j in self.joins]
+        if self.joined_lines is not None:
+            # the polylines the faces trace (the user's, with the gaps joined)
+            info["joined_face_constraints"] = self.joined_lines
         if self.fs is not None:
             info["face_refinements"] = self.fs.refinements
             # per face constraint, the 1D cells actually traced, (k, 2, 2): with
-            # interpolate_fc corners are cut by design (within 5% of the cell size)
+            # interpolate_fc corners are cut by design (within 10% of the cell size)
             info["traced_face_constraints"] = self.fs.traced
         info.update(extra_info or {})
         out = Grid(nodes=g.nodes, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
@@ -394,7 +529,7 @@ def _nodes_to_circle_centres(g, fs):
     nfs = len(fs.sites)
     circ = np.where((site < nfs)[:, None], fs.site_circles[np.minimum(site, nfs - 1)], -1)
     # (node, circle) pairs counted over the node's cells
-    pn = np.repeat(nodes, 2)
+    pn = np.repeat(nodes, circ.shape[1])
     pc = circ.ravel()
     ok = pc >= 0
     pn, pc = pn[ok], pc[ok]
@@ -586,14 +721,132 @@ def _quadtree_refine(points, h, targets, levels, steps):
     return pts
 
 
+def _sample_base(bnd, base, h, max_depth=12):
+    """Sources that carry a spatially varying requested size into the size field: the
+    centres of a quadtree, refined until every square is at most half the requested size
+    at its centre (so the field resolves the request), where the request is below
+    ``h``."""
+    x0, y0, x1, y1 = bnd.bounds
+    side = h
+    nx, ny = max(1, int(np.ceil((x1 - x0) / side))), max(1, int(np.ceil((y1 - y0) / side)))
+    X, Y = np.meshgrid(x0 + side * (np.arange(nx) + 0.5), y0 + side * (np.arange(ny) + 0.5))
+    c = np.column_stack([X.ravel(), Y.ravel()])
+    pts, hs = [np.zeros((0, 2))], [np.zeros(0)]
+    for _ in range(max_depth):
+        if len(c) == 0:
+            break
+        b = base(c)
+        split = b < 2.0 * side
+        done = ~split & (b < h)
+        pts.append(c[done])
+        hs.append(b[done])
+        q = 0.25 * side
+        c = np.vstack([c[split] + [dx, dy] for dy in (-q, q) for dx in (-q, q)]) \
+            if split.any() else np.zeros((0, 2))
+        side *= 0.5
+    if len(c):
+        pts.append(c)
+        hs.append(base(c))
+    p, v = np.vstack(pts), np.concatenate(hs)
+    inside = shapely.intersects_xy(bnd.polygon, p[:, 0], p[:, 1])
+    return p[inside], v[inside]
+
+
+def _size_field(cons, bnd, h, gradation, base=None):
+    """The grid's size field: ``h`` (or the callable ``base``, sizes in m, at most
+    ``h``), lowered around the constraint sites' own spacing, gradation-limited."""
+    from .sites.size_field import SizeField
+
+    pts, hs = cons.sources()
+    if base is not None:
+        bp, bh = _sample_base(bnd, base, h)
+        pts, hs = np.vstack([pts, bp]), np.concatenate([hs, bh])
+        field_base = base
+    else:
+        field_base = h
+    keep = hs < h
+    return SizeField(field_base, gradation, pts[keep], hs[keep])
+
+
+def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter=15,
+                       callback=None, origin=None):
+    """Background sites from the size field (:func:`pebigrid.sites.background.
+    lattice_sites`), cleared of the constraints, then moved near their cells' mass
+    centroids (density ``h^-4``) where the lattice is not already centroidal: near the
+    constraints, where it was thinned or changes level, and (hexagonal lattices) near
+    the boundary.  Returns ``(sites, info)``."""
+    from .sites.background import lattice_sites
+
+    bg = lattice_sites(bnd.polygon, field_, spacing, kind=kind, aspect=aspect,
+                       origin=origin)
+    keep = cons.keep_background(bg.points, bg.size)
+    bg = bg.select(keep)
+    info = dict(num_lattice_sites=int(keep.size), num_dropped_for_constraints=int(
+        (~keep).sum()), iterations=0)
+    if max_iter <= 0 or len(bg.points) == 0:
+        return bg.points, info
+    free = bg.free(cons.fixed, bnd.polygon if kind == "hex" else None)
+    info["num_optimised"] = int(free.sum())
+    if not free.any():
+        return bg.points, info
+    from .optimize.cvt import cpg_2d
+
+    cen, rad = cons.forbidden_circles()
+    fixed = np.vstack([cons.fixed, bg.points[~free]])
+    cb = None
+    if callback is not None:
+        def cb(iteration, energy, grad_norm):
+            return callback(iteration, None, grad_norm)
+    g = cpg_2d(bg.points[free], bnd.polygon, fixed_points=fixed if len(fixed) else None,
+               density=field_.density(), max_iter=max_iter, tol=1e-4,
+               forbidden_circles=(cen, rad) if len(cen) else None, callback=cb)
+    nfix = len(fixed)
+    out = bg.points.copy()
+    moved = g.site_index >= nfix
+    idx = np.flatnonzero(free)
+    out[idx[g.site_index[moved] - nfix]] = g.sites[moved]
+    cvt = g.info["cvt"]
+    info.update(iterations=int(cvt["iterations"]), converged=bool(cvt["converged"]),
+                free_mean_offset=cvt["free_mean_offset"])
+    return out, info
+
+
+def _check_join(join_gaps):
+    if join_gaps is True:
+        return 0.25
+    if join_gaps is False or join_gaps is None:
+        return 0.0
+    return _check_factor("join_gaps", join_gaps, 0.0, 1.0, lo_open=False)
+
+
+def _mlq_base(cons, h, levels, steps):
+    """The requested size of composite grids refined by quadtree levels around wells:
+    ``h / 2^l`` within ``steps[l - 1]`` of a well site (MRST ``mlqMaxLevel``)."""
+    tree = cKDTree(cons.cell_sites)
+    steps = np.asarray(steps, dtype=float)
+
+    def base(x):
+        d, _ = tree.query(x)
+        return h * 0.5 ** (d[:, None] <= steps[None, :]).sum(axis=1)
+    return base
+
+
 def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                            face_constraints=(), cell_constraints=(), fc_factor: float = 1.0,
                            cc_factor: float = 1.0, circle_factor: float = 0.6,
                            interpolate_fc=False, interpolate_cc=False,
                            prot_layer: bool = False, prot_d=None, mlq_max_level: int = 0,
                            mlq_level_steps=None, optimize=None,
-                           optimize_options=None) -> Grid:
+                           optimize_options=None, gradation: float = 0.25,
+                           join_gaps: float = 0.25, max_iter: int = 15,
+                           convex_corners: bool = True) -> Grid:
     """PEBI grid with a Cartesian background that conforms to faults and wells.
+
+    The background is a quadtree of square cells, as large as ``cell_size`` where
+    nothing demands smaller ones and graded (``gradation``) down to the constraints'
+    own spacing near faults and wells; the sites next to the constraints and to level
+    changes are moved to their cells' centroids (a few L-BFGS steps of the centroidal
+    energy), the rest stay on the Cartesian lattice.
 
     Parameters
     ----------
@@ -624,19 +877,43 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     mlq_level_steps : sequence of float [m], optional
         Outer radius of each refinement level (default ``cell_size * (levels - l + 1)``).
     optimize : {None, "cvt"}, default None
-        ``"cvt"``: move the background sites to their cells' centroids by CVT energy
-        minimisation (:func:`pebigrid.cpg_2d`, MRST ``CPG2D``) with every constraint
-        site fixed and kept out of the constraint circles, so the grid still conforms
-        exactly and two-point fluxes are more accurate.  ``G.info["cvt"]`` reports
-        the iterations, energies and centroid offsets.
+        ``"cvt"``: move every background site to its cell's centroid by CVT energy
+        minimisation (:func:`pebigrid.cpg_2d`, MRST ``CPG2D``; density ``h^-4`` of the
+        size field) with every constraint site fixed and kept out of the constraint
+        circles, so the grid still conforms exactly.  ``G.info["cvt"]`` reports the
+        iterations, energies and centroid offsets.
     optimize_options : dict, optional
         Keyword arguments of :func:`pebigrid.cpg_2d` (default ``max_iter=50``; also
         ``tol``, ``method``, ``density``, ``callback``).
+    max_iter : int, default 15
+        Centroidal iterations of the sites near constraints and level changes (0 keeps
+        the plain quadtree centres).
+    convex_corners : bool, default True
+        Keep the cells at reflex corners of the outline convex: a few sites on a small
+        circle around every reflex corner, so that the corner is a vertex of the
+        Voronoi diagram and each cell there is a convex piece of the corner's wedge
+        (:func:`pebigrid.sites.corner_sites.reflex_corner_sites`; MRST's
+        ``computeGeometry`` and VTK measure non-convex cells wrongly).
+    gradation : float, default 0.25
+        Largest growth of the cell size per unit length: neighbouring cells differ in
+        size by at most about ``1 + gradation``.  The size field starts from
+        ``cell_size`` and is lowered wherever the constraints need smaller cells (the
+        spacing of their own sites, which is refined near junctions, bends, close
+        constraints and the boundary); the background grades from there (see
+        :class:`pebigrid.sites.size_field.SizeField`).
+    join_gaps : float, default 0.25
+        Free ends of face constraints closer than this fraction of the local 1D cell size
+        to another face constraint or to the boundary are joined to it (extended along
+        their own direction, or cut back to a crossing they run past by less), instead of
+        resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
+        joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
+        join_gaps_2d`).
 
     Returns
     -------
     Grid
-        ``kind="compositePebiGrid2D"``.
+        ``kind="compositePebiGrid2D"``; ``G.info["background"]`` reports the lattice and
+        its optimisation.
 
     Raises
     ------
@@ -647,7 +924,9 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
 
     See Also
     --------
-    MRST ``compositePebiGrid2D``.
+    MRST ``compositePebiGrid2D``.  Unlike it, the background is graded to the
+    constraints (MRST keeps the Cartesian size up to them) and sub-resolution gaps are
+    joined.
     """
     bnd = _domain(domain_size, boundary)
     h = _cell_size(cell_size, bnd, per_axis=True)
@@ -655,27 +934,50 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     cc = _check_factor("cc_factor", cc_factor)
     _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
     _check_optimize(optimize)
+    grad = _check_factor("gradation", gradation)
+    gap = _check_join(join_gaps)
+    iters = _check_iterations(max_iter)
     levels = int(mlq_max_level)
     if levels < 0:
         raise InvalidGeometryError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h.min(),
                              cc * h.min(), circle_factor, interpolate_fc, interpolate_cc,
-                             prot_layer, prot_d)
-    bg = _lattice(bnd, h)
+                             prot_layer, prot_d, join_gaps=gap, gradation=grad,
+                             corner_size=float(h.min()) if convex_corners else None)
+    base = None
     if levels and len(cons.cell_sites):
         steps = (np.asarray(mlq_level_steps, dtype=float) if mlq_level_steps is not None
                  else h.min() * (levels - np.arange(levels) + 0.0))
         if steps.shape != (levels,):
             raise InvalidGeometryError(
                 f"mlq_level_steps needs {levels} radii, got {mlq_level_steps!r}")
-        bg = _quadtree_refine(bg, h, cons.cell_sites, levels, steps)
-    import shapely
+        base = _mlq_base(cons, float(h.max()), levels, steps)
+    field_ = _size_field(cons, bnd, float(h.max()), grad, base)
+    bg, info = _graded_background(cons, bnd, field_, float(h[0]), kind="square",
+                                  aspect=float(h[1] / h[0]), max_iter=iters)
+    bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
+    extra = {"background": info, "size_field": _field_info(field_, cons),
+             "cell_size": float(h.max())}
+    if cvt is not None:
+        extra["cvt"] = cvt
+    h_bg = float(field_(bg).min()) if len(bg) else float(h.min())
+    return cons.grid(bg, bnd, "compositePebiGrid2D", min(h_bg, float(h.min())),
+                     extra_info=extra)
 
-    bg = bg[shapely.contains_xy(bnd.polygon, bg[:, 0], bg[:, 1])]
-    bg = cons.remove_background_conflicts(bg, h.min())
-    bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options)
-    return cons.grid(bg, bnd, "compositePebiGrid2D", h.min(),
-                     extra_info={"cvt": cvt} if cvt is not None else None)
+
+def _check_iterations(max_iter):
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer))             or max_iter < 0:
+        raise InvalidGeometryError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    return int(max_iter)
+
+
+def _field_info(field_, cons):
+    """``G.info["size_field"]``: the gradation, the smallest size and the refinements
+    (where the constraint sites' spacing fell below half the request)."""
+    out = dict(gradation=field_.gradation,
+               min_size=float(field_.sizes.min()) if field_.sizes.size else None,
+               refinements=[r.as_dict() for r in cons.refinements(field_)])
+    return out
 
 
 def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circle_factor,
@@ -683,8 +985,7 @@ def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circl
     from .geometry.polylines import as_polylines
 
     faces = as_polylines(face_constraints, "face_constraints") if len(face_constraints) else []
-    cells = as_polylines(cell_constraints, "cell_constraints", allow_points=True) \
-        if len(cell_constraints) else []
+    cells = as_polylines(cell_constraints, "cell_constraints", allow_points=True)         if len(cell_constraints) else []
     cons = _Constraints(bnd, faces, cells, h_fc, h_cc, circle_factor=circle_factor,
                         interpolate_fc=interpolate_fc, interpolate_cc=interpolate_cc,
                         prot_layer=prot_layer, prot_d=prot_d, **kw)
@@ -697,15 +998,25 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
                  cc_rho=None, cc_refinement: bool = False, cc_eps=None,
                  circle_factor: float = 0.6, interpolate_fc=False, interpolate_cc=False,
                  prot_layer: bool = False, prot_d=None, linearize: bool = False,
-                 seed: int = 0, max_iter: int = 75, callback=None, optimize=None,
-                 optimize_options=None, size_function=None) -> Grid:
-    """PEBI grid with an unstructured, DistMesh-smoothed background that conforms to
-    faults and wells.
+                 seed: int = 0, max_iter: int | None = None, callback=None, optimize=None,
+                 optimize_options=None, size_function=None, gradation: float = 0.25,
+                 join_gaps: float = 0.25, background: str = "cvt",
+                 convex_corners: bool = True) -> Grid:
+    """PEBI grid with an unstructured, graded background that conforms to faults and
+    wells.
+
+    The background sites follow the grid's size field: a triangular lattice (hexagonal
+    cells) of spacing ``cell_size`` where nothing demands smaller cells, finer lattices
+    evenly thinned where the field is smaller, then moved near their cells' mass
+    centroids (density ``h^-4``) where the lattice is disturbed -- next to the
+    constraints, where it was thinned, and along the boundary (``background="cvt"``).
+    ``background="distmesh"`` smooths the same size field with MRST's force-based
+    DistMesh instead.
 
     Parameters
     ----------
     cell_size : float [m]
-        Background cell size (distance between background sites).
+        Background cell size (distance between neighbouring background sites).
     domain_size, boundary, face_constraints, cell_constraints, circle_factor,
     interpolate_fc, interpolate_cc, prot_layer, prot_d
         As :func:`composite_pebi_grid_2d`.
@@ -715,46 +1026,75 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
         ``rho(xy) -> factor``: spatial variation of the size along face / cell
         constraints (MRST ``FCRho``, ``CCRho``).
     fc_refinement, cc_refinement : bool, default False
-        Grade the background size toward the constraints (from ``*_factor * cell_size``
-        at the constraint up to ``cell_size`` over a distance ``*_eps``).
+        Grade the requested size toward the constraints (from ``*_factor * cell_size``
+        at the constraint up to ``cell_size`` over a distance ``*_eps``), more gently
+        than ``gradation`` alone.
     fc_eps, cc_eps : float [m], optional
         Grading distance; default ``0.25 * max(domain extent)`` (MRST's default).
     linearize : bool, default False
-        Evaluate the size function at DistMesh points and interpolate to edge midpoints
-        (MRST ``linearize``: faster for many constraint sites).
+        DistMesh only: evaluate the size function at the points and interpolate to edge
+        midpoints (MRST ``linearize``).
     seed : int, default 0
-        Seed of the random initial background; same inputs and seed, same grid bit for bit.
-    max_iter : int, default 75
-        DistMesh iteration cap (MRST's modified DistMesh stops at 200).  Fixed
-        constraint sites usually keep a few free points from settling, so the cap is
-        often reached; non-convergence is reported in ``G.info["distmesh"]`` and by a
-        ``ConvergenceWarning``, never hidden.
+        Shifts the background lattice (``background="cvt"``) or seeds DistMesh's random
+        initial points; same inputs and seed, same grid bit for bit.
+    max_iter : int, optional
+        Iteration cap of the background smoothing: centroidal (L-BFGS) steps, default
+        15; DistMesh steps, default 75 (MRST's modified DistMesh stops at 200).
+        Non-convergence of DistMesh is reported in ``G.info["distmesh"]`` and by a
+        ``ConvergenceWarning``.
     callback : callable, optional
-        ``callback(iteration, points, max_move)`` for progress (return True to stop).
+        ``callback(iteration, points, max_move)`` for progress (return True to stop);
+        ``points`` is None and ``max_move`` the gradient norm for the centroidal
+        smoothing.
     optimize : {None, "cvt"}, default None
-        ``"cvt"``: move the background sites to their cells' centroids by CVT energy
-        minimisation (:func:`pebigrid.cpg_2d`, MRST ``CPG2D``) with every constraint
-        site fixed and kept out of the constraint circles, so the grid still conforms
-        exactly and two-point fluxes are more accurate.  ``G.info["cvt"]`` reports
-        the iterations, energies and centroid offsets.
+        ``"cvt"``: then move *every* background site to its cell's centroid by CVT
+        energy minimisation (:func:`pebigrid.cpg_2d`, MRST ``CPG2D``, density ``h^-4``)
+        with every constraint site fixed and kept out of the constraint circles, so
+        the grid still conforms exactly.  ``G.info["cvt"]`` reports the iterations,
+        energies and centroid offsets.
     optimize_options : dict, optional
         Keyword arguments of :func:`pebigrid.cpg_2d` (default ``max_iter=50``; also
         ``tol``, ``method``, ``density``, ``callback``).
     size_function : callable, optional
-        ``size_function(xy) -> factor``: the background cell size relative to
+        ``size_function(xy) -> factor``: the requested background cell size relative to
         ``cell_size`` (vectorised over ``(n, 2)`` points, values in (0, 1]), combined
-        with ``fc_refinement``/``cc_refinement`` by the minimum; e.g. a
-        :func:`pebigrid.raster.raster_size_function` divided by ``cell_size`` for grids
-        adapted to a property (worked example 1.6.3).
+        with ``fc_refinement``/``cc_refinement`` by the minimum and then
+        gradation-limited; e.g. a :func:`pebigrid.raster.raster_size_function` divided
+        by ``cell_size`` for grids adapted to a property (worked example 1.6.3).
+    background : {"cvt", "distmesh"}, default "cvt"
+        How the background sites are smoothed (see above).
+    convex_corners : bool, default True
+        Keep the cells at reflex corners of the outline convex: a few sites on a small
+        circle around every reflex corner, so that the corner is a vertex of the
+        Voronoi diagram and each cell there is a convex piece of the corner's wedge
+        (:func:`pebigrid.sites.corner_sites.reflex_corner_sites`; MRST's
+        ``computeGeometry`` and VTK measure non-convex cells wrongly).
+    gradation : float, default 0.25
+        Largest growth of the cell size per unit length: neighbouring cells differ in
+        size by at most about ``1 + gradation``.  The size field starts from
+        ``cell_size`` and is lowered wherever the constraints need smaller cells (the
+        spacing of their own sites, which is refined near junctions, bends, close
+        constraints and the boundary); the background grades from there (see
+        :class:`pebigrid.sites.size_field.SizeField`).
+    join_gaps : float, default 0.25
+        Free ends of face constraints closer than this fraction of the local 1D cell size
+        to another face constraint or to the boundary are joined to it (extended along
+        their own direction, or cut back to a crossing they run past by less), instead of
+        resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
+        joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
+        join_gaps_2d`).
 
     Returns
     -------
     Grid
-        ``kind="pebiGrid2D"``; ``G.info["distmesh"]`` reports convergence.
+        ``kind="pebiGrid2D"``; ``G.info["background"]`` (or ``G.info["distmesh"]``)
+        reports the smoothing, ``G.info["size_field"]`` the refinements.
 
     See Also
     --------
-    MRST ``pebiGrid2D``.
+    MRST ``pebiGrid2D``.  Unlike it, the background is graded to the constraints'
+    spacing (MRST refines it only with ``FCRefinement``/``CCRefinement``), smoothed
+    towards centroids, and sub-resolution gaps are joined.
     """
     from .optimize.distmesh import distmesh_2d, polygon_signed_distance
 
@@ -764,13 +1104,22 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
     cc = _check_factor("cc_factor", cc_factor)
     _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
     _check_optimize(optimize)
+    grad = _check_factor("gradation", gradation)
+    gap = _check_join(join_gaps)
+    if background not in ("cvt", "distmesh"):
+        raise InvalidGeometryError(
+            f"background must be 'cvt' or 'distmesh', got {background!r}")
+    iters = _check_iterations((15 if background == "cvt" else 75) if max_iter is None
+                              else max_iter)
     x0, y0, x1, y1 = bnd.bounds
     ext = max(x1 - x0, y1 - y0)
     fc_eps = _check_factor("fc_eps", fc_eps) if fc_eps is not None else 0.25 * ext
     cc_eps = _check_factor("cc_eps", cc_eps) if cc_eps is not None else 0.25 * ext
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h, cc * h,
                              circle_factor, interpolate_fc, interpolate_cc, prot_layer,
-                             prot_d, fc_size_function=fc_rho, cc_size_function=cc_rho)
+                             prot_d, fc_size_function=fc_rho, cc_size_function=cc_rho,
+                             join_gaps=gap, gradation=grad,
+                             corner_size=h if convex_corners else None)
     refine = []
     if fc_refinement and len(cons.face_sites):
         refine.append((cKDTree(cons.face_sites), fc, fc_eps))
@@ -788,42 +1137,44 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
                 "size_function must return one finite positive value per point")
         return np.minimum(v, 1.0)
 
-    def size(p):
+    def base(p):
         s = np.ones(len(p))
         for tree, f, eps in refine:
             d, _ = tree.query(p)
             s = np.minimum(s, f + (1 - f) * np.clip(d / eps, 0, 1))
         if size_function is not None:
             s = np.minimum(s, user_size(p))
-        return s
+        return h * s
 
-    # DistMesh's h0 is the spacing where the relative size is smallest
-    f_min = min([1.0] + [f for _, f, _ in refine])
-    if size_function is not None:
-        # its smallest value, sampled on a lattice of a quarter of the background size
-        x0, y0, x1, y1 = bnd.bounds
-        gx, gy = np.meshgrid(np.linspace(x0, x1, max(2, int(4 * (x1 - x0) / h) + 1)),
-                             np.linspace(y0, y1, max(2, int(4 * (y1 - y0) / h) + 1)))
-        f_min = min(f_min, float(user_size(np.column_stack([gx.ravel(), gy.ravel()])).min()))
+    field_ = _size_field(cons, bnd, h, grad,
+                         base if refine or size_function is not None else None)
+    extra = {"size_field": _field_info(field_, cons), "cell_size": h}
+    if background == "cvt":
+        origin = None
+        if seed:
+            origin = np.array([x0, y0]) + np.random.default_rng(seed).random(2) * h
+        bg, info = _graded_background(cons, bnd, field_, h, kind="hex", max_iter=iters,
+                                      callback=callback, origin=origin)
+        extra["background"] = info
+    else:
+        f_min = float(min(1.0, field_.sizes.min() / h if field_.sizes.size else 1.0))
 
-    def rel_size(p):
-        return size(p) / f_min
+        def rel_size(p):
+            return field_(p) / (h * f_min)
 
-    # DistMesh needs the constraints only as obstacles: sites closer together than half
-    # the background size (refined 1D cells near crossings and V junctions) would only
-    # give it stiff, chaotic bars
-    fixed = _thin(cons.fixed, 0.5 * h * size(cons.fixed)) if len(cons.fixed) else cons.fixed
-    res = distmesh_2d(polygon_signed_distance(bnd.polygon), rel_size, h * f_min, bnd.bounds,
-                      fixed_points=fixed if len(fixed) else None, max_iter=max_iter,
-                      seed=seed, callback=callback, linearize=linearize)
-    bg = res.points[res.num_fixed:]
-    hb = h * size(bg) if len(bg) else np.zeros(0)
-    bg = cons.remove_background_conflicts(bg, float(hb.min()) if len(hb) else h)
-    dm = dict(converged=bool(res.converged), iterations=int(res.iterations),
-              max_move=float(res.max_move))
-    bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options)
-    extra = {"distmesh": dm}
+        # DistMesh needs the constraints only as obstacles: sites closer together than
+        # half the local size (refined 1D cells near crossings and V junctions) would
+        # only give it stiff, chaotic bars
+        fixed = _thin(cons.fixed, 0.5 * field_(cons.fixed)) if len(cons.fixed) else cons.fixed
+        res = distmesh_2d(polygon_signed_distance(bnd.polygon), rel_size, h * f_min,
+                          bnd.bounds, fixed_points=fixed if len(fixed) else None,
+                          max_iter=iters, seed=seed, callback=callback, linearize=linearize)
+        bg = res.points[res.num_fixed:]
+        bg = cons.remove_background_conflicts(bg, field_(bg)) if len(bg) else bg
+        extra["distmesh"] = dict(converged=bool(res.converged),
+                                 iterations=int(res.iterations), max_move=float(res.max_move))
+    bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
     if cvt is not None:
         extra["cvt"] = cvt
-    return cons.grid(bg, bnd, "pebiGrid2D", float(hb.min()) if len(hb) else h,
-                     extra_info=extra)
+    h_bg = float(field_(bg).min()) if len(bg) else h
+    return cons.grid(bg, bnd, "pebiGrid2D", min(h_bg, h), extra_info=extra)

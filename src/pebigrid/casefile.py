@@ -75,7 +75,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["Case", "CaseFileError", "Layers", "build_case", "case_to_toml", "example_case",
            "layer_case", "load_case", "parse_case"]
 
-#: ``progress(stage, iteration, total)``: ``stage`` is ``"distmesh"`` or ``"cvt"``.
+#: ``progress(stage, iteration, total)``: ``stage`` is ``"background"`` (the smoothing of
+#: the background sites, centroidal or DistMesh) or ``"cvt"`` (``[optimize]``).
 Progress = Callable[[str, int, "int | None"], Any]
 
 BUILDERS = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d",
@@ -708,13 +709,17 @@ def _builder_function(name: str) -> Callable[..., Grid]:
     return getattr(build, BUILDERS[name])
 
 
+# integer options whose builder default is None (chosen by another option)
+_INT_KEYS = (".max_iter",)
+
+
 def _check_option(ctx: _Ctx, key: str, value: Any, default: Any) -> Any:
     if isinstance(default, bool):
         ok = isinstance(value, bool) or (isinstance(value, list) and
                                          all(isinstance(v, bool) for v in value))
         if not ok:
             raise ctx.fail(key, f"expected true or false, got {_kind(value)}")
-    elif isinstance(default, int):
+    elif isinstance(default, int) or key.endswith(_INT_KEYS):
         if not isinstance(value, int) or isinstance(value, bool):
             raise ctx.fail(key, f"expected an integer, got {_kind(value)}")
     elif isinstance(default, float):
@@ -1002,7 +1007,8 @@ def build_case(case: Case, progress: Progress | None = None, *,
     case : Case
         From :func:`load_case` or :func:`parse_case`.
     progress : callable, optional
-        ``progress(stage, iteration, total)`` after every DistMesh (``"distmesh"``,
+        ``progress(stage, iteration, total)`` after every background smoothing
+        (``"background"``,
         ``pebi`` builder only) and CVT (``"cvt"``) iteration; ``total`` is the iteration
         cap.  Its return value is ignored.
     layers : bool, default True
@@ -1041,7 +1047,7 @@ def build_case(case: Case, progress: Progress | None = None, *,
                        else None)
 
         def dm_callback(iteration, points, max_move):
-            progress("distmesh", int(iteration), total)
+            progress("background", int(iteration), total)
 
         kw["callback"] = dm_callback
     if case.optimize is not None:

@@ -249,12 +249,12 @@ BUILDER_NAMES = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d"}
 class _Progress:
     """``progress(stage, iteration, total)`` for :func:`~pebigrid.casefile.build_case`.
 
-    Records when each stage (``"distmesh"``, ``"cvt"``) last reported, for the timings,
+    Records when each stage (``"background"``, ``"cvt"``) last reported, for the timings,
     and draws a bar on stderr when ``show`` (rich's if it is installed, else one line of
     our own).
     """
 
-    _LABELS = {"distmesh": "DistMesh", "cvt": "CVT"}
+    _LABELS = {"background": "background smoothing", "cvt": "CVT"}
 
     def __init__(self, show: bool) -> None:
         self.show = show
@@ -413,7 +413,8 @@ def _run_build(args: argparse.Namespace) -> int:
         progress.close()
     t_end = time.perf_counter()
     start = t0
-    for stage, label in (("distmesh", "sites and DistMesh"), ("cvt", "CVT optimisation")):
+    for stage, label in (("background", "sites and background smoothing"),
+                         ("cvt", "CVT optimisation")):
         if stage in progress.last:
             n = progress.iterations[stage]
             timings.append((f"{label} ({n} iterations)", progress.last[stage] - start))
@@ -535,6 +536,10 @@ def _layers_table(case: Any, grid: Any, grid_2d: Any) -> list[list[str]]:
     return rows
 
 
+def _fmt_point(xy) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in xy) + ")" if len(xy) else "n/a"
+
+
 def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
                    grid_2d: Any = None) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) of every table of the report.
@@ -563,6 +568,13 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
         ["max bisector offset", _fmt(q.max_bisector_offset)],
         ["TPFA linear-pressure error at sites", _fmt(q.tpfa_site_error)],
         ["TPFA linear-pressure error at centroids", _fmt(q.tpfa_centroid_error)],
+        ["max cell elongation (diameter^d / volume; regular hexagon or cube = 1), at",
+         f"{_fmt(q.max_elongation)} at {_fmt_point(q.worst_elongation_at)}"],
+        ["cells with elongation > 5", _fmt(q.num_elongated_cells)],
+        ["max neighbour volume ratio, at",
+         f"{_fmt(q.max_neighbour_volume_ratio)} at {_fmt_point(q.worst_neighbour_ratio_at)}"],
+        ["smallest cell / cell_size^d", _fmt(q.min_cell_volume_relative)],
+        ["non-convex cells", _fmt(q.num_nonconvex_cells)],
     ]
     tables = [("Grid", ["metric", "value"], summary)]
     # a layered grid is judged on its areal grid; a 3D grid of 3D constraints is not

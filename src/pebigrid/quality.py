@@ -39,6 +39,10 @@ __all__ = [
     "face_bisector_offsets",
     "duplicate_nodes",
     "sites_inside_cells",
+    "cell_diameters",
+    "cell_elongations",
+    "neighbour_volume_ratios",
+    "nonconvex_cells",
 ]
 
 #: Gradient of the linear test field ``p = g . x`` (the one the NOTES quote for MRST).
@@ -304,6 +308,98 @@ def _winding_numbers(g: Grid, points: NDArray[np.float64]) -> NDArray[np.float64
     return np.bincount(cells[entry], weights=omega, minlength=g.num_cells) / (4.0 * np.pi)
 
 
+# --------------------------------------------------------------------------- cell shape
+#: Elongation of the reference cells: diameter^2 / area of a regular hexagon (2D),
+#: diameter^3 / volume of a cube (3D), so that those cells have elongation 1.
+_REFERENCE_ELONGATION = {2: 8.0 / (3.0 * np.sqrt(3.0)), 3: 3.0 * np.sqrt(3.0)}
+_CHUNK_CELLS = 1 << 15
+
+
+def _cell_node_table(g: Grid):
+    """Nodes of every cell (each once), padded: ``(num_cells, k)`` indices, -1 pads."""
+    cf, fnodes = g.cell_faces, g.face_nodes
+    cells = cf.row_of_entry
+    per = fnodes.counts[cf.indices]
+    cell = np.repeat(cells, per)
+    starts = fnodes.indptr[cf.indices]
+    node = fnodes.indices[np.repeat(starts, per) + np.arange(per.sum()) -
+                          np.repeat(np.cumsum(per) - per, per)]
+    key = np.unique(cell * max(g.num_nodes, 1) + node)
+    cell, node = key // max(g.num_nodes, 1), key % max(g.num_nodes, 1)
+    count = np.bincount(cell, minlength=g.num_cells)
+    k = int(count.max()) if count.size else 0
+    table = np.full((g.num_cells, max(k, 1)), -1, np.int64)
+    pos = np.arange(cell.size) - np.repeat(np.cumsum(count) - count, count)
+    table[cell, pos] = node
+    return table
+
+
+def cell_diameters(g: Grid) -> NDArray[np.float64]:
+    """Largest distance between two nodes of each cell [m]."""
+    table = _cell_node_table(g)
+    out = np.zeros(g.num_cells)
+    for lo in range(0, g.num_cells, _CHUNK_CELLS):
+        t = table[lo:lo + _CHUNK_CELLS]
+        x = np.where((t >= 0)[..., None], g.nodes[np.maximum(t, 0)], np.nan)
+        d = np.sqrt(np.nansum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1))
+        out[lo:lo + _CHUNK_CELLS] = np.nanmax(d, axis=(1, 2))
+    return out
+
+
+def cell_elongations(g: Grid) -> NDArray[np.float64]:
+    """Elongation of every cell: ``diameter^dim / volume``, normalised so that a regular
+    hexagon (2D) or a cube (3D) has 1.  Needles and slivers have large values; the
+    smallest possible value is about 0.9 (a disc-like cell).
+
+    Examples
+    --------
+    >>> from pebigrid.testing import example_grid_2d
+    >>> cell_elongations(example_grid_2d(2, 1)).round(3).tolist()   # unit squares
+    [1.299, 1.299]
+    """
+    vol = g.geometry.cell_volumes
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = cell_diameters(g) ** g.dim / vol / _REFERENCE_ELONGATION[g.dim]
+    return np.where(vol > 0, e, np.inf)
+
+
+def neighbour_volume_ratios(g: Grid) -> NDArray[np.float64]:
+    """For every face, the larger over the smaller volume of its two cells (1 on the
+    boundary): a simulator's conditioning suffers where this jumps."""
+    vol = g.geometry.cell_volumes
+    nb = g.neighbors
+    inner = (nb >= 0).all(axis=1)
+    a = vol[np.maximum(nb[:, 0], 0)]
+    b = vol[np.maximum(nb[:, 1], 0)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.maximum(a, b) / np.minimum(a, b)
+    return np.where(inner, r, 1.0)
+
+
+def nonconvex_cells(g: Grid, *, rtol: float = 1e-9) -> NDArray[np.bool_]:
+    """Cells that are not convex: some node of the cell lies outside the half-space of
+    one of its faces (by more than ``rtol`` of the cell's diameter).  MRST's 2D
+    ``computeGeometry`` and VTK's polyhedron volume are wrong on such cells."""
+    table = _cell_node_table(g)
+    cf = g.cell_faces
+    cells, faces, sign = _cell_face_entries(g)
+    geo = g.geometry
+    n_out = geo.face_normals[faces] * sign[:, None]       # outward unit normals
+    c = geo.face_centroids[faces]
+    diam = cell_diameters(g)
+    bad = np.zeros(g.num_cells, bool)
+    for lo in range(0, cells.size, 4 * _CHUNK_CELLS):
+        sl = slice(lo, lo + 4 * _CHUNK_CELLS)
+        t = table[cells[sl]]
+        x = g.nodes[np.maximum(t, 0)]
+        d = np.einsum("ekd,ed->ek", x - c[sl][:, None, :], n_out[sl])
+        d = np.where(t >= 0, d, -np.inf)
+        out = d.max(axis=1) > rtol * diam[cells[sl]]
+        np.logical_or.at(bad, cells[sl][out], True)
+    del cf
+    return bad
+
+
 def sites_inside_cells(g: Grid) -> NDArray[np.bool_]:
     """Whether each cell's site lies inside (or on the boundary of) the cell.
 
@@ -504,6 +600,14 @@ class QualityReport:
     num_sites_outside_cell: int | None
     tpfa_site_error: float | None
     tpfa_centroid_error: float
+    max_elongation: float
+    worst_elongation_at: tuple[float, ...]
+    num_elongated_cells: int
+    max_neighbour_volume_ratio: float
+    worst_neighbour_ratio_at: tuple[float, ...]
+    num_nonconvex_cells: int
+    cell_size: float | None
+    min_cell_volume_relative: float | None
     pressure_gradient: tuple[float, ...]
 
     def as_dict(self) -> dict[str, Any]:
@@ -550,6 +654,7 @@ def quality(
     *,
     domain_measure: float | None = None,
     pressure_gradient: ArrayLike | None = None,
+    cell_size: float | None = None,
 ) -> QualityReport:
     """Quality report of a grid: sizes, volumes, closure, orthogonality, TPFA errors.
 
@@ -561,6 +666,9 @@ def quality(
         ``relative_volume_error``.
     pressure_gradient : (dim,) array_like of float, optional
         Gradient of the linear field of the TPFA test; default ``(1, 0.37[, 0.23])``.
+    cell_size : float [m], optional
+        The nominal cell size ``h`` for ``min_cell_volume_relative``; default the one the
+        builder recorded (``G.info["cell_size"]``), if any.
 
     Returns
     -------
@@ -590,6 +698,12 @@ def quality(
           allowed on clipped grids, see :func:`sites_inside_cells`);
         * ``tpfa_site_error``, ``tpfa_centroid_error``: :func:`tpfa_linear_pressure_error`
           with ``points="sites"`` and ``"centroids"``;
+        * cell shape, as a simulator feels it: ``max_elongation`` (:func:`cell_elongations`:
+          diameter^dim / volume, 1 for a regular hexagon or a cube) with the centroid of
+          the worst cell, ``num_elongated_cells`` (elongation > 5),
+          ``max_neighbour_volume_ratio`` (:func:`neighbour_volume_ratios`) with the
+          centroid of the worst face, ``num_nonconvex_cells`` (:func:`nonconvex_cells`),
+          and ``min_cell_volume_relative``: the smallest cell over ``cell_size^dim``;
         * ``pressure_gradient``: the ``g`` used.
 
         Site-based fields are ``None`` when the grid has no finite sites; orthogonality and
@@ -666,6 +780,17 @@ def quality(
             ortho = float(np.max(face_orthogonality_angles(g)[interior]))
             bisector = float(np.max(face_bisector_offsets(g)[interior]))
 
+    elong = cell_elongations(g) if nc else np.zeros(0)
+    nb_ratio = neighbour_volume_ratios(g) if nf else np.zeros(0)
+    if cell_size is None:
+        cell_size = g.info.get("cell_size") if isinstance(g.info, dict) else None
+    h = float(cell_size) if cell_size is not None else None
+    worst_c = int(np.argmax(elong)) if elong.size else None
+    worst_f = int(np.argmax(nb_ratio)) if nb_ratio.size else None
+
+    def _at(xy):
+        return tuple(float(v) for v in xy)
+
     return QualityReport(
         dim=g.dim,
         num_cells=nc,
@@ -692,5 +817,13 @@ def quality(
         num_sites_outside_cell=outside,
         tpfa_site_error=site_err,
         tpfa_centroid_error=tpfa_linear_pressure_error(g, points="centroids", gradient=grad),
+        max_elongation=_max(elong),
+        worst_elongation_at=() if worst_c is None else _at(geo.cell_centroids[worst_c]),
+        num_elongated_cells=int((elong > 5.0).sum()),
+        max_neighbour_volume_ratio=_max(nb_ratio),
+        worst_neighbour_ratio_at=() if worst_f is None else _at(geo.face_centroids[worst_f]),
+        num_nonconvex_cells=int(nonconvex_cells(g).sum()) if nc else 0,
+        cell_size=h,
+        min_cell_volume_relative=None if h is None or not nc else float(vol.min()) / h ** g.dim,
         pressure_gradient=tuple(float(v) for v in grad),
     )

@@ -274,3 +274,27 @@ def fan_sums(row, ax, ay, bx, by, sign, rho, w, bary, m):
             out[r, 2] += f * y
             out[r, 3] += f * (x * x + y * y)
     return out
+
+
+@njit(cache=True)
+def fan_sums_linear(row, ax, ay, bx, by, sign, rho, gx, gy, w, bary, m):
+    """:func:`fan_sums` of a density that is linear in every cell: ``rho[r] + (gx[r],
+    gy[r]) . (x - s_r)`` (no lower than 5% of ``rho[r]``), evaluated at the quadrature
+    points inline."""
+    out = np.zeros((m, 4))
+    k = bary.shape[0]
+    for e in range(ax.size):
+        half = 0.5 * (ax[e] * by[e] - bx[e] * ay[e]) * sign[e]
+        r = row[e]
+        for q in range(k):
+            x = bary[q, 1] * ax[e] + bary[q, 2] * bx[e]
+            y = bary[q, 1] * ay[e] + bary[q, 2] * by[e]
+            d = rho[r] + gx[r] * x + gy[r] * y
+            if d < 0.05 * rho[r]:
+                d = 0.05 * rho[r]
+            f = half * w[q] * d
+            out[r, 0] += f
+            out[r, 1] += f * x
+            out[r, 2] += f * y
+            out[r, 3] += f * (x * x + y * y)
+    return out

@@ -363,6 +363,15 @@ def _edge_quadrature(row, ax, ay, bx, by, sign, m, origin, density):
 
     f64 = np.ascontiguousarray
     args = (row.astype(np.int64), f64(ax), f64(ay), f64(bx), f64(by))
+    linear = getattr(density, "site_linear", None)
+    if linear is not None:
+        # a density that offers a linear model per cell (a size field's h^-4): one
+        # evaluation per cell instead of one per quadrature point
+        rho_c, grad_c = linear(origin)
+        rho_c = _density_values(lambda _: rho_c, origin)
+        return K.fan_sums_linear(*args, f64(sign, dtype=np.float64), f64(rho_c),
+                                 f64(grad_c[:, 0]), f64(grad_c[:, 1]), _QUAD_W, _QUAD_BARY,
+                                 m)
     with _threads(ax.size):
         pts = K.fan_points(*args, f64(origin[:, 0]), f64(origin[:, 1]), _QUAD_BARY)
     rho = _density_values(density, pts)
@@ -529,33 +538,51 @@ class _Feasible:
     def __init__(self, dom: _Domain, circles):
         self.dom = dom
         self.centres = None
+        self.classes = []
         if circles is not None:
             cen, rad = circles
             self.centres = cen
             self.target = rad * (1.0 + CIRCLE_MARGIN)
-            self.rmax = float(self.target.max()) if len(rad) else 0.0
-            self.tree = cKDTree(cen) if len(cen) else None
+            # circles grouped by radius (a factor 2 per group), one KD-tree each: the
+            # ball searches then stay local where graded circles range over decades
+            if len(rad):
+                order = np.argsort(self.target, kind="stable")
+                t = self.target[order]
+                group = np.floor(np.log2(t / t[0])).astype(np.int64)
+                for k in np.unique(group):
+                    idx = order[group == k]
+                    self.classes.append((idx, float(self.target[idx].max()),
+                                         cKDTree(cen[idx])))
 
     def circle_violations(self, p: NDArray[np.float64]):
         """Rows of ``p`` inside some inflated circle, the circle violated most, and the
         distance to its centre."""
-        if self.centres is None or self.tree is None or len(p) == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
-        d, _ = self.tree.query(p, k=1, distance_upper_bound=self.rmax,
-                               workers=_workers(len(p)))
-        cand = np.flatnonzero(d < self.rmax)
-        if cand.size == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
-        lists = self.tree.query_ball_point(p[cand], self.rmax)
-        lens = np.array([len(v) for v in lists])
-        who = np.repeat(cand, lens)
-        circ = np.concatenate([np.asarray(v, np.int64) for v in lists])
+        empty = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        if not self.classes or len(p) == 0:
+            return empty
+        parts = []
+        for idx, rmax, tree in self.classes:
+            d, _ = tree.query(p, k=1, distance_upper_bound=rmax, workers=_workers(len(p)))
+            cand = np.flatnonzero(d < rmax)
+            if cand.size == 0:
+                continue
+            lists = tree.query_ball_point(p[cand], rmax)
+            lens = np.fromiter((len(v) for v in lists), np.int64, len(lists))
+            if lens.sum() == 0:
+                continue
+            who = np.repeat(cand, lens)
+            circ = idx[np.concatenate([np.asarray(v, np.int64) for v in lists if len(v)])]
+            parts.append((who, circ))
+        if not parts:
+            return empty
+        who = np.concatenate([w for w, _ in parts])
+        circ = np.concatenate([c for _, c in parts])
         dist = np.hypot(*(p[who] - self.centres[circ]).T)
         viol = self.target[circ] * (1.0 - 1e-12) - dist
         hit = viol > 0
         who, circ, dist, viol = who[hit], circ[hit], dist[hit], viol[hit]
         if who.size == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+            return empty
         o = np.lexsort((circ, -viol, who))  # per site: largest violation, then lowest circle
         who, circ, dist = who[o], circ[o], dist[o]
         first = np.r_[True, who[1:] != who[:-1]]

@@ -26,6 +26,8 @@ Data flow
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike
@@ -355,7 +357,8 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
 
 
 def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
-                    snap_tol: float = 1e-12, neighbors: int = 16) -> Grid:
+                    snap_tol: float = 1e-12, neighbors: int = 16,
+                    convex_corners: bool = False) -> Grid:
     """Voronoi (PEBI) grid of ``sites`` clipped to a polygonal ``boundary``.
 
     Parameters
@@ -378,6 +381,12 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         cells with four faces.
     neighbors : int, default 16
         Nearest sites tried first for each cell (a tuning knob: results do not depend on it).
+    convex_corners : bool, default False
+        Add sites around every reflex corner of the boundary so that the cells there are
+        convex (:func:`pebigrid.sites.corner_sites.reflex_corner_sites`; on a circle of
+        0.45 times the distance from the corner to the nearest site, so no site is
+        displaced).  They follow the given sites in ``site_index``;
+        ``G.info["num_corner_sites"]`` counts them.
 
     Returns
     -------
@@ -414,9 +423,33 @@ def clipped_pebi_2d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     """
     from .._threads import serial_below
 
+    extra = 0
+    if convex_corners:
+        sites, extra = _with_corner_sites(sites, boundary)
     with serial_below(len(sites) if hasattr(sites, "__len__") else 0):
-        return _clipped_pebi_2d(sites, boundary, duplicate_tol=duplicate_tol,
-                                snap_tol=snap_tol, neighbors=neighbors)
+        g = _clipped_pebi_2d(sites, boundary, duplicate_tol=duplicate_tol,
+                             snap_tol=snap_tol, neighbors=neighbors)
+    if convex_corners:
+        g = dataclasses.replace(g, _info=dict(g.info, num_corner_sites=extra))
+    return g
+
+
+def _with_corner_sites(sites, boundary):
+    """The sites and, after them, sites around the reflex corners of the boundary at
+    0.45 of each corner's distance to its nearest site; ``(sites, number added)``."""
+    from scipy.spatial import cKDTree
+
+    from ..sites.corner_sites import reflex_corner_sites
+
+    bnd = as_boundary(boundary)
+    xy = as_points(sites)
+    inside = xy[shapely.intersects_xy(bnd.polygon, xy[:, 0], xy[:, 1])]
+    if len(inside) == 0:
+        return xy, 0
+    tree = cKDTree(inside)
+    corners = reflex_corner_sites(bnd, lambda p: tree.query(p)[0], avoid=inside,
+                                  radius_factor=0.45)
+    return np.vstack([xy, corners.sites]), len(corners.sites)
 
 
 def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):

@@ -1,0 +1,165 @@
+"""Sites that keep the cells at reflex corners of the domain convex.
+
+A PEBI cell clipped by a non-convex outline is non-convex wherever a reflex corner of the
+outline lies on its boundary with the cell on the corner's inner (reflex) side: MRST's 2D
+``computeGeometry`` gets its area wrong, VTK's polyhedron volume too, and a two-point flux
+over it is inconsistent.  :func:`reflex_corner_sites` puts ``k`` sites on a small circle
+around every reflex corner, at equal angles inside the interior wedge; with no other site
+in that circle the corner is a Voronoi vertex shared by exactly those ``k`` cells, their
+separating faces are bisectors through the corner, and each cell is one convex piece of
+the wedge (at most 150 degrees) clipped by one boundary edge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from ..geometry.polygons import Boundary
+
+__all__ = ["CornerSites", "reflex_corners", "reflex_corner_sites"]
+
+#: The largest interior angle [rad] one corner cell may span.
+MAX_CORNER_WEDGE = np.deg2rad(150.0)
+
+
+@dataclass(frozen=True, eq=False)
+class CornerSites:
+    """Sites of :func:`reflex_corner_sites`.
+
+    Attributes
+    ----------
+    sites : (n, 2) float [m]
+    corner : (n,) int
+        Index (into :func:`reflex_corners`' result) of the corner of every site.
+    centres, radii : (m, 2), (m,) float [m]
+        The circle of every protected corner (no other site may enter it).
+    skipped : (k,) int
+        Reflex corners left unprotected (a constraint too close to fit a circle).
+    """
+
+    sites: NDArray[np.float64]
+    corner: NDArray[np.int64]
+    centres: NDArray[np.float64]
+    radii: NDArray[np.float64]
+    skipped: NDArray[np.int64]
+
+
+def reflex_corners(bnd: Boundary):
+    """``(points, first_direction, interior_angle)`` of the reflex corners of every ring:
+    the corner, the unit direction of the edge leaving it (from which the interior angle
+    is measured counter-clockwise into the domain), and that angle [rad] (> pi)."""
+    pts, dirs, ang = [], [], []
+    rings = [bnd.polygon.exterior] + list(bnd.polygon.interiors)
+    for ring in rings:
+        xy = np.asarray(ring.coords)[:-1]
+        if len(xy) < 3:
+            continue
+        prev = xy - np.roll(xy, 1, axis=0)       # edge arriving at each vertex
+        nxt = np.roll(xy, -1, axis=0) - xy       # edge leaving it
+        # shapely orients the exterior counter-clockwise and holes clockwise: the domain
+        # is on the left of every edge
+        a_out = np.arctan2(nxt[:, 1], nxt[:, 0])
+        a_back = np.arctan2(-prev[:, 1], -prev[:, 0])   # towards the previous vertex
+        interior = (a_back - a_out) % (2 * np.pi)       # CCW from the leaving edge
+        reflex = interior > np.pi * (1 + 1e-9)
+        pts.append(xy[reflex])
+        dirs.append(nxt[reflex] / np.linalg.norm(nxt[reflex], axis=1)[:, None])
+        ang.append(interior[reflex])
+    if not pts:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+    return np.vstack(pts), np.vstack(dirs), np.concatenate(ang)
+
+
+def reflex_corner_sites(bnd: Boundary, size, *, avoid=None, avoid_radii=None,
+                        radius_factor: float = 0.5) -> CornerSites:
+    """Sites around the reflex corners of ``bnd`` (see the module docstring).
+
+    Parameters
+    ----------
+    bnd : Boundary
+    size : float or callable [m]
+        The local cell size at the corners (``size(points) -> (n,)``).
+    avoid : (k, 2) array_like of float [m], optional
+        Points (other sites, constraint vertices) no corner circle may contain; a corner
+        with one within twice its radius gets a smaller circle, down to a tenth of the
+        size, or is skipped.
+    avoid_radii : (k,) array_like of float [m], optional
+        Circles (the faults' conformity circles, centred on ``avoid``) the corner sites
+        must stay out of.
+    radius_factor : float, default 0.5
+        Corner circle radius over the local size.
+
+    Returns
+    -------
+    CornerSites
+    """
+    P, D, A = reflex_corners(bnd)
+    empty = CornerSites(np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros((0, 2)),
+                        np.zeros(0), np.zeros(0, np.int64))
+    if len(P) == 0:
+        return empty
+    h = np.asarray(size(P), float).reshape(-1) if callable(size) else np.full(len(P), size)
+    r = radius_factor * h
+    # the circle must fit between the corner's neighbours on the outline
+    ring = shapely.boundary(bnd.polygon)
+    seg_a, seg_b = bnd.seg_start, bnd.seg_end
+    for i, p in enumerate(P):
+        d = _distance_to_other_edges(p, seg_a, seg_b)
+        r[i] = min(r[i], 0.4 * d)
+    del ring
+    tree = cKDTree(avoid) if avoid is not None and len(avoid) else None
+    sites, owner, cen, rad, skipped = [], [], [], [], []
+    for i, (p, d, phi) in enumerate(zip(P, D, A)):
+        k = int(np.ceil(phi / MAX_CORNER_WEDGE - 1e-9))
+        ri = r[i]
+        ok = False
+        for _ in range(4):   # shrink the circle until nothing foreign is in it
+            th = np.arctan2(d[1], d[0]) + phi * (2 * np.arange(k) + 1) / (2 * k)
+            s = p + ri * np.column_stack([np.cos(th), np.sin(th)])
+            if tree is None:
+                ok = True
+                break
+            near = tree.query_ball_point(p, 2.0 * ri)
+            clear = not near
+            if clear and avoid_radii is not None:
+                dd, j = tree.query(s, k=min(8, tree.n))
+                dd = dd.reshape(len(s), -1)
+                j = j.reshape(len(s), -1)
+                clear = bool(np.all(dd > np.asarray(avoid_radii)[np.minimum(j, tree.n - 1)]))
+            if clear:
+                ok = True
+                break
+            ri *= 0.5
+            if ri < 0.1 * h[i]:
+                break
+        if not ok or not shapely.contains_xy(bnd.polygon, s[:, 0], s[:, 1]).all():
+            skipped.append(i)
+            continue
+        sites.append(s)
+        owner.append(np.full(k, i))
+        cen.append(p)
+        rad.append(ri)
+    if not sites:
+        return CornerSites(empty.sites, empty.corner, empty.centres, empty.radii,
+                           np.asarray(skipped, np.int64))
+    return CornerSites(np.vstack(sites), np.concatenate(owner), np.vstack(cen),
+                       np.asarray(rad), np.asarray(skipped, np.int64))
+
+
+def _distance_to_other_edges(p, a, b):
+    """Distance from corner ``p`` to the boundary edges that do not end at it."""
+    d = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / L2, 0.0, 1.0)
+    dist = np.linalg.norm(a + t[:, None] * d - p, axis=1)
+    at = (np.linalg.norm(a - p, axis=1) == 0) | (np.linalg.norm(b - p, axis=1) == 0)
+    # the two edges at the corner: their far end vertices still count
+    far = np.concatenate([b[np.linalg.norm(a - p, axis=1) == 0],
+                          a[np.linalg.norm(b - p, axis=1) == 0]])
+    cand = np.concatenate([dist[~at], np.linalg.norm(far - p, axis=1)])
+    return float(cand.min()) if cand.size else np.inf
