@@ -156,8 +156,8 @@ def test_parse_case_defaults_and_aliases():
     ({"domain": {"size": [1, 1]}, "grid": {"cell_size": 0.1, "bogus": 1}}, "grid.bogus",
      "unknown option of pebi_grid_2d"),
     ({"domain": {"size": [1, 1]}, "grid": {"cell_size": 0.1, "builder": "composite",
-                                           "max_iter": 5}},
-     "grid.max_iter", "unknown option of composite_pebi_grid_2d"),
+                                           "seed": 5}},
+     "grid.seed", "unknown option of composite_pebi_grid_2d"),
     ({"domain": {"size": [1, 1]}, "grid": {"cell_size": 0.1, "builder": "quad"}},
      "grid.builder", "expected one of"),
     ({"domain": {"size": [1, 1]}, "grid": {"cell_size": 0.1, "optimize": "cvt"}},
@@ -230,8 +230,8 @@ def test_build_with_cvt_and_progress_callbacks(case_dir):
                                    "optimize.max_iter": 3})
     seen = []
     G = build_case(case, progress=lambda s, i, n: seen.append((s, i, n)))
-    assert ("distmesh", 1, 5) in seen and ("cvt", 1, 3) in seen
-    assert "cvt" in G.info and G.info["distmesh"]["iterations"] <= 5
+    assert ("background", 1, 5) in seen and ("cvt", 1, 3) in seen
+    assert "cvt" in G.info and G.info["background"]["iterations"] <= 5
 
 
 def test_progress_bar_draws_on_a_terminal(case_dir, monkeypatch, capsys):
@@ -243,7 +243,7 @@ def test_progress_bar_draws_on_a_terminal(case_dir, monkeypatch, capsys):
     assert main(["build", "case.toml", "--set", "grid.builder=pebi",
                  "--set", "grid.max_iter=4"]) == 0
     err = capsys.readouterr().err
-    assert "DistMesh iterations" in err and "4/4" in err
+    assert "background smoothing iterations" in err and "4/4" in err
 
 
 def test_progress_shows_work_between_iterations(monkeypatch, capsys):
@@ -256,10 +256,10 @@ def test_progress_shows_work_between_iterations(monkeypatch, capsys):
                         lambda name, *a: None if name == "rich" else _find(name))
     p = cli._Progress(True)
     time.sleep(0.9)
-    p("distmesh", 1, 2)
+    p("background", 1, 2)
     p.close()
     err = capsys.readouterr().err
-    assert "working" in err and " s" in err and "DistMesh iterations" in err
+    assert "working" in err and " s" in err and "background smoothing iterations" in err
     assert err.endswith("\r\033[K")  # the line is cleared at the end
 
 

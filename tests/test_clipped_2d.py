@@ -330,7 +330,11 @@ def test_property_random_polygons_and_sites(poly, n, seed, snap_to_lattice):
             clipped_pebi_2d(sites, poly)
         return
     g = clipped_pebi_2d(sites, poly)
-    assert_valid_grid(g, domain_measure=shp.area)
+    # a polygon 0.02 across at an offset of 7e5 has coordinates good to ~1e-8 of its
+    # size: the linear-pressure solve is as exact as the coordinates allow
+    x0, y0, x1, y1 = shp.bounds
+    resolution = np.finfo(float).eps * np.abs(poly).max() / max(x1 - x0, y1 - y0)
+    assert_valid_grid(g, domain_measure=shp.area, tpfa_tol=max(1e-8, 1e3 * resolution))
     assert_boundary_covered(g, [poly])
 
 

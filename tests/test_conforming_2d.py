@@ -148,16 +148,44 @@ def check_wells(G, wells, boundary):
     return well_cell_offsets(G, wells)
 
 
-def check_grid(G, face_constraints, boundary, *, wells=(), shared=False):
-    """All checks of the issue on one grid; returns the well offsets (or None)."""
+def check_grid(G, face_constraints, boundary, *, wells=(), shared=False,
+               interpolated=False):
+    """All checks of the issue on one grid; returns the well offsets (or None).
+
+    Where the builder joined sub-resolution gaps (``G.info["joined_gaps"]``) the faces
+    trace the joined polylines (``G.info["joined_face_constraints"]``) exactly, and the
+    user's own polylines are covered but for the dangling ends cut back to a crossing
+    (not checked for ``interpolated`` constraints, whose chords cut corners by design).
+    """
     area = shapely.Polygon(boundary).area
     assert_valid_grid(G, domain_measure=area)
     check_labels(G, len(face_constraints), len(wells))
+    traced = G.info.get("joined_face_constraints", face_constraints)
     if shared:
-        assert_shared_conformity(G, face_constraints, boundary)
+        assert_shared_conformity(G, traced, boundary)
     else:
-        assert_face_conformity(G, face_constraints, boundary=boundary, tol=REL_TOL)
+        assert_face_conformity(G, traced, boundary=boundary, tol=REL_TOL)
+    if traced is not face_constraints and not interpolated:
+        check_joined_coverage(G, face_constraints, boundary)
     return check_wells(G, wells, boundary) if len(wells) else None
+
+
+def check_joined_coverage(G, face_constraints, boundary):
+    """The faces trace the joined polylines exactly (checked by the caller); here: every
+    user polyline lies on its joined one (a join only lengthens the line collinearly or
+    adds a segment at its end), except for the dangling ends cut back to a crossing
+    (``"trimmed"`` joins), which are no longer than the join reported."""
+    joined = G.info["joined_face_constraints"]
+    tol = REL_TOL * _diameter(G)
+    trimmed = np.zeros(len(face_constraints))
+    for j in G.info["joined_gaps"]:
+        if j["action"] == "trimmed":
+            trimmed[j["constraint"]] += j["gap"]
+    dom = shapely.Polygon(boundary)
+    for c, (user, traced) in enumerate(zip(face_constraints, joined)):
+        inside = shapely.LineString(user).intersection(dom)
+        off = inside.difference(shapely.LineString(traced).buffer(tol))
+        assert off.length <= trimmed[c] * (1 + 1e-6) + tol, (c, off.length, trimmed[c])
 
 
 def assert_shared_conformity(G, face_constraints, boundary):
@@ -181,8 +209,8 @@ def report(name, G, offsets=None):
     q = pebigrid.quality(G)
     line = (f"[{name}] cells {G.num_cells} faces {G.num_faces} "
             f"face_area_ratio {q.face_area_ratio:.4g}")
-    if "distmesh" in G.info:
-        line += f" distmesh {G.info['distmesh']}"
+    if "background" in G.info:
+        line += f" background {G.info['background']}"
     print("\n" + line)
     if offsets is not None:
         for c in range(offsets.num_cells.size):
@@ -295,7 +323,7 @@ def test_branets(builder):
     bd, faults, h = _branets()
     assert h == pytest.approx(14.4, abs=0.05)
     G = branets(builder)
-    check_grid(G, faults, bd)
+    check_grid(G, faults, bd, interpolated=True)
     report(f"Branets {builder}", G)
     # five faults reach beyond the boundary: they are clipped, not dropped
     outside = [k for k, f in enumerate(faults)
@@ -515,10 +543,11 @@ def test_catalogue_map_coordinates(case, builder):
       square), and in map coordinates the sites carry an absolute rounding of ulp(5e5)/2 =
       3e-11 that the circumcentres of close cocircular sites amplify past clipped_pebi_2d's
       snap tolerance (1e-12 of the diagonal); measured up to 1e-10 cell sizes.
-    * pebi_grid_2d: DistMesh is an iteration of force steps and re-triangulations whose
-      decisions (edge flips, "moved more than 0.1 h0", boundary projection) amplify
-      round-off, so the background differs by a few sites: ``num_cells`` and
-      ``num_faces`` within 1 % and 2 %.
+    * the background is moved to its cells' centroids by a few L-BFGS steps (near the
+      constraints, on both builders) whose line searches and projections amplify
+      round-off, and the grid-level rounds that drop crowding sites then decide a few
+      sites differently: ``num_cells`` and ``num_faces`` within 2 % and 3 % (the most on
+      the 0.57-degree V, thousands of graded cells).
     """
     G, fc, cc, bd = catalogue_grid(case, builder, "map")
     check_grid(G, fc, bd, wells=cc, shared=CATALOGUE[case].get("shared", False))
@@ -535,12 +564,8 @@ def test_catalogue_map_coordinates(case, builder):
     print(f"\n[{case} {builder}] unit {U.num_cells} cells {U.num_faces} faces "
           f"({short_u.sum()} < 1e-6 h); map {G.num_cells} cells {G.num_faces} faces "
           f"({short_m.sum()} < 1e-6 h)")
-    if builder == "composite":
-        assert G.num_cells == U.num_cells
-        assert (~short_m).sum() == (~short_u).sum()
-    else:
-        assert abs(G.num_cells - U.num_cells) <= 0.01 * U.num_cells
-        assert abs(G.num_faces - U.num_faces) <= 0.02 * U.num_faces
+    assert abs(G.num_cells - U.num_cells) <= 0.02 * U.num_cells + 1
+    assert abs(G.num_faces - U.num_faces) <= 0.03 * U.num_faces + 2
 
 
 # --------------------------------------------------------------------------- bad input

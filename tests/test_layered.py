@@ -25,9 +25,12 @@ def areal(shift=0.0, scale=1.0):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         bd = m([[0, 0], [1, 0], [1, 1], [0, 1]])
+        # (max_iter=0: the plain quadtree background, no centroidal steps, whose
+        # round-off would make map and unit coordinates differ by a site or two; the
+        # extrusion is what is tested here)
         return pebigrid.composite_pebi_grid_2d(
             0.1 * scale, boundary=bd, face_constraints=[m(f) for f in FAULTS],
-            cell_constraints=[m(w) for w in WELLS])
+            cell_constraints=[m(w) for w in WELLS], max_iter=0)
 
 
 def test_equal_layers_are_a_pebi_grid():

@@ -46,7 +46,8 @@ def test_random_fault_networks_2d(seed, frame):
         return
     assert_valid_grid(G, domain_measure=scale * scale)
     if not interp:
-        assert_face_conformity(G, lines, boundary=box)
+        # (the faces trace the polylines with their sub-resolution gaps joined)
+        assert_face_conformity(G, G.info.get("joined_face_constraints", lines), boundary=box)
 
 
 def _network_3d(seed):

@@ -51,15 +51,17 @@ def test_spread_keeps_the_traced_constraints():
 def test_spread_sites_lie_on_their_circles_and_no_foreign_circle():
     fs = fracture_sites(True)
     X, V, R, sc = fs.sites, fs.vertices, fs.radii, fs.site_circles
-    for col in (0, 1):
+    for col in range(sc.shape[1]):   # (a third circle: a site shared by a merged wedge)
         k = sc[:, col]
         ok = k >= 0
+        if not ok.any():
+            continue
         err = np.abs(np.linalg.norm(X[ok] - V[k[ok]], axis=1) - R[k[ok]]) / R[k[ok]]
         assert err.max() <= 1e-10
     # empty-circle property: a site strictly inside a circle must be one of its own
     d = np.linalg.norm(X[:, None, :] - V[None], axis=2)
     inside = d < R[None] * (1 - 1e-9)
-    own = (sc[:, :1] == np.arange(len(V))[None]) | (sc[:, 1:] == np.arange(len(V))[None])
+    own = (sc[:, :, None] == np.arange(len(V))[None, None, :]).any(axis=1)
     assert not np.any(inside & ~own)
 
 

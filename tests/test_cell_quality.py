@@ -1,0 +1,277 @@
+"""Cells a simulator accepts: the size field, the graded background, joined gaps, merged
+wedges, convex corners -- and the bounds on the chapter's cases."""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import numpy as np
+import pytest
+import shapely
+
+import pebigrid
+from pebigrid.geometry.gaps import join_gaps_2d
+from pebigrid.geometry.polygons import as_boundary
+from pebigrid.quality import (
+    cell_elongations,
+    neighbour_volume_ratios,
+    nonconvex_cells,
+)
+from pebigrid.sites.background import lattice_sites
+from pebigrid.sites.size_field import SizeField
+from pebigrid.testing import assert_face_conformity, assert_valid_grid, example_grid_2d
+
+EX13 = [np.array([[0.2, 0.2], [0.7, 0.05]]), np.array([[0.2, 0.05], [0.7, 0.2]]),
+        np.array([[0.1, 0.4], [0.6, 0.6]]), np.array([[0.1, 0.7], [0.45, 0.7], [0.55, 0.3]])]
+WELLS = [np.array([[0.1, 0.6], [0.2, 0.6], [0.3, 0.5], [0.4, 0.3]]), np.array([[0.8, 0.8]])]
+UNIT = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
+
+
+def _quiet(fn, *a, **k):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(*a, **k)
+
+
+# ----------------------------------------------------------------------------- measures
+def test_elongation_and_ratios_of_simple_grids():
+    G = example_grid_2d(3, 2)                 # unit squares
+    assert np.allclose(cell_elongations(G), 2.0 / (8 / (3 * np.sqrt(3))))
+    assert np.all(neighbour_volume_ratios(G) == 1.0)
+    assert not nonconvex_cells(G).any()
+    # a regular hexagonal cell (the interior one of a hexagonal lattice) has elongation 1
+    s = 1.0
+    pts = [(i * s + (j % 2) * s / 2, j * s * np.sqrt(3) / 2) for i in range(-3, 4)
+           for j in range(-3, 4)]
+    H = pebigrid.clipped_pebi_2d(pts, [[-10, -10], [10, -10], [10, 10], [-10, 10]])
+    centre = np.argmin(np.linalg.norm(H.sites, axis=1))
+    assert cell_elongations(H)[centre] == pytest.approx(1.0)
+
+
+def test_nonconvex_cells_at_a_reflex_corner_and_convex_corners():
+    rng = np.random.default_rng(3)
+    sites = rng.random((300, 2)) * 2
+    G = pebigrid.clipped_pebi_2d(sites, L_SHAPE)
+    assert nonconvex_cells(G).sum() >= 1          # the cell at (1, 1) wraps the corner
+    C = pebigrid.clipped_pebi_2d(sites, L_SHAPE, convex_corners=True)
+    assert not nonconvex_cells(C).any()
+    assert C.info["num_corner_sites"] == 2
+    assert_valid_grid(C, domain_measure=3.0)
+    # the given sites inside the domain keep their cells
+    inside = np.flatnonzero(shapely.contains_xy(shapely.Polygon(L_SHAPE), *sites.T))
+    assert set(inside.tolist()) <= set(C.site_index.tolist())
+
+
+def test_quality_report_has_the_shape_fields():
+    G = _quiet(pebigrid.pebi_grid_2d, 0.1, (1, 1), face_constraints=EX13[:2])
+    q = pebigrid.quality(G)
+    assert q.cell_size == 0.1                     # recorded by the builder
+    assert q.max_elongation == pytest.approx(cell_elongations(G).max())
+    assert q.max_neighbour_volume_ratio == pytest.approx(neighbour_volume_ratios(G).max())
+    assert q.min_cell_volume_relative == pytest.approx(
+        G.geometry.cell_volumes.min() / 0.01)
+    assert len(q.worst_elongation_at) == 2 and q.num_nonconvex_cells == 0
+    assert "max_elongation" in q.to_markdown()
+
+
+# --------------------------------------------------------------------------- size field
+def test_size_field_is_the_exact_cone_minimum_and_gradation_limited():
+    rng = np.random.default_rng(0)
+    src = rng.random((300, 2)) * 10
+    hs = 0.05 + rng.random(300) * 2 ** rng.integers(0, 6, 300) * 0.1
+    f = SizeField(1.5, 0.25, src, hs)
+    x = rng.random((2000, 2)) * 12 - 1
+    exact = np.minimum(1.5, (hs[None] + 0.25 * np.linalg.norm(
+        x[:, None] - src[None], axis=2)).min(axis=1))
+    got = f(x)
+    # examined per size class among the nearest few sources: never below the truth, and
+    # equal to it but for a rare far, much smaller source
+    assert np.all(got >= exact - 1e-12)
+    assert np.mean(np.isclose(got, exact)) > 0.99
+    # gradation: |h(x) - h(y)| <= g |x - y| (up to the rare miss above)
+    y = x + rng.normal(size=x.shape) * 0.05
+    slope = np.abs(f(y) - got) / np.linalg.norm(y - x, axis=1)
+    assert np.quantile(slope, 0.99) <= 0.25 + 1e-9
+
+
+def test_size_field_gradient_matches_differences():
+    f = SizeField(1.0, 0.2, [[0.0, 0.0]], [0.1])
+    x = np.array([[1.0, 2.0], [0.5, -0.3]])
+    h, g = f.gradient(x)
+    d = 1e-6
+    fd = np.column_stack([(f(x + [d, 0]) - f(x - [d, 0])) / (2 * d),
+                          (f(x + [0, d]) - f(x - [0, d])) / (2 * d)])
+    np.testing.assert_allclose(g, fd, atol=1e-6)
+
+
+def test_lattice_sites_follow_the_field():
+    P = shapely.box(0, 0, 1, 1)
+    uniform = lattice_sites(P, SizeField(0.1, 0.25), 0.1)
+    assert uniform.regular.all()                 # the triangular lattice itself
+    d = np.sort(np.linalg.norm(uniform.points[:, None] - uniform.points[None], axis=2),
+                axis=1)[:, 1]
+    assert np.allclose(d, 0.1)
+    f = SizeField(0.1, 0.25, [[0.5, 0.5]], [0.01])
+    b = lattice_sites(P, f, 0.1)
+    # the number of sites matches the field's density 2 / (sqrt(3) h^2) to a few percent
+    g = np.linspace(0, 1, 401)
+    X, Y = np.meshgrid(0.5 * (g[1:] + g[:-1]), 0.5 * (g[1:] + g[:-1]))
+    h = f(np.column_stack([X.ravel(), Y.ravel()]))
+    expected = np.sum(2 / (np.sqrt(3) * h ** 2)) / h.size
+    assert abs(len(b.points) / expected - 1) < 0.08
+    # and the same call gives the same sites (no randomness)
+    assert np.array_equal(b.points, lattice_sites(P, f, 0.1).points)
+    q = lattice_sites(P, f, 0.1, kind="square")
+    assert len(q.points) > len(lattice_sites(P, SizeField(0.1, 0.25), 0.1, kind="square").points)
+
+
+# ------------------------------------------------------------------------------- gaps
+def test_join_gaps_extends_trims_and_snaps():
+    bnd = as_boundary(UNIT)
+    lines = [np.array([[0.5, 0.2], [0.5, 0.8]]),          # the target
+             np.array([[0.1, 0.5], [0.49, 0.5]]),         # stops 0.01 short of it
+             np.array([[0.52, 0.3], [0.9, 0.3]]),         # starts 0.02 past it... no:
+             np.array([[0.2, 0.9], [0.2, 0.995]])]        # stops 0.005 short of the top
+    lines[2] = np.array([[0.9, 0.3], [0.48, 0.3]])        # runs 0.02 past the target
+    out, joins = join_gaps_2d(lines, bnd, 0.05)
+    what = {(j.constraint, j.end): (j.action, j.target) for j in joins}
+    assert what[(1, 1)] == ("extended", "face_constraints[0]")
+    assert what[(2, 1)] == ("trimmed", "face_constraints[0]")
+    assert what[(3, 1)] == ("extended", "boundary")
+    np.testing.assert_allclose(out[1][-1], [0.5, 0.5])
+    np.testing.assert_allclose(out[2][-1], [0.5, 0.3])
+    np.testing.assert_allclose(out[3][-1], [0.2, 1.0])
+    # the junction points are vertices of the target now
+    assert any(np.allclose(v, [0.5, 0.5]) for v in out[0])
+    assert any(np.allclose(v, [0.5, 0.3]) for v in out[0])
+    # the input is untouched, and a zero tolerance joins nothing
+    assert lines[1][-1, 0] == 0.49
+    assert join_gaps_2d(lines, bnd, 0.0)[1] == []
+    # beyond the tolerance nothing moves
+    assert join_gaps_2d(lines, bnd, 0.004)[1] == []
+
+
+def test_builders_join_gaps_and_report_them():
+    faults = [[[0.5, 0.0], [0.5, 1.0]], [[0.0, 0.5], [0.495, 0.5]]]
+    G = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=faults)
+    (j,) = [j for j in G.info["joined_gaps"] if j["constraint"] == 1]
+    assert j["action"] == "extended" and j["target"] == "face_constraints[0]"
+    assert_face_conformity(G, G.info["joined_face_constraints"], boundary=UNIT)
+    # two compartments on the side of the T: the junction is exact
+    assert len(np.unique(pebigrid.compartments(G))) == 3
+    K = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=faults, join_gaps=0)
+    assert K.info["joined_gaps"] == [] and "joined_face_constraints" not in K.info
+    assert_face_conformity(K, faults, boundary=UNIT)
+    assert K.geometry.cell_volumes.min() < G.geometry.cell_volumes.min()
+
+
+# ---------------------------------------------------------------------- merged wedges
+def test_acute_crossing_shares_one_site_per_wedge():
+    a = np.radians(30.0)
+    lines = [[[0.2, 0.5], [0.8, 0.5]],
+             [[0.5 - 0.3 * np.cos(a), 0.5 - 0.3 * np.sin(a)],
+              [0.5 + 0.3 * np.cos(a), 0.5 + 0.3 * np.sin(a)]]]
+    F = pebigrid.surface_sites_2d(lines, 0.05, boundary=UNIT)
+    shared = F.site_circles[:, 2] >= 0
+    assert shared.sum() == 2                     # one per acute wedge of the X
+    G = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=lines)
+    assert_face_conformity(G, lines, boundary=UNIT)
+    # the apex cells span the whole 30-degree wedge: elongation about 1.3 / sin(30)
+    assert cell_elongations(G).max() < 1.3 / np.sin(a) * 1.15
+
+
+# ---------------------------------------------------------------------------- corners
+@pytest.mark.parametrize("builder", ["pebi", "composite"])
+def test_conforming_builders_give_convex_cells_at_reflex_corners(builder):
+    fn = pebigrid.pebi_grid_2d if builder == "pebi" else pebigrid.composite_pebi_grid_2d
+    fault = [[[0.2, 0.3], [1.7, 0.6]]]
+    G = _quiet(fn, 0.15, boundary=L_SHAPE, face_constraints=fault)
+    assert G.info["num_corner_sites"] == 2
+    assert not nonconvex_cells(G).any()
+    assert_valid_grid(G, domain_measure=3.0)
+    N = _quiet(fn, 0.15, boundary=L_SHAPE, face_constraints=fault, convex_corners=False)
+    assert N.info["num_corner_sites"] == 0
+
+
+# ----------------------------------------------------------- the chapter's cases, bounds
+def _branets(**kw):
+    ex = pebigrid.load_example("branets")
+    h = float(ex["boundary"].max() / 50)
+    return _quiet(pebigrid.pebi_grid_2d, h, boundary=ex["boundary"],
+                  face_constraints=ex["faults"], **kw), h
+
+
+def _geothermal():
+    ex = pebigrid.load_example("geothermal")
+    return _quiet(pebigrid.pebi_grid_2d, 25.0, boundary=ex["boundary"],
+                  face_constraints=ex["faults"], cell_constraints=ex["wells"],
+                  interpolate_fc=True, cc_factor=0.2, cc_refinement=True, cc_eps=100.0), 25.0
+
+
+CASES = {
+    "ex13-pebi": lambda: (_quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=EX13),
+                          0.05),
+    "ex13-composite": lambda: (_quiet(pebigrid.composite_pebi_grid_2d, 0.05, (1, 1),
+                                      face_constraints=EX13), 0.05),
+    "fig112": lambda: (_quiet(pebigrid.pebi_grid_2d, 0.06, (1, 1), face_constraints=EX13,
+                              cell_constraints=WELLS, cc_refinement=True, cc_factor=0.2),
+                       0.06),
+    "branets-exact": lambda: _branets(),
+    "branets-interpolate": lambda: _branets(interpolate_fc=True),
+    "geothermal": _geothermal,
+}
+# measured: elongation, neighbour ratio, smallest / h^2 -- the bounds leave ~15% margin
+BOUNDS = {
+    "ex13-pebi": (3.0, 3.0, 0.1),
+    "ex13-composite": (3.0, 3.2, 0.1),
+    "fig112": (3.0, 3.2, 0.03),
+    "branets-exact": (4.2, 5.2, 0.004),
+    "branets-interpolate": (4.2, 5.2, 0.004),
+    "geothermal": (3.3, 3.3, 0.01),
+}
+
+
+@functools.cache
+def case(name):
+    return CASES[name]()
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_cells_of_the_chapter_cases(name):
+    G, h = case(name)
+    q = pebigrid.quality(G, cell_size=h)
+    elong, ratio, smallest = BOUNDS[name]
+    print(f"\n[{name}] {G.num_cells} cells, elongation {q.max_elongation:.3g}, neighbour "
+          f"ratio {q.max_neighbour_volume_ratio:.3g}, smallest {q.min_cell_volume_relative:.3g}"
+          f" h^2, non-convex {q.num_nonconvex_cells}, TPFA(c) {q.tpfa_centroid_error:.2e}")
+    assert q.max_elongation <= elong
+    assert q.max_neighbour_volume_ratio <= ratio
+    assert q.min_cell_volume_relative >= smallest
+    assert q.num_nonconvex_cells <= (2 if name == "geothermal" else 0)
+    # the centroid-based TPFA error: no worse than upr's grids (5.7e-3 Example 1.3,
+    # 3.1e-3 Branets)
+    assert q.tpfa_centroid_error < (6e-3 if name.startswith(("ex13", "fig")) else 4e-3)
+
+
+def test_branets_cell_counts_against_upr():
+    # upr: 3263 cells with interpolateFC; the issue asks at most 2x exact, 1.5x interpolated
+    assert case("branets-exact")[0].num_cells <= 2 * 3263
+    assert case("branets-interpolate")[0].num_cells <= 1.5 * 3263
+
+
+def test_geothermal_faults_reach_the_outline():
+    G, _ = case("geothermal")
+    joined = [j for j in G.info["joined_gaps"] if j["target"] == "boundary"]
+    assert len(joined) == 4                 # three faults, four ends 0.5-2 m short
+    assert len(np.unique(pebigrid.compartments(G))) == 6
+
+
+@pytest.mark.parametrize("builder", ["pebi", "composite"])
+def test_same_input_same_grid(builder):
+    fn = pebigrid.pebi_grid_2d if builder == "pebi" else pebigrid.composite_pebi_grid_2d
+    a = _quiet(fn, 0.08, (1, 1), face_constraints=EX13, cell_constraints=WELLS)
+    b = _quiet(fn, 0.08, (1, 1), face_constraints=EX13, cell_constraints=WELLS)
+    assert a.sites.tobytes() == b.sites.tobytes()
+    assert np.array_equal(a.face_nodes.indices, b.face_nodes.indices)
