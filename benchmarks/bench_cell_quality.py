@@ -1,0 +1,124 @@
+"""Benchmark: the cells a simulator gets -- shape, grading and time on the chapter's cases,
+next to the previous behaviour and to MRST upr; then the cost as the grid grows.
+
+    python benchmarks/bench_cell_quality.py            # the cases (about a minute)
+    python benchmarks/bench_cell_quality.py --scaling  # also 1e4, 1e5, 1e6 cells
+
+Measures (as ../shared/tools/cell_shape.py and pebigrid.quality): elongation =
+diameter^2 / area (a regular hexagon is 1), neighbour ratio = larger / smaller area of two
+cells sharing a face, smallest cell / h^2, non-convex cells, and pebigrid's TPFA
+linear-pressure error with centroids (what MRST's computeTrans uses).
+
+"before" is what the issue on cell quality measured on the previous builders (defaults);
+"upr" is MRST upr measured here (../shared/NOTES.md).  The scaling part times
+``pebi_grid_2d`` and ``composite_pebi_grid_2d`` on Example 1.3's faults and prints the
+ratio to scipy's Delaunay triangulation of the grid's own sites, measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+import pebigrid
+
+from _timing import best_of  # noqa: E402 (benchmarks/, run as scripts)
+
+EX13 = [np.array([[0.2, 0.2], [0.7, 0.05]]), np.array([[0.2, 0.05], [0.7, 0.2]]),
+        np.array([[0.1, 0.4], [0.6, 0.6]]), np.array([[0.1, 0.7], [0.45, 0.7], [0.55, 0.3]])]
+WELLS = [np.array([[0.1, 0.6], [0.2, 0.6], [0.3, 0.5], [0.4, 0.3]]), np.array([[0.8, 0.8]])]
+
+# (cells, max elongation, max neighbour ratio, smallest / h^2) -- issue on cell quality
+BEFORE = {
+    "Example 1.3 pebi": (526, 4.6, 5.3, 0.09),
+    "Example 1.3 composite": (441, 4.6, 4.0, 0.09),
+    "Branets exact": (9905, 172, 29185, 2e-5),
+    "Branets interpolate_fc": (5039, 54, 1032, 2e-5),
+    "statistical fractures": (3352, 31, 465, 0.0),
+    "geothermal 1.6.6": (4648, 226, 4067, 2e-5),
+}
+UPR = {
+    "Example 1.3 pebi": (590, 2.8, 2.6, 0.16),
+    "Example 1.3 composite": (482, 2.9, 2.5, 0.25),
+    "Branets interpolate_fc": (3263, 3.2, 4.1, 0.15),
+}
+
+
+def cases():
+    br = pebigrid.load_example("branets")
+    fr = pebigrid.load_example("fractures")
+    geo = pebigrid.load_example("geothermal")
+    hb = float(br["boundary"].max() / 50)   # the chapter's 14.4
+    return [
+        ("Example 1.3 pebi", 0.05, lambda: pebigrid.pebi_grid_2d(
+            0.05, (1, 1), face_constraints=EX13)),
+        ("Example 1.3 composite", 0.05, lambda: pebigrid.composite_pebi_grid_2d(
+            0.05, (1, 1), face_constraints=EX13)),
+        ("Figure 1.12 wells", 0.06, lambda: pebigrid.pebi_grid_2d(
+            0.06, (1, 1), face_constraints=EX13, cell_constraints=WELLS,
+            cc_refinement=True, cc_factor=0.2)),
+        ("Branets exact", hb, lambda: pebigrid.pebi_grid_2d(
+            hb, boundary=br["boundary"], face_constraints=br["faults"])),
+        ("Branets interpolate_fc", hb, lambda: pebigrid.pebi_grid_2d(
+            hb, boundary=br["boundary"], face_constraints=br["faults"],
+            interpolate_fc=True)),
+        ("statistical fractures", 3.75, lambda: pebigrid.composite_pebi_grid_2d(
+            3.75, fr["domain"], face_constraints=fr["fractures"])),
+        ("geothermal 1.6.6", 25.0, lambda: pebigrid.pebi_grid_2d(
+            25.0, boundary=geo["boundary"], face_constraints=geo["faults"],
+            cell_constraints=geo["wells"], interpolate_fc=True, cc_factor=0.2,
+            cc_refinement=True, cc_eps=100.0)),
+    ]
+
+
+def _row(name, h, G, t):
+    q = pebigrid.quality(G, cell_size=h)
+    ref = BEFORE.get(name)
+    upr = UPR.get(name)
+
+    def fmt(v):
+        return "" if v is None else f"{v:g}"
+    print(f"{name:24} {G.num_cells:6d} {t:7.2f} {q.max_elongation:7.2f} "
+          f"{q.max_neighbour_volume_ratio:7.2f} {q.min_cell_volume_relative:8.3g} "
+          f"{q.num_nonconvex_cells:4d} {q.tpfa_centroid_error:9.2e}   "
+          f"{'/'.join(fmt(v) for v in ref) if ref else '':26} "
+          f"{'/'.join(fmt(v) for v in upr) if upr else ''}", flush=True)
+
+
+def scaling():
+    print("\npebi_grid_2d / composite_pebi_grid_2d on Example 1.3's faults as the grid "
+          "grows (ratio: time over scipy Delaunay of the grid's sites, same run)")
+    print(f"{'builder':24} {'h':>8} {'cells':>8} {'time [s]':>9} {'us/cell':>8} "
+          f"{'Delaunay [s]':>12} {'ratio':>6}")
+    for name, fn in (("pebi_grid_2d", pebigrid.pebi_grid_2d),
+                     ("composite_pebi_grid_2d", pebigrid.composite_pebi_grid_2d)):
+        for h in (0.01, 0.00316, 0.001):
+            t, G = best_of(lambda: fn(h, (1, 1), face_constraints=EX13),
+                           1 if h < 0.002 else 2)
+            td, _ = best_of(lambda: Delaunay(G.sites), 1 if h < 0.002 else 3)
+            print(f"{name:24} {h:8.5f} {G.num_cells:8d} {t:9.2f} "
+                  f"{1e6 * t / G.num_cells:8.1f} {td:12.2f} {t / td:6.1f}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scaling", action="store_true", help="also time 1e4..1e6 cells")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    pebigrid.pebi_grid_2d(0.1, (1, 1), face_constraints=EX13)   # warm-up (numba)
+    pebigrid.composite_pebi_grid_2d(0.1, (1, 1), face_constraints=EX13)
+    print(f"{'case':24} {'cells':>6} {'t [s]':>7} {'elong':>7} {'ratio':>7} "
+          f"{'min/h^2':>8} {'ncvx':>4} {'TPFA(c)':>9}   "
+          f"{'before: cells/elong/ratio/min':26} upr")
+    for name, h, fn in cases():
+        t, G = best_of(fn, 1)
+        _row(name, h, G, t)
+    if args.scaling:
+        scaling()
+
+
+if __name__ == "__main__":
+    main()
