@@ -27,6 +27,7 @@ validation:
 nav:
   - Home: index.md
   - Quickstart: quickstart.md
+  - Cell quality: cell-quality.md
   - Gallery: gallery.md
   - Case files: case-files.md
   - From MRST upr: upr.md
