@@ -255,6 +255,13 @@ class _Constraints:
                                       reason=why))
         return out
 
+    def _fixed_size(self, bg, size):
+        """A size at every constraint site: that of the nearest background site."""
+        if len(self.fixed) == 0 or len(bg) == 0:
+            return np.zeros(len(self.fixed))
+        _, j = cKDTree(bg).query(self.fixed)
+        return size[j]
+
     def keep_background(self, bg, h_bg):
         """Mask of the background sites :meth:`remove_background_conflicts` keeps."""
         from .sites.conflicts import conflict_mask
@@ -327,7 +334,8 @@ class _Constraints:
         out[inner[g.site_index[free] - nfix]] = g.sites[free]
         return out, dict(g.info["cvt"])
 
-    def grid(self, bg, bnd, kind, h_bg, extra_info=None, short=2e-2, rounds=6):
+    def grid(self, bg, bnd, kind, h_bg, extra_info=None, short=2e-2, rounds=6,
+             lattice=None):
         """Clipped PEBI grid of constraint and background sites, labelled and verified.
 
         A background site whose cell carries a face shorter than ``short`` times the
@@ -335,15 +343,33 @@ class _Constraints:
         other sites or a boundary corner) is dropped, first
         on the Delaunay triangulation (cheap, away from the boundary), then on the grid,
         which is rebuilt up to ``rounds`` times; constraint sites are never touched.
+        ``lattice`` (a mask of ``bg``, with the local size ``(mask, size)``): sites still
+        on a regular lattice, which make no short faces among themselves -- the first
+        look for short faces is then a grid of the other sites' neighbourhoods only.
         ``extra_info`` joins ``G.info``.
         """
         from .voronoi.clipped_2d import clipped_pebi_2d
 
         nfix = len(self.fixed)
         intrinsic = _intrinsic_short_pairs(self.fixed, short)
-        bg, dropped = _drop_crowding_delaunay(self.fixed, bg, bnd, short, intrinsic, h_bg)
+        if lattice is not None:
+            on_lattice, size = lattice
+            kept = _delaunay_kept(self.fixed, bg, bnd, short, intrinsic, h_bg)
+            bg, on_lattice, size = bg[kept], on_lattice[kept], size[kept]
+            dropped = int((~kept).sum())
+        else:
+            bg, dropped = _drop_crowding_delaunay(self.fixed, bg, bnd, short, intrinsic,
+                                                  h_bg)
         sites = np.vstack([self.fixed, bg])
-        g = probe = clipped_pebi_2d(sites, bnd.polygon)
+        g = probe = None
+        if lattice is not None and (~on_lattice).sum() < 0.5 * len(bg):
+            # only where the sites left the lattice (and around the constraints) can
+            # faces be short: look there first, build the whole grid once at the end
+            centres = np.vstack([self.fixed, bg[~on_lattice]])
+            radii = 4.0 * np.concatenate([self._fixed_size(bg, size), size[~on_lattice]])
+            probe = _probe_grid(sites, bnd, centres, radii)
+        if probe is None:
+            g = probe = clipped_pebi_2d(sites, bnd.polygon)
         for attempt in range(rounds + 1):
             if g is None and (probe is None or attempt == rounds):
                 # the probes found nothing more to drop (or the rounds ran out): the
@@ -577,7 +603,17 @@ def _short_faces(g, short, h):
     return np.flatnonzero(g.geometry.face_areas < short * np.minimum(cell, h))
 
 
-def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4):
+def _delaunay_kept(fixed, bg, bnd, short, intrinsic, h, rounds=4):
+    """Mask of the background sites :func:`_drop_crowding_delaunay` keeps."""
+    idx = np.column_stack([np.arange(len(bg)), np.zeros(len(bg))])
+    kept, _ = _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds,
+                                      _index=idx)
+    mask = np.zeros(len(bg), bool)
+    mask[kept[:, 0].astype(np.int64)] = True
+    return mask
+
+
+def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4, _index=None):
     """Background sites kept after dropping, on the Delaunay triangulation of the sites
     near the constraints, those whose Voronoi edges inside the domain are shorter than
     ``short`` times the distance of their two sites (edges shorter than 1e-6 of it are
@@ -592,7 +628,7 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4):
 
     nfix = len(fixed)
     if nfix == 0 or len(bg) == 0:
-        return bg, 0
+        return (bg if _index is None else _index), 0
     dist, _ = cKDTree(fixed).query(bg, distance_upper_bound=3.0 * h)
     alive = np.ones(len(bg), bool)
     dropped = 0
@@ -634,6 +670,8 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4):
         near = (gone, np.full(len(gone), 4.0 * h))
         alive[sub[drop]] = False
         dropped += drop.size
+    if _index is not None:
+        return _index[alive], dropped
     return bg[alive], dropped
 
 
@@ -774,7 +812,9 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     lattice_sites`), cleared of the constraints, then moved near their cells' mass
     centroids (density ``h^-4``) where the lattice is not already centroidal: near the
     constraints, where it was thinned or changes level, and (hexagonal lattices) near
-    the boundary.  Returns ``(sites, info)``."""
+    the boundary; the optimisation sees those sites and the lattice within three cells
+    of them.  Returns ``(sites, info, (on_lattice, size))``: the sites still on a
+    regular lattice, and the size field at every site."""
     from .sites.background import lattice_sites
 
     bg = lattice_sites(bnd.polygon, field_, spacing, kind=kind, aspect=aspect,
@@ -784,31 +824,46 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     info = dict(num_lattice_sites=int(keep.size), num_dropped_for_constraints=int(
         (~keep).sum()), iterations=0)
     if max_iter <= 0 or len(bg.points) == 0:
-        return bg.points, info
+        return bg.points, info, (bg.regular, bg.size)
     free = bg.free(cons.fixed, bnd.polygon if kind == "hex" else None)
     info["num_optimised"] = int(free.sum())
     if not free.any():
-        return bg.points, info
-    from .optimize.cvt import cpg_2d
+        return bg.points, info, (bg.regular, bg.size)
+    from .optimize.cvt import _cpg
 
     cen, rad = cons.forbidden_circles()
-    fixed = np.vstack([cons.fixed, bg.points[~free]])
+    # the free sites' cells, and so their steps, depend only on the sites within a couple
+    # of cells of them: the lattice sites further away are left out of the optimisation
+    # (on large grids most of the work)
+    held = np.flatnonzero(~free)
+    free_tree = cKDTree(bg.points[free])
+    free_size = bg.size[free]
+    if held.size:
+        d, j = free_tree.query(bg.points[held])
+        held = held[d <= 3.0 * np.maximum(bg.size[held], free_size[j])]
+    fixed = np.vstack([cons.fixed, bg.points[held]])
     cb = None
     if callback is not None:
         def cb(iteration, energy, grad_norm):
             return callback(iteration, None, grad_norm)
-    g = cpg_2d(bg.points[free], bnd.polygon, fixed_points=fixed if len(fixed) else None,
-               density=field_.density(), max_iter=max_iter, tol=1e-4,
-               forbidden_circles=(cen, rad) if len(cen) else None, callback=cb)
-    nfix = len(fixed)
+    # the cells whose energy the free sites change: theirs and their neighbours'
+    # (a fixed cell can share a face with a free one up to about the larger of their
+    # sizes away)
+    near = np.arange(len(fixed))
+    if len(fixed):
+        d, j = free_tree.query(fixed)
+        own = np.concatenate([field_(cons.fixed), bg.size[held]])
+        near = near[d <= 2.5 * np.maximum(own, free_size[j])]
+    moved, cvt = _cpg(bg.points[free], bnd.polygon,
+                      fixed_points=fixed if len(fixed) else None,
+                      density=field_.density(), max_iter=max_iter, tol=1e-4,
+                      forbidden_circles=(cen, rad) if len(cen) else None, callback=cb,
+                      sites_only=True, active_fixed=near)
     out = bg.points.copy()
-    moved = g.site_index >= nfix
-    idx = np.flatnonzero(free)
-    out[idx[g.site_index[moved] - nfix]] = g.sites[moved]
-    cvt = g.info["cvt"]
+    out[free] = moved
     info.update(iterations=int(cvt["iterations"]), converged=bool(cvt["converged"]),
                 free_mean_offset=cvt["free_mean_offset"])
-    return out, info
+    return out, info, (~free, bg.size)
 
 
 def _check_join(join_gaps):
@@ -953,16 +1008,18 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                 f"mlq_level_steps needs {levels} radii, got {mlq_level_steps!r}")
         base = _mlq_base(cons, float(h.max()), levels, steps)
     field_ = _size_field(cons, bnd, float(h.max()), grad, base)
-    bg, info = _graded_background(cons, bnd, field_, float(h[0]), kind="square",
-                                  aspect=float(h[1] / h[0]), max_iter=iters)
+    bg, info, lattice = _graded_background(cons, bnd, field_, float(h[0]), kind="square",
+                                           aspect=float(h[1] / h[0]), max_iter=iters)
     bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
+    if cvt is not None:
+        lattice = None
     extra = {"background": info, "size_field": _field_info(field_, cons),
              "cell_size": float(h.max())}
     if cvt is not None:
         extra["cvt"] = cvt
     h_bg = float(field_(bg).min()) if len(bg) else float(h.min())
     return cons.grid(bg, bnd, "compositePebiGrid2D", min(h_bg, float(h.min())),
-                     extra_info=extra)
+                     extra_info=extra, lattice=lattice)
 
 
 def _check_iterations(max_iter):
@@ -1153,8 +1210,9 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
         origin = None
         if seed:
             origin = np.array([x0, y0]) + np.random.default_rng(seed).random(2) * h
-        bg, info = _graded_background(cons, bnd, field_, h, kind="hex", max_iter=iters,
-                                      callback=callback, origin=origin)
+        bg, info, lattice = _graded_background(cons, bnd, field_, h, kind="hex",
+                                               max_iter=iters, callback=callback,
+                                               origin=origin)
         extra["background"] = info
     else:
         f_min = float(min(1.0, field_.sizes.min() / h if field_.sizes.size else 1.0))
@@ -1171,10 +1229,13 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
                           max_iter=iters, seed=seed, callback=callback, linearize=linearize)
         bg = res.points[res.num_fixed:]
         bg = cons.remove_background_conflicts(bg, field_(bg)) if len(bg) else bg
+        lattice = None
         extra["distmesh"] = dict(converged=bool(res.converged),
                                  iterations=int(res.iterations), max_move=float(res.max_move))
     bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
     if cvt is not None:
         extra["cvt"] = cvt
+        lattice = None
     h_bg = float(field_(bg).min()) if len(bg) else h
-    return cons.grid(bg, bnd, "pebiGrid2D", min(h_bg, h), extra_info=extra)
+    return cons.grid(bg, bnd, "pebiGrid2D", min(h_bg, h), extra_info=extra,
+                     lattice=lattice)

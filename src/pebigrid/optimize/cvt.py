@@ -399,26 +399,33 @@ def _density_values(density, pts: NDArray[np.float64]) -> NDArray[np.float64]:
     return rho
 
 
-def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None) -> _Integrals:
-    """Integrals of the clipped cells of ``pts`` (local frame, inside, distinct)."""
+def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None,
+               rows: NDArray[np.int64] | None = None) -> _Integrals:
+    """Integrals of the clipped cells of ``pts`` (local frame, inside, distinct); with
+    ``rows``, of those cells only (the others are zero; all sites shape the cells)."""
     n = len(pts)
     args, order = _kernel_args(dom, pts)
     sx, sy = args[0], args[1]
     site = np.column_stack([sx, sy])  # bucket order
+    inv = np.empty(n, np.int64)
+    inv[order] = np.arange(n)
+    todo = np.arange(n, dtype=np.int64) if rows is None else np.sort(inv[rows])
     if density is None:
-        mom, touch, *_ = _run(args, np.arange(n, dtype=np.int64), 0)
-        cand = np.flatnonzero(touch) if not dom.convex else np.zeros(0, np.int64)
+        mom = np.zeros((n, 4))
+        m, touch, *_ = _run(args, todo, 0)
+        mom[todo] = m
+        cand = todo[touch] if not dom.convex else np.zeros(0, np.int64)
         if cand.size:
             _, _, vptr, px, py = _run(args, cand, _WIDTH)
             row, ax, ay, bx, by, sg = _pieces(dom, site[cand], vptr, px, py)
             mom[cand] = _edge_moments(row, ax, ay, bx, by, sg, cand.size)
         quad = mom
     else:
-        mom = np.empty((n, 4))
-        quad = np.empty((n, 4))
+        mom = np.zeros((n, 4))
+        quad = np.zeros((n, 4))
         cand_all = []
-        for lo in range(0, n, _CHUNK):
-            cells = np.arange(lo, min(lo + _CHUNK, n), dtype=np.int64)
+        for lo in range(0, todo.size, _CHUNK):
+            cells = todo[lo:lo + _CHUNK]
             m, touch, vptr, px, py = _run(args, cells, _WIDTH)
             if dom.convex:
                 touch[:] = False
@@ -445,8 +452,6 @@ def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None) -> _Integra
             quad[cells] = _edge_quadrature(row, ax, ay, bx, by, sg, cells.size, origin,
                                            density)
         cand = np.concatenate(cand_all) if cand_all else np.zeros(0, np.int64)
-    inv = np.empty(n, np.int64)
-    inv[order] = np.arange(n)
     mom, quad = mom[inv], quad[inv]
     return _Integrals(area=mom[:, 0], mass=quad[:, 0], m1=quad[:, 1:3].copy(), j=quad[:, 3],
                       num_clipped=int(cand.size))
@@ -845,6 +850,19 @@ def cpg_2d(sites: ArrayLike | int, boundary, *, fixed_points: ArrayLike | None =
     >>> all(b <= a for a, b in zip(e, e[1:]))
     True
     """
+    return _cpg(sites, boundary, fixed_points=fixed_points, density=density,
+                max_iter=max_iter, tol=tol, method=method,
+                forbidden_circles=forbidden_circles, callback=callback, seed=seed)
+
+
+def _cpg(sites, boundary, *, fixed_points=None, density=None, max_iter=300, tol=1e-6,
+         method="lbfgs", forbidden_circles=None, callback=None, seed=None,
+         sites_only=False, active_fixed=None):
+    """:func:`cpg_2d`; with ``sites_only`` it returns ``(free sites, info)`` instead of
+    the grid, and with ``active_fixed`` (indices of fixed points) only those fixed cells
+    and the free ones are integrated -- the others shape the cells but are far enough
+    from every free site that their energy does not change (the builders' graded
+    backgrounds: a band of free sites in a large lattice)."""
     from ..voronoi.clipped_2d import clipped_pebi_2d
 
     dom = _Domain(boundary)
@@ -888,13 +906,20 @@ def cpg_2d(sites: ArrayLike | int, boundary, *, fixed_points: ArrayLike | None =
 
     x_start = x.copy()
     evals = 0
+    # (internal: only these fixed sites' cells are integrated -- the ones next to the free
+    # sites; the others still shape the cells but cannot change their energy)
+    active = None if active_fixed is None else np.concatenate(
+        [np.asarray(active_fixed, np.int64), nfix + np.arange(nfree)])
 
     def evaluate(xf):
         nonlocal evals
         evals += 1
-        return _integrate(dom, np.vstack([fixed, xf]), density)
+        return _integrate(dom, np.vstack([fixed, xf]), density, active)
 
     def offsets(r: _Integrals, rows: slice):
+        if active is not None:
+            idx = np.arange(nfix + nfree)[rows]
+            rows = idx[np.isin(idx, active)]
         off = np.hypot(*(r.m1[rows] / r.mass[rows, None]).T)
         diam = np.sqrt(4.0 * r.area[rows] / np.pi)
         if off.size == 0:
@@ -955,6 +980,8 @@ def cpg_2d(sites: ArrayLike | int, boundary, *, fixed_points: ArrayLike | None =
     info["num_cells_clipped_by_domain"] = r.num_clipped
     moved = np.any(x != x_start, axis=1)
     free_out = np.where(moved[:, None], x + dom.c0, free_user)
+    if sites_only:
+        return free_out, info
     all_sites = np.vstack([fixed_user, free_out])
     G = clipped_pebi_2d(all_sites, dom.boundary_input)
     # 0 unless clipped_pebi_2d merged sites (none closer than its duplicate_tol arrive)

@@ -65,12 +65,17 @@ class BackgroundSites:
 
         n = len(self.points)
         free = ~self.regular
-        if n > 1:
+        levels = np.unique(self.level)
+        if n > 1 and levels.size > 1:
+            # next to a point of another level (only points near a finer level can be)
+            fine = self.level > levels[0]
+            d, _ = cKDTree(self.points[fine]).query(
+                self.points, distance_upper_bound=1.5 * float(self.size.max()))
+            cand = np.flatnonzero(d <= 1.5 * self.size)
             k = min(7, n)
-            d, j = cKDTree(self.points).query(self.points, k=k)
-            near = d <= 1.5 * self.size[:, None]
-            mixed = (near & (self.level[j] != self.level[:, None])).any(axis=1)
-            free |= mixed
+            d, j = cKDTree(self.points).query(self.points[cand], k=k)
+            near = d <= 1.5 * self.size[cand, None]
+            free[cand] |= (near & (self.level[j] != self.level[cand, None])).any(axis=1)
         seeds = [np.asarray(constraint_sites, float).reshape(-1, 2), self.points[free]]
         seeds = np.vstack(seeds)
         if len(seeds):
