@@ -227,7 +227,7 @@ BOUNDS = {
     "ex13-pebi": (3.0, 3.0, 0.1),
     "ex13-composite": (3.0, 3.2, 0.1),
     "fig112": (3.0, 3.2, 0.03),
-    "branets-exact": (4.2, 5.2, 0.004),
+    "branets-exact": (4.2, 5.0, 0.0015),
     "branets-interpolate": (4.2, 5.2, 0.004),
     "geothermal": (3.3, 3.3, 0.01),
 }

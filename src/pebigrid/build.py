@@ -124,6 +124,10 @@ class _Constraints:
             self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
                                        interpolate=interpolate_fc, boundary=bnd.polygon,
                                        size_function=fc_size)
+            if gradation is not None:
+                self.fs = self._graded_face_sites(face_constraints, h_fc, fc_size,
+                                                  gradation, circle_factor, interpolate_fc,
+                                                  bnd, surface_sites_2d)
         self.cs = None
         if self.num_cells:
             import shapely
@@ -176,6 +180,32 @@ class _Constraints:
             self.corner_sites = self.corners.sites
         self.fixed = np.vstack([self.face_sites, self.cell_sites, self.prot_sites,
                                 self.corner_sites])
+
+    def _graded_face_sites(self, lines, h_fc, fc_size, gradation, circle_factor,
+                           interpolate_fc, bnd, surface_sites_2d, slack=0.5):
+        """The face sites again where the size field of their own 1D vertices (each
+        vertex's size, graded by ``gradation``) lies below ``slack`` times a fault's
+        spacing -- a fault passing a refined junction of others -- so that fault's 1D
+        cells grade down too (one size field for all constraints); ``self.fs`` as it is
+        otherwise, or if the second placement cannot conform."""
+        from .sites.size_field import SizeField
+
+        fs = self.fs
+        own = fs.radii / circle_factor
+        field_ = SizeField(h_fc, gradation, fs.vertices, own)
+        if not np.any(field_(fs.vertices) < slack * own):
+            return fs
+
+        def graded(x, _user=fc_size, _field=field_):
+            f = np.ones(len(x)) if _user is None else np.asarray(
+                _user(x), dtype=float).reshape(-1)
+            return np.minimum(f, _field(x) / h_fc)
+        try:
+            return surface_sites_2d(lines, h_fc, circle_factor=circle_factor,
+                                    interpolate=interpolate_fc, boundary=bnd.polygon,
+                                    size_function=graded)
+        except ConstraintConflictError:  # the first placement conforms: keep it
+            return fs
 
     def sources(self):
         """Where the constraint sites demand a size: every 1D vertex of the face
@@ -575,9 +605,46 @@ def _nodes_to_circle_centres(g, fs):
         return g
     xy = g.nodes.copy()
     xy[node] = fs.vertices[k]
+    fn = g.face_nodes.indices.reshape(-1, 2)
+    # a vertex split in two by round-off: both halves land on one point; they become one
+    # node and the face of length zero between them goes
+    ks, counts = np.unique(k, return_counts=True)
+    if np.any(counts > 1):
+        rep = np.arange(g.num_nodes)
+        order = np.lexsort((node, k))
+        kk, nn = k[order], node[order]
+        first = np.r_[True, kk[1:] != kk[:-1]]
+        rep[nn] = nn[first][np.cumsum(first) - 1]
+        fn = rep[fn]
+        keep = fn[:, 0] != fn[:, 1]
+        if not keep.all():
+            return _without_faces(g, xy, fn, keep)
     return Grid(nodes=xy, face_nodes=g.face_nodes, cell_faces=g.cell_faces,
                 neighbors=g.neighbors, sites=g.sites, boundary_segment=g.boundary_segment,
                 site_index=g.site_index, kind=g.kind, _info=g.info)
+
+
+def _without_faces(g, xy, fn, keep):
+    """``g`` with nodes ``xy``, face nodes ``fn`` and only the faces ``keep`` (faces of
+    length zero removed from their cells; unused nodes dropped)."""
+    from .grid import Csr
+
+    new_face = np.cumsum(keep) - 1
+    cf = g.cell_faces
+    entry_keep = keep[cf.indices]
+    counts = np.bincount(cf.row_of_entry[entry_keep], minlength=g.num_cells)
+    cell_faces = Csr(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                     new_face[cf.indices[entry_keep]].astype(np.int64))
+    fn = fn[keep]
+    used = np.unique(fn)
+    renum = np.full(len(xy), -1, np.int64)
+    renum[used] = np.arange(used.size)
+    face_nodes = Csr(np.arange(0, 2 * len(fn) + 1, 2, dtype=np.int64),
+                     renum[fn].ravel().astype(np.int64))
+    return Grid(nodes=xy[used], face_nodes=face_nodes, cell_faces=cell_faces,
+                neighbors=g.neighbors[keep], sites=g.sites,
+                boundary_segment=g.boundary_segment[keep], site_index=g.site_index,
+                kind=g.kind, _info=g.info)
 
 
 def _intrinsic_short_pairs(fixed, short):

@@ -230,15 +230,19 @@ class _SizeField:
         self.g = grading
         self.pts = np.zeros((0, 2))
         self.caps = np.zeros(0)
+        self._tree = None
 
     def add(self, pts, caps):
         self.pts = np.vstack([self.pts, pts])
         self.caps = np.concatenate([self.caps, caps])
+        self._tree = None
 
     def __call__(self, x):
         h = np.asarray(self.base(x), dtype=float)
         if self.caps.size:
-            tree = cKDTree(self.pts)
+            if self._tree is None:
+                self._tree = cKDTree(self.pts)
+            tree = self._tree
             k = min(16, self.caps.size)
             d, i = tree.query(x, k=k)
             d = d.reshape(len(x), k)
@@ -482,28 +486,40 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     # nodes whose merged wedges keep conflicting next to them get one site per arm again
     # (a conflict that follows a node down every refinement is the node's arrangement)
     node_tree = cKDTree(net.nodes)
-    near_count = np.zeros(len(net.nodes), np.int64)
-    no_merge = np.zeros(len(net.nodes), bool)
-    for attempt in range(max_refinements + 1):
-        try:
-            fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                        grading, bnd, tol, nlines, step, fine_cache=fine_cache,
-                        no_merge=no_merge)
-        except _Retry as r:
-            field_.add(r.where[None], 0.5 * field_(r.where[None]))
-            continue
-        conflicts = _conflicts(fs, bnd, tol)
-        if conflicts is None:
-            if spread:
-                fs = _spread(fs, len(net.nodes), cf, bnd, tol, base)
-            return fs if attempt == 0 else _with_refinements(fs, attempt)
-        where, local_h = conflicts
-        field_.add(where, 0.5 * local_h)
-        d, n = node_tree.query(where)
-        hit = np.zeros(len(net.nodes), bool)
-        hit[n[d <= 4.0 * local_h]] = True
-        near_count = np.where(hit, near_count + 1, 0)
-        no_merge |= near_count >= 2
+    # the last resort: everything again with one site per arm everywhere (the
+    # refinements the merged wedges caused are forgotten)
+    fs = conflicts = None
+    for merging in (True, False):
+        near_count = np.zeros(len(net.nodes), np.int64)
+        no_merge = np.full(len(net.nodes), not merging)
+        if not merging:
+            field_ = _SizeField(base, grading)
+        # (merged wedges get a few rounds only: what they cannot settle quickly the
+        # plain arrangement does, with the whole budget)
+        budget = min(max_refinements, 6) if merging else max_refinements
+        for attempt in range(budget + 1):
+            try:
+                fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
+                            grading, bnd, tol, nlines, step, fine_cache=fine_cache,
+                            no_merge=no_merge)
+            except _Retry as r:
+                field_.add(r.where[None], 0.5 * field_(r.where[None]))
+                continue
+            conflicts = _conflicts(fs, bnd, tol)
+            if conflicts is None:
+                if spread:
+                    fs = _spread(fs, len(net.nodes), cf, bnd, tol, base)
+                return fs if attempt == 0 else _with_refinements(fs, attempt)
+            where, local_h = conflicts
+            field_.add(where, 0.5 * local_h)
+            d, n = node_tree.query(where)
+            hit = np.zeros(len(net.nodes), bool)
+            hit[n[d <= 4.0 * local_h]] = True
+            near_count = np.where(hit, near_count + 1, 0)
+            no_merge |= near_count >= 2
+        merged_any = fs is not None and bool(np.any(fs.site_circles[:, 2] >= 0))
+        if not merged_any:
+            break   # no merged wedge took part: nothing to retry without them
     # still conflicting: report
     if conflicts is None:  # the last attempts could not even place the vertices
         raise ConstraintConflictError(
@@ -574,11 +590,10 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     # distance from each end to its first stop (the first vertex may not lie beyond it)
     first_stop = np.array([[st[0], elen[e] - st[-1]] if len(st) else [np.inf, np.inf]
                            for e, st in enumerate(stops)]).reshape(-1, 2)
-    # sizes along edges
-    hs = []
-    for e in range(ne):
-        h = np.minimum(field_(samp[e]), kappa * lfs[e])
-        hs.append(h)
+    # sizes along edges (the field evaluated once for all samples)
+    all_h = field_(np.vstack(samp))
+    hs = [np.minimum(part, kappa * lfs[e]) for e, part in
+          enumerate(np.split(all_h, np.cumsum([len(p) for p in samp])[:-1]))]
     # node size and radius
     h_node = np.full(nn, np.inf)
     for e in range(ne):
@@ -1191,7 +1206,22 @@ def _conflicts(fs: FaceSites, bnd, tol):
                 bad_pts.append(V[v])
                 bad_h.append(vh[v])
                 break
-    # 3. sites must lie inside the domain
+    # 3. no two sites nearly coincident (a face between them would carry their
+    # distance's round-off amplified): closer than 1e-3 of the smaller 1D cell at them
+    site_h = np.where(fs.site_circles >= 0, vh[np.maximum(fs.site_circles, 0)],
+                      np.inf).min(axis=1)
+    site_h = np.where(np.isfinite(site_h), site_h, 0.0)
+    close = tree.query_pairs(1e-3 * float(site_h.max()), output_type="ndarray") \
+        if len(fs.sites) > 1 and site_h.max() > 0 else np.zeros((0, 2), np.int64)
+    if len(close):
+        d = np.linalg.norm(fs.sites[close[:, 0]] - fs.sites[close[:, 1]], axis=1)
+        close = close[d < 1e-3 * np.minimum(site_h[close[:, 0]], site_h[close[:, 1]])]
+        for a_, b_ in close:
+            for w in np.r_[fs.site_circles[a_], fs.site_circles[b_]]:
+                if w >= 0:
+                    bad_pts.append(V[w])
+                    bad_h.append(vh[w])
+    # 4. sites must lie inside the domain
     if bnd is not None:
         inside = shapely.intersects_xy(bnd.polygon, fs.sites[:, 0], fs.sites[:, 1])
         for s in np.flatnonzero(~inside):
