@@ -567,17 +567,17 @@ class _Feasible:
             return empty
         parts = []
         for idx, rmax, tree in self.classes:
-            d, _ = tree.query(p, k=1, distance_upper_bound=rmax, workers=_workers(len(p)))
-            cand = np.flatnonzero(d < rmax)
-            if cand.size == 0:
+            # the nearest few circles of the class (radii within a factor 2: a site inside
+            # more than eight of them is inside one of its eight nearest)
+            k = min(8, idx.size)
+            d, j = tree.query(p, k=k, distance_upper_bound=rmax, workers=_workers(len(p)))
+            d = d.reshape(len(p), k)
+            j = j.reshape(len(p), k)
+            hit = d < rmax
+            if not hit.any():
                 continue
-            lists = tree.query_ball_point(p[cand], rmax)
-            lens = np.fromiter((len(v) for v in lists), np.int64, len(lists))
-            if lens.sum() == 0:
-                continue
-            who = np.repeat(cand, lens)
-            circ = idx[np.concatenate([np.asarray(v, np.int64) for v in lists if len(v)])]
-            parts.append((who, circ))
+            who, col = np.nonzero(hit)
+            parts.append((who, idx[j[who, col]]))
         if not parts:
             return empty
         who = np.concatenate([w for w, _ in parts])
