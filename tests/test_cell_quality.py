@@ -275,3 +275,38 @@ def test_same_input_same_grid(builder):
     b = _quiet(fn, 0.08, (1, 1), face_constraints=EX13, cell_constraints=WELLS)
     assert a.sites.tobytes() == b.sites.tobytes()
     assert np.array_equal(a.face_nodes.indices, b.face_nodes.indices)
+
+
+# ------------------------------------------------------------ MRST, where it is installed
+def _mrst_tool():
+    """``../shared/tools/mrst-octave.sh`` next to the checkout, with Octave and an MRST
+    set up by it (``/tmp/mrst-src``); None otherwise (CI machines have neither)."""
+    import shutil
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[2] / "shared" / "tools" / "mrst-octave.sh"
+    if not tool.exists() or shutil.which("octave-cli") is None or \
+            not Path("/tmp/mrst-src/startup.m").exists():
+        return None
+    return tool
+
+
+@pytest.mark.parametrize("name, upr", [("ex13-pebi", 5.7e-3), ("ex13-composite", 5.0e-3),
+                                       ("branets-interpolate", 3.1e-3)])
+def test_mrst_tpfa_no_worse_than_upr(name, upr, tmp_path):
+    """Real MRST (GNU Octave) loads the .mat we write, runs its own computeGeometry and
+    incompTPFA on p = x + 0.37 y: the error is below that of upr's own grids."""
+    import subprocess
+
+    tool = _mrst_tool()
+    if tool is None:
+        pytest.skip("GNU Octave with MRST (../shared/tools/mrst-octave.sh setup) not here")
+    G, _ = case(name)
+    path = tmp_path / "g.mat"
+    pebigrid.write(G, path)
+    out = subprocess.run(["bash", str(tool), "tpfa", str(path)], capture_output=True,
+                         text=True, timeout=600).stdout
+    err = float(out.split("tpfa_error")[1])
+    print(f"\n[{name}] MRST {out.strip()}")
+    assert f"cells {G.num_cells} " in out
+    assert err < upr
