@@ -182,6 +182,47 @@ def test_acute_crossing_shares_one_site_per_wedge():
     assert cell_elongations(G).max() < 1.3 / np.sin(a) * 1.15
 
 
+def test_node_arms_do_not_shrink_their_own_node():
+    # a Y junction: node 0 (size 6) with two arms whose vertices are small because the
+    # arms face each other; a foreign vertex near the node keeps its own size
+    from pebigrid.build import _node_arm_sources
+
+    V = np.array([[0, 0], [-5, 0], [2, 0.4], [4, 0.8], [2, -0.4], [4, -0.8], [0.5, 3.0]],
+                 float)
+    S = np.array([[0, 1], [0, 2], [2, 3], [0, 4], [4, 5]])
+    own = np.array([6.0, 6.0, 0.8, 1.5, 0.8, 1.5, 0.3])
+    out = _node_arm_sources(V, S, own, 0.25)
+    d = np.linalg.norm(V - V[0], axis=1)
+    arms = [2, 3, 4, 5]
+    assert np.allclose(out[arms], np.maximum(own[arms], 6.0 - 0.25 * d[arms]))
+    assert out[6] == own[6] and out[0] == 6.0
+    # the graded field at the node is then the node's own size, not that of its arms
+    f = SizeField(100.0, 0.25, V[:6], out[:6])
+    assert f(V[:1])[0] == pytest.approx(6.0)
+
+
+def test_flat_reflex_corner_beside_a_fault_circle_gets_two_sites():
+    # a reflex corner of 181 degrees with a fault vertex's circle over the equal split
+    from pebigrid.sites.corner_sites import reflex_corner_sites, reflex_corners
+
+    dip = np.tan(np.radians(0.5)) * 50
+    bnd = as_boundary([[0, 0], [100, 0], [100, 50], [50, 50 - dip], [0, 50]])
+    P, D, A = reflex_corners(bnd)
+    assert len(P) == 1 and np.degrees(A[0]) == pytest.approx(181, abs=0.01)
+    avoid = P + [[0.0, -9.0]]          # straight below the corner, inside the domain
+    radii = np.array([7.8])
+    cs = reflex_corner_sites(bnd, 25.0, avoid=avoid, avoid_radii=radii)
+    assert len(cs.skipped) == 0 and len(cs.sites) == 2
+    assert np.all(np.linalg.norm(cs.sites - avoid, axis=1) > radii)
+    # the face between the two cells runs through the corner, inside the domain, and
+    # leaves each cell at most 150 degrees of the corner
+    t = np.sort((np.arctan2(*(cs.sites - P).T[::-1]) - np.arctan2(D[0, 1], D[0, 0]))
+                % (2 * np.pi))
+    mid = np.degrees(t.mean())
+    assert np.degrees(A[0]) - 150 <= mid <= 150
+    assert shapely.contains_xy(bnd.polygon, cs.sites[:, 0], cs.sites[:, 1]).all()
+
+
 # ---------------------------------------------------------------------------- corners
 @pytest.mark.parametrize("builder", ["pebi", "composite"])
 def test_conforming_builders_give_convex_cells_at_reflex_corners(builder):
@@ -222,14 +263,15 @@ CASES = {
     "branets-interpolate": lambda: _branets(interpolate_fc=True),
     "geothermal": _geothermal,
 }
-# measured: elongation, neighbour ratio, smallest / h^2 -- the bounds leave ~15% margin
+# measured: elongation, neighbour ratio, smallest / h^2 -- the bounds leave ~15% margin,
+# except the neighbour ratios of Branets and 1.6.6, held at the bound of 4
 BOUNDS = {
     "ex13-pebi": (3.0, 3.0, 0.1),
     "ex13-composite": (3.0, 3.2, 0.1),
     "fig112": (3.0, 3.2, 0.03),
-    "branets-exact": (4.2, 5.0, 0.0015),
-    "branets-interpolate": (4.2, 5.2, 0.004),
-    "geothermal": (3.3, 3.3, 0.01),
+    "branets-exact": (4.2, 4.0, 0.005),
+    "branets-interpolate": (4.2, 4.0, 0.004),
+    "geothermal": (3.7, 4.0, 0.025),
 }
 
 

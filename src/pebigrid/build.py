@@ -75,6 +75,36 @@ def _check_factor(name, value, lo=0.0, hi=np.inf, lo_open=True, hi_open=False):
     return v
 
 
+def _node_arm_sources(V, S, own, g):
+    """Sizes of 1D vertices as sources of the faults' own size field, raised along the
+    arms of every node (ends, junctions) so that the field at the node is no smaller
+    than the node's own size: ``own[v] >= own[n] - g |x_v - x_n|`` for the vertices ``v``
+    of ``n``'s arms.  Near an acute junction the arms' vertices are small because the
+    arms face each other (spacing ~ distance from the node times the sine of the angle);
+    as sources they would shrink the node, hence its arms' vertices, once more at every
+    placement.  A foreign fault passing the junction is not an arm: it still grades."""
+    own = own.copy()
+    deg = np.bincount(S.ravel(), minlength=len(V))
+    nbr = [[] for _ in range(len(V))]
+    for a, b in S.tolist():
+        nbr[a].append(b)
+        nbr[b].append(a)
+    for n in np.flatnonzero((deg != 2) & (deg > 0)).tolist():
+        reach = own[n] / g
+        for first in nbr[n]:
+            prev, v = n, first
+            while True:
+                d = float(np.hypot(*(V[v] - V[n])))
+                if d >= reach:
+                    break
+                own[v] = max(own[v], own[n] - g * d)
+                if deg[v] != 2:
+                    break
+                nxt = nbr[v][0] if nbr[v][0] != prev else nbr[v][1]
+                prev, v = v, nxt
+    return own
+
+
 class _Constraints:
     """Face and cell constraint sites, with everything needed to label the grid."""
 
@@ -192,6 +222,7 @@ class _Constraints:
 
         fs = self.fs
         own = fs.radii / circle_factor
+        own = _node_arm_sources(fs.vertices, fs.segments, own, gradation)
         field_ = SizeField(h_fc, gradation, fs.vertices, own)
         if not np.any(field_(fs.vertices) < slack * own):
             return fs

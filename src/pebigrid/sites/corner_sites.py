@@ -127,10 +127,14 @@ def reflex_corner_sites(bnd: Boundary, size, *, avoid=None, avoid_radii=None,
             near = tree.query_ball_point(p, 2.0 * ri)
             clear = not near
             if clear and avoid_radii is not None:
-                dd, j = tree.query(s, k=min(8, tree.n))
-                dd = dd.reshape(len(s), -1)
-                j = j.reshape(len(s), -1)
-                clear = bool(np.all(dd > np.asarray(avoid_radii)[np.minimum(j, tree.n - 1)]))
+                clear = bool(_outside_circles(s, tree, avoid_radii).all())
+                if not clear and k == 2:
+                    # the equal split meets a fault's circle: any two angles whose
+                    # bisector splits the wedge into pieces of at most the largest
+                    # corner wedge keep both cells convex
+                    s2 = _two_clear_sites(p, d, phi, ri, tree, avoid_radii)
+                    if s2 is not None:
+                        s, clear = s2, True
             if clear:
                 ok = True
                 break
@@ -149,6 +153,40 @@ def reflex_corner_sites(bnd: Boundary, size, *, avoid=None, avoid_radii=None,
                            np.asarray(skipped, np.int64))
     return CornerSites(np.vstack(sites), np.concatenate(owner), np.vstack(cen),
                        np.asarray(rad), np.asarray(skipped, np.int64))
+
+
+def _outside_circles(s, tree, avoid_radii):
+    """Mask of the points ``s`` outside every circle of ``avoid_radii`` around the
+    points of ``tree`` (the eight nearest centres are looked at)."""
+    dd, j = tree.query(s, k=min(8, tree.n))
+    dd = dd.reshape(len(s), -1)
+    j = j.reshape(len(s), -1)
+    return np.all(dd > np.asarray(avoid_radii)[np.minimum(j, tree.n - 1)], axis=1)
+
+
+def _two_clear_sites(p, d, phi, r, tree, avoid_radii, num_angles=181):
+    """Two sites at distance ``r`` from the corner ``p``, outside the avoided circles,
+    at angles ``t1 < t2`` (counter-clockwise from the leaving edge ``d``) with
+    ``phi - MAX_CORNER_WEDGE <= (t1 + t2) / 2 <= MAX_CORNER_WEDGE`` (the face between
+    their cells runs through the corner at that angle; each cell spans at most
+    ``MAX_CORNER_WEDGE`` of the interior angle ``phi``); the pair nearest the equal
+    split, or None."""
+    t = phi * (np.arange(num_angles) + 0.5) / num_angles
+    a0 = np.arctan2(d[1], d[0])
+    cand = p + r * np.column_stack([np.cos(a0 + t), np.sin(a0 + t)])
+    ok = _outside_circles(cand, tree, avoid_radii)
+    if ok.sum() < 2:
+        return None
+    i = np.flatnonzero(ok)
+    t1, t2 = np.meshgrid(t[i], t[i], indexing="ij")
+    mid = 0.5 * (t1 + t2)
+    good = (t1 < t2) & (mid >= phi - MAX_CORNER_WEDGE) & (mid <= MAX_CORNER_WEDGE) \
+        & (t2 - t1 >= 0.25 * phi)
+    if not good.any():
+        return None
+    cost = np.abs(t1 - 0.25 * phi) + np.abs(t2 - 0.75 * phi)
+    a, b = np.unravel_index(np.argmin(np.where(good, cost, np.inf)), cost.shape)
+    return cand[[i[a], i[b]]]
 
 
 def _distance_to_other_edges(p, a, b):

@@ -323,6 +323,12 @@ def _feature_index(net: EdgeNetwork, bnd, step):
     return out
 
 
+#: Along a fault that ends on the boundary, the boundary counts as this many times
+#: farther than it is in the local feature size (the wedge between them needs room
+#: for one row of sites, not for two).
+BOUNDARY_FEATURE_FACTOR = 1.6
+
+
 def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
     """Distance from every sample to the nearest *other* edge or boundary segment.
 
@@ -367,6 +373,13 @@ def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
             at = isb & (np.linalg.norm(a + tt[..., None] * d - node[:, None, :], axis=-1) <= tol)
             ok &= ~at
     dist = np.where(ok, dist, np.inf)
+    # in the wedge between a fault and the boundary it ends on, the boundary has no
+    # sites of its own: the fault's sites need only stay inside it (offset ~1/3 of the
+    # 1D cell), not clear of another constraint's circles
+    if bnd is not None and net.node_boundary.any():
+        ends_on_bnd = net.node_boundary[en[sample_edge]].any(axis=1)
+        wedge = ~is_edge & ends_on_bnd[:, None]
+        dist = np.where(wedge, BOUNDARY_FEATURE_FACTOR * dist, dist)
     return dist.min(axis=1)
 
 
