@@ -223,6 +223,33 @@ def test_flat_reflex_corner_beside_a_fault_circle_gets_two_sites():
     assert shapely.contains_xy(bnd.polygon, cs.sites[:, 0], cs.sites[:, 1]).all()
 
 
+def test_reflex_corner_next_to_a_fault_site_is_paired_with_it():
+    # a fault's site 2 m from a flat reflex corner leaves no room for a corner circle:
+    # one new site as far from the corner makes it a Voronoi vertex of two convex cells
+    from pebigrid.sites.corner_sites import reflex_corner_sites, reflex_corners
+
+    dip = np.tan(np.radians(0.5)) * 50
+    bnd = as_boundary([[0, 0], [100, 0], [100, 50], [50, 50 - dip], [0, 50]])
+    P, D, A = reflex_corners(bnd)
+    a = P[0] + 2.0 * np.array([np.cos(np.radians(-60)), np.sin(np.radians(-60))])
+    vertex = P[0] + [-14.0, -10.0]
+    cs = reflex_corner_sites(bnd, 25.0, avoid=np.vstack([a, vertex]),
+                             avoid_radii=np.array([0.0, 12.0]))
+    assert len(cs.skipped) == 0 and len(cs.sites) == 1
+    b = cs.sites[0]
+    assert np.linalg.norm(b - P[0]) == pytest.approx(2.0)
+    assert np.linalg.norm(b - vertex) > 12.0
+    assert cs.radii[0] == pytest.approx(2.0)
+    # the corner is then a point of the face between a and b, which enters the domain
+    # and leaves each cell at most 150 degrees of the corner
+    u = (b - a) / np.linalg.norm(b - a)
+    along = np.array([-u[1], u[0]])
+    assert abs(np.dot(P[0] - 0.5 * (a + b), u)) < 1e-9
+    ang = np.degrees((np.arctan2(*(np.sign(np.dot(along, [0, -1])) * along)[::-1])
+                      - np.arctan2(D[0, 1], D[0, 0])) % (2 * np.pi))
+    assert np.degrees(A[0]) - 150 <= ang <= 150
+
+
 # ---------------------------------------------------------------------------- corners
 @pytest.mark.parametrize("builder", ["pebi", "composite"])
 def test_conforming_builders_give_convex_cells_at_reflex_corners(builder):
@@ -291,7 +318,7 @@ def test_cells_of_the_chapter_cases(name):
     assert q.max_elongation <= elong
     assert q.max_neighbour_volume_ratio <= ratio
     assert q.min_cell_volume_relative >= smallest
-    assert q.num_nonconvex_cells <= (2 if name == "geothermal" else 0)
+    assert q.num_nonconvex_cells == 0
     # the centroid-based TPFA error: no worse than upr's grids (5.7e-3 Example 1.3,
     # 3.1e-3 Branets)
     assert q.tpfa_centroid_error < (6e-3 if name.startswith(("ex13", "fig")) else 4e-3)

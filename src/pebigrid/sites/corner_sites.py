@@ -141,11 +141,17 @@ def reflex_corner_sites(bnd: Boundary, size, *, avoid=None, avoid_radii=None,
             ri *= 0.5
             if ri < 0.1 * h[i]:
                 break
+        if not ok and k == 2 and tree is not None and avoid_radii is not None:
+            # no room for a circle of its own: pair the corner with the site nearest
+            # to it (a fault's site), one new site as far from the corner
+            s_pair = _partner_site(p, d, phi, tree, np.asarray(avoid_radii))
+            if s_pair is not None:
+                s, ri, ok = s_pair[0][None], s_pair[1], True
         if not ok or not shapely.contains_xy(bnd.polygon, s[:, 0], s[:, 1]).all():
             skipped.append(i)
             continue
         sites.append(s)
-        owner.append(np.full(k, i))
+        owner.append(np.full(len(s), i))
         cen.append(p)
         rad.append(ri)
     if not sites:
@@ -187,6 +193,43 @@ def _two_clear_sites(p, d, phi, r, tree, avoid_radii, num_angles=181):
     cost = np.abs(t1 - 0.25 * phi) + np.abs(t2 - 0.75 * phi)
     a, b = np.unravel_index(np.argmin(np.where(good, cost, np.inf)), cost.shape)
     return cand[[i[a], i[b]]]
+
+
+def _partner_site(p, d, phi, tree, avoid_radii, num_angles=181):
+    """One site that, with the existing site ``a`` nearest to the corner ``p``, makes
+    the corner a Voronoi vertex of two convex cells: at ``|a - p|`` from the corner, at
+    an angle ``t_b`` such that the face between the two (the bisector, through ``p`` at
+    ``(t_a + t_b) / 2``) leaves each at most ``MAX_CORNER_WEDGE`` of the corner, outside
+    every avoided circle, and no other avoided point as close to the corner.  Returns
+    ``(site, radius)`` or None."""
+    k = min(8, tree.n)
+    dd, j = tree.query(p, k=k)
+    dd, j = np.atleast_1d(dd), np.atleast_1d(j)
+    sites = np.flatnonzero((avoid_radii[np.minimum(j, tree.n - 1)] == 0) & np.isfinite(dd))
+    if sites.size == 0:
+        return None
+    first = sites[0]
+    r = float(dd[first])
+    # every other point (sites and constraint vertices alike) clearly farther away
+    if r <= 0 or np.any(dd[np.arange(len(dd)) != first] < 1.05 * r):
+        return None
+    a = tree.data[j[first]]
+    a0 = np.arctan2(d[1], d[0])
+    t_a = (np.arctan2(a[1] - p[1], a[0] - p[0]) - a0) % (2 * np.pi)
+    if not 0 < t_a < phi:
+        return None
+    t = phi * (np.arange(num_angles) + 0.5) / num_angles
+    mid = 0.5 * (t + t_a)
+    good = (mid >= phi - MAX_CORNER_WEDGE) & (mid <= MAX_CORNER_WEDGE) \
+        & (np.abs(t - t_a) >= 0.25 * phi)
+    cand = p + r * np.column_stack([np.cos(a0 + t), np.sin(a0 + t)])
+    good &= _outside_circles(cand, tree, avoid_radii)
+    if not good.any():
+        return None
+    # nearest the mirror image of a about the corner's bisector
+    want = phi - t_a
+    b = int(np.argmin(np.where(good, np.abs(t - want), np.inf)))
+    return cand[b], r
 
 
 def _distance_to_other_edges(p, a, b):
