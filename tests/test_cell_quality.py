@@ -240,13 +240,16 @@ def test_reflex_corner_next_to_a_fault_site_is_paired_with_it():
     assert np.linalg.norm(b - P[0]) == pytest.approx(2.0)
     assert np.linalg.norm(b - vertex) > 12.0
     assert cs.radii[0] == pytest.approx(2.0)
-    # the corner is then a point of the face between a and b, which enters the domain
-    # and leaves each cell at most 150 degrees of the corner
+    # the corner is then a point of the face between a and b (their bisector), which
+    # leaves each cell at most 150 degrees of the corner: the face's direction into the
+    # domain, measured from the corner's leaving edge
     u = (b - a) / np.linalg.norm(b - a)
-    along = np.array([-u[1], u[0]])
     assert abs(np.dot(P[0] - 0.5 * (a + b), u)) < 1e-9
-    ang = np.degrees((np.arctan2(*(np.sign(np.dot(along, [0, -1])) * along)[::-1])
-                      - np.arctan2(D[0, 1], D[0, 0])) % (2 * np.pi))
+    along = np.array([-u[1], u[0]])
+    if not shapely.contains_xy(bnd.polygon, *(P[0] + 1e-3 * along)):
+        along = -along
+    ang = np.degrees((np.arctan2(along[1], along[0]) - np.arctan2(D[0, 1], D[0, 0]))
+                     % (2 * np.pi))
     assert np.degrees(A[0]) - 150 <= ang <= 150
 
 

@@ -7,7 +7,9 @@ over it is inconsistent.  :func:`reflex_corner_sites` puts ``k`` sites on a smal
 around every reflex corner, at equal angles inside the interior wedge; with no other site
 in that circle the corner is a Voronoi vertex shared by exactly those ``k`` cells, their
 separating faces are bisectors through the corner, and each cell is one convex piece of
-the wedge (at most 150 degrees) clipped by one boundary edge.
+the wedge (at most 150 degrees) clipped by one boundary edge.  Beside a fault, whose
+circles no site may enter, the sites take other angles that still split the wedge into
+convex cells, or the corner is paired with the fault's nearest site.
 """
 
 from __future__ import annotations
@@ -87,7 +89,12 @@ def reflex_corner_sites(bnd: Boundary, size, *, avoid=None, avoid_radii=None,
     avoid : (k, 2) array_like of float [m], optional
         Points (other sites, constraint vertices) no corner circle may contain; a corner
         with one within twice its radius gets a smaller circle, down to a tenth of the
-        size, or is skipped.
+        size.  Where the equal split of a two-site corner falls in an avoided circle,
+        the two sites take any angles that still give two convex cells; where no circle
+        fits at all, the corner is paired with the nearest avoided site (radius 0): one
+        new site as far from the corner, so the corner lies on the face between them
+        (its circle, of that radius, is then in ``centres``/``radii``).  Otherwise the
+        corner is skipped.
     avoid_radii : (k,) array_like of float [m], optional
         Circles (the faults' conformity circles, centred on ``avoid``) the corner sites
         must stay out of.
@@ -170,24 +177,35 @@ def _outside_circles(s, tree, avoid_radii):
     return np.all(dd > np.asarray(avoid_radii)[np.minimum(j, tree.n - 1)], axis=1)
 
 
-def _two_clear_sites(p, d, phi, r, tree, avoid_radii, num_angles=181):
-    """Two sites at distance ``r`` from the corner ``p``, outside the avoided circles,
-    at angles ``t1 < t2`` (counter-clockwise from the leaving edge ``d``) with
-    ``phi - MAX_CORNER_WEDGE <= (t1 + t2) / 2 <= MAX_CORNER_WEDGE`` (the face between
-    their cells runs through the corner at that angle; each cell spans at most
-    ``MAX_CORNER_WEDGE`` of the interior angle ``phi``); the pair nearest the equal
-    split, or None."""
+def _candidates(p, d, phi, r, num_angles=181):
+    """``(angles, points)``: ``num_angles`` points at distance ``r`` from the corner
+    ``p``, at angles spread over the interior wedge (counter-clockwise from the leaving
+    edge ``d``, interior angle ``phi``)."""
     t = phi * (np.arange(num_angles) + 0.5) / num_angles
     a0 = np.arctan2(d[1], d[0])
-    cand = p + r * np.column_stack([np.cos(a0 + t), np.sin(a0 + t)])
-    ok = _outside_circles(cand, tree, avoid_radii)
-    if ok.sum() < 2:
-        return None
-    i = np.flatnonzero(ok)
-    t1, t2 = np.meshgrid(t[i], t[i], indexing="ij")
+    return t, p + r * np.column_stack([np.cos(a0 + t), np.sin(a0 + t)])
+
+
+def _convex_split(t1, t2, phi):
+    """Whether two sites equidistant from a corner, at angles ``t1`` and ``t2`` of its
+    interior wedge ``phi``, split it into two cells of at most ``MAX_CORNER_WEDGE``
+    each (their face runs through the corner at ``(t1 + t2) / 2``), a quarter of the
+    wedge apart at least."""
     mid = 0.5 * (t1 + t2)
-    good = (t1 < t2) & (mid >= phi - MAX_CORNER_WEDGE) & (mid <= MAX_CORNER_WEDGE) \
-        & (t2 - t1 >= 0.25 * phi)
+    return (mid >= phi - MAX_CORNER_WEDGE) & (mid <= MAX_CORNER_WEDGE) \
+        & (np.abs(t2 - t1) >= 0.25 * phi)
+
+
+def _two_clear_sites(p, d, phi, r, tree, avoid_radii):
+    """Two sites at distance ``r`` from the corner ``p``, outside the avoided circles,
+    splitting the wedge into two convex cells (:func:`_convex_split`); the pair nearest
+    the equal split, or None."""
+    t, cand = _candidates(p, d, phi, r)
+    i = np.flatnonzero(_outside_circles(cand, tree, avoid_radii))
+    if i.size < 2:
+        return None
+    t1, t2 = np.meshgrid(t[i], t[i], indexing="ij")
+    good = (t1 < t2) & _convex_split(t1, t2, phi)
     if not good.any():
         return None
     cost = np.abs(t1 - 0.25 * phi) + np.abs(t2 - 0.75 * phi)
@@ -195,40 +213,32 @@ def _two_clear_sites(p, d, phi, r, tree, avoid_radii, num_angles=181):
     return cand[[i[a], i[b]]]
 
 
-def _partner_site(p, d, phi, tree, avoid_radii, num_angles=181):
+def _partner_site(p, d, phi, tree, avoid_radii):
     """One site that, with the existing site ``a`` nearest to the corner ``p``, makes
     the corner a Voronoi vertex of two convex cells: at ``|a - p|`` from the corner, at
-    an angle ``t_b`` such that the face between the two (the bisector, through ``p`` at
-    ``(t_a + t_b) / 2``) leaves each at most ``MAX_CORNER_WEDGE`` of the corner, outside
-    every avoided circle, and no other avoided point as close to the corner.  Returns
-    ``(site, radius)`` or None."""
-    k = min(8, tree.n)
-    dd, j = tree.query(p, k=k)
+    an angle that splits the wedge convexly with ``a`` (:func:`_convex_split`), outside
+    every avoided circle, with no other avoided point nearly as close to the corner.
+    Returns ``(site, radius)`` or None."""
+    dd, j = tree.query(p, k=min(8, tree.n))
     dd, j = np.atleast_1d(dd), np.atleast_1d(j)
-    sites = np.flatnonzero((avoid_radii[np.minimum(j, tree.n - 1)] == 0) & np.isfinite(dd))
+    sites = np.flatnonzero(avoid_radii[j] == 0)
     if sites.size == 0:
         return None
     first = sites[0]
     r = float(dd[first])
     # every other point (sites and constraint vertices alike) clearly farther away
-    if r <= 0 or np.any(dd[np.arange(len(dd)) != first] < 1.05 * r):
+    if r <= 0 or np.any(np.delete(dd, first) < 1.05 * r):
         return None
     a = tree.data[j[first]]
-    a0 = np.arctan2(d[1], d[0])
-    t_a = (np.arctan2(a[1] - p[1], a[0] - p[0]) - a0) % (2 * np.pi)
+    t_a = (np.arctan2(a[1] - p[1], a[0] - p[0]) - np.arctan2(d[1], d[0])) % (2 * np.pi)
     if not 0 < t_a < phi:
         return None
-    t = phi * (np.arange(num_angles) + 0.5) / num_angles
-    mid = 0.5 * (t + t_a)
-    good = (mid >= phi - MAX_CORNER_WEDGE) & (mid <= MAX_CORNER_WEDGE) \
-        & (np.abs(t - t_a) >= 0.25 * phi)
-    cand = p + r * np.column_stack([np.cos(a0 + t), np.sin(a0 + t)])
-    good &= _outside_circles(cand, tree, avoid_radii)
+    t, cand = _candidates(p, d, phi, r)
+    good = _convex_split(t_a, t, phi) & _outside_circles(cand, tree, avoid_radii)
     if not good.any():
         return None
     # nearest the mirror image of a about the corner's bisector
-    want = phi - t_a
-    b = int(np.argmin(np.where(good, np.abs(t - want), np.inf)))
+    b = int(np.argmin(np.where(good, np.abs(t - (phi - t_a)), np.inf)))
     return cand[b], r
 
 

@@ -337,7 +337,8 @@ def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
     ~8 ``step`` can be missed, and those never limit the size.  Edges sharing a node with
     the sample's edge count only where the sample lies on their side of the node (so arms
     meeting at a node constrain each other by ``t sin(angle)`` when the angle is acute,
-    and not at all otherwise).
+    and not at all otherwise).  Along an edge with an end on the boundary, boundary
+    distances count ``BOUNDARY_FEATURE_FACTOR`` times.
     """
     ne = len(net.edge_curve)
     idx = _feature_index(net, bnd, step)
