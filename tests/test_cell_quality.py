@@ -201,6 +201,22 @@ def test_node_arms_do_not_shrink_their_own_node():
     assert f(V[:1])[0] == pytest.approx(6.0)
 
 
+def test_march_leaves_no_sliver_before_a_stop():
+    # a locked walk from a node grading up (g = 0.25) that runs into a mandatory vertex
+    # (a stop) used to end a fifth of the local size short of it: the last 1D cell was
+    # a sliver beside full-size ones (Branets, fault 7's bend at (295, -343))
+    from pebigrid.sites.face_sites import _march
+
+    worst = np.inf
+    for sB in np.linspace(15.0, 60.0, 400):
+        s = np.linspace(0.0, sB, 50)
+        h = 2.0 + 0.25 * s
+        p = _march(s, h, 0.0, sB, (sB, s, h), None, sB)
+        assert p[0] == 0.0 and p[-1] == sB and (np.diff(p) > 0).all()
+        worst = min(worst, (np.diff(p) / np.interp(p[1:], s, h)).min())
+    assert worst > 0.25
+
+
 def test_flat_reflex_corner_beside_a_fault_circle_gets_two_sites():
     # a reflex corner of 181 degrees with a fault vertex's circle over the equal split
     from pebigrid.sites.corner_sites import reflex_corner_sites, reflex_corners

@@ -1062,6 +1062,11 @@ def _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen):
     return h
 
 
+#: a march whose two walks stop less than this fraction of the local size apart takes
+#: one step back, so the middle 1D cell is no sliver beside full-size neighbours
+MIN_MARCH_GAP = 0.3
+
+
 def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
     """Vertex positions from ``sA`` to ``sB``: stepping by the local size from both ends
     (positions near a node depend only on the sizes near it), evenly in the middle.
@@ -1103,6 +1108,12 @@ def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
     bwd[0] = sB
     f, b = fwd[-1], bwd[-1]
     hm = 0.5 * (np.interp(f, s, h) + np.interp(b, s, h))
+    if b - f < MIN_MARCH_GAP * hm and max(len(fwd), len(bwd)) > 1:
+        # the walks stopped a sliver apart (a locked walk runs up to a stop, say): the
+        # longer walk gives back its last step and the middle spans both
+        (fwd if len(fwd) >= len(bwd) else bwd).pop()
+        f, b = fwd[-1], bwd[-1]
+        hm = 0.5 * (np.interp(f, s, h) + np.interp(b, s, h))
     k = max(1, int(np.round((b - f) / hm)))
     middle = f + (b - f) * np.arange(1, k) / k
     return np.concatenate([fwd, middle, bwd[::-1]])
