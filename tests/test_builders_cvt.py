@@ -97,7 +97,7 @@ def test_cvt_callback_and_options():
 
 @pytest.mark.parametrize("builder", BUILDERS)
 def test_bad_optimize_value(builder):
-    with pytest.raises(pebigrid.InvalidGeometryError, match="optimize"):
+    with pytest.raises(pebigrid.OptionError, match="optimize"):
         BUILDERS[builder](0.1, (1, 1), face_constraints=FAULTS[:1], optimize="lloyd-ish")
 
 

@@ -10,8 +10,14 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.casefile import (CaseFileError, build_case, case_to_toml, example_case,
-                               load_case, parse_case)
+from pebigrid.casefile import (
+    CaseFileError,
+    build_case,
+    case_to_toml,
+    example_case,
+    load_case,
+    parse_case,
+)
 from pebigrid.cli import main
 from pebigrid.errors import PebigridError
 from pebigrid.testing import assert_valid_grid

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 import pebigrid
 from pebigrid import clipped_pebi_2d
-from pebigrid.errors import InvalidGeometryError, PebigridError
+from pebigrid.errors import InvalidGeometryError, OptionError, PebigridError
 from pebigrid.testing import assert_valid_grid
 
 DATA = Path(pebigrid.__file__).parent / "data"
@@ -287,7 +287,7 @@ def test_bad_boundary_raises_a_clear_error(boundary, message):
     ([[0.5, 0.5]], {"duplicate_tol": np.nan}, "duplicate_tol"),
 ])
 def test_bad_sites_raise_a_clear_error(sites, kwargs, message):
-    with pytest.raises(InvalidGeometryError, match=message):
+    with pytest.raises((OptionError, InvalidGeometryError), match=message):
         clipped_pebi_2d(sites, UNIT, **kwargs)
 
 
@@ -346,8 +346,8 @@ def test_strongly_clustered_sites(snap):
     sites = np.vstack([0.3 + 0.01 * rng.random((3000, 2)), rng.random((200, 2))])
     if snap:
         sites = np.round(sites * 4000) / 4000  # cocircular quadruples and duplicates
-    from pebigrid.voronoi.clipped_2d import _Buckets, _Hull
     from pebigrid.geometry.polygons import as_boundary
+    from pebigrid.voronoi.clipped_2d import _Buckets, _Hull
 
     assert _Buckets(sites - 0.5, _Hull(as_boundary(UNIT), np.array([0.5, 0.5]))).clustered
     g = clipped_pebi_2d(sites, UNIT)

@@ -8,6 +8,7 @@ import shapely
 from scipy.spatial.transform import Rotation
 
 from pebigrid import InvalidGeometryError, clipped_pebi_3d, mirrored_pebi_3d
+from pebigrid.errors import OptionError
 from pebigrid.testing import assert_valid_grid
 
 CUBE = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
@@ -230,9 +231,9 @@ def test_bad_input(sites, boundary, match):
 
 
 def test_bad_tolerance():
-    with pytest.raises(InvalidGeometryError, match="snap_tol"):
+    with pytest.raises(OptionError, match="snap_tol"):
         clipped_pebi_3d([[0.5, 0.5, 0.5]], CUBE, snap_tol=-1)
-    with pytest.raises(InvalidGeometryError, match="duplicate_tol"):
+    with pytest.raises(OptionError, match="duplicate_tol"):
         clipped_pebi_3d([[0.5, 0.5, 0.5]], CUBE, duplicate_tol=float("nan"))
 
 

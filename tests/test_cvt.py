@@ -10,7 +10,7 @@ import shapely
 
 import pebigrid
 from pebigrid import clipped_pebi_2d, cpg_2d, cvt_energy_2d
-from pebigrid.errors import InvalidGeometryError
+from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.optimize.cvt import CIRCLE_MARGIN
 from pebigrid.testing import assert_valid_grid
 
@@ -440,7 +440,8 @@ def test_max_iter_zero_and_tol_stop():
     (lambda: cpg_2d([[0.5, 0.5]], UNIT, seed=1.5), "seed"),
 ])
 def test_bad_input_raises_named_errors(call, fragment):
-    with pytest.raises(InvalidGeometryError, match=fragment):
+    # bad shapes are geometry errors, bad options option errors: both name the problem
+    with pytest.raises((InvalidGeometryError, OptionError), match=fragment):
         call()
     assert issubclass(InvalidGeometryError, ValueError)
 

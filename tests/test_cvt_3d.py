@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pebigrid import InvalidGeometryError, cpg_3d, cvt_energy_3d
+from pebigrid.errors import OptionError
 from pebigrid.quality import quality
 from pebigrid.testing import assert_valid_grid
 
@@ -166,7 +167,6 @@ def test_zero_iterations_returns_the_grid_of_the_sites():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(fixed_points=[[0.5, 0.5, 1.5]]), "fixed point"),
     (dict(density=lambda p: 1.0 - 2 * p[:, 0]), "finite and positive"),
     (dict(density=lambda p: np.full(len(p), np.nan)), "finite and positive"),
     (dict(density=3.0), "callable"),
@@ -177,8 +177,14 @@ def test_zero_iterations_returns_the_grid_of_the_sites():
 ])
 def test_bad_input(kwargs, match):
     s = np.random.default_rng(9).random((10, 3)) * 0.8 + 0.1
-    with pytest.raises(InvalidGeometryError, match=match):
+    with pytest.raises(OptionError, match=match):
         cpg_3d(s, CUBE, **{"max_iter": 2, **kwargs})
+
+
+def test_fixed_point_outside_is_a_geometry_error():
+    s = np.random.default_rng(9).random((10, 3)) * 0.8 + 0.1
+    with pytest.raises(InvalidGeometryError, match="fixed point"):
+        cpg_3d(s, CUBE, max_iter=2, fixed_points=[[0.5, 0.5, 1.5]])
 
 
 def test_bad_sites_and_domains():

@@ -10,7 +10,7 @@ import shapely
 from scipy.spatial import Delaunay
 
 import pebigrid
-from pebigrid.errors import InvalidGeometryError, PebigridError
+from pebigrid.errors import InvalidGeometryError, OptionError, PebigridError
 from pebigrid.optimize import (
     ConvergenceWarning,
     DistMeshResult,
@@ -274,7 +274,7 @@ def test_callback_can_stop():
 
 @pytest.mark.parametrize("h0", [0.0, -0.1, float("nan"), float("inf"), "a"])
 def test_bad_h0(h0):
-    with pytest.raises(InvalidGeometryError, match="h0"):
+    with pytest.raises(OptionError, match="h0"):
         distmesh_2d(rectangle_signed_distance(0, 0, 1, 1), uniform, h0, (0, 0, 1, 1))
 
 
@@ -312,21 +312,21 @@ def test_fixed_points_bad_shape():
 
 def test_bad_functions():
     fd = rectangle_signed_distance(0, 0, 1, 1)
-    with pytest.raises(InvalidGeometryError, match="size_function must return positive"):
+    with pytest.raises(OptionError, match="size_function must return positive"):
         distmesh_2d(fd, lambda p: p[:, 0] - 0.5, 0.1, (0, 0, 1, 1))
-    with pytest.raises(InvalidGeometryError, match="one value per point"):
+    with pytest.raises(OptionError, match="one value per point"):
         distmesh_2d(lambda p: fd(p)[:1], uniform, 0.1, (0, 0, 1, 1))
-    with pytest.raises(InvalidGeometryError, match="signed_distance must return finite"):
+    with pytest.raises(OptionError, match="signed_distance must return finite"):
         distmesh_2d(lambda p: np.where(p[:, 0] > 0.5, fd(p), np.nan), uniform, 0.1,
                     (0, 0, 1, 1))
-    with pytest.raises(InvalidGeometryError, match="callable"):
+    with pytest.raises(OptionError, match="callable"):
         distmesh_2d(fd, 1.0, 0.1, (0, 0, 1, 1))
 
 
 @pytest.mark.parametrize("kw", [{"tol": 0.0}, {"tol": float("nan")}, {"max_iter": -1},
                                 {"max_iter": 2.5}, {"callback": 3}])
 def test_bad_options(kw):
-    with pytest.raises(InvalidGeometryError):
+    with pytest.raises(OptionError):
         unit_square(**kw)
 
 
@@ -334,7 +334,7 @@ def test_too_few_points_and_huge_lattice():
     fd = rectangle_signed_distance(0, 0, 1, 1)
     with pytest.raises(InvalidGeometryError, match="only 1 point"):
         distmesh_2d(fd, uniform, 10.0, (0, 0, 1, 1))
-    with pytest.raises(InvalidGeometryError, match="lattice"):
+    with pytest.raises(OptionError, match="lattice"):
         distmesh_2d(fd, uniform, 1e-5, (0, 0, 1, 1))
     with pytest.raises(InvalidGeometryError, match="collinear"):
         distmesh_2d(fd, uniform, 10.0, (0, 0, 1, 1), [[0, 0], [0.5, 0], [1, 0]])
@@ -391,7 +391,8 @@ def test_distance_to_points_size_formula():
     assert np.isinf(unbounded([[0.0, 1e5]])[0]) or unbounded([[0.0, 1e5]])[0] > 1e300
     for bad in [(pts, 0.0, 1.0, 1.0), (pts, 1.0, 0.5, 1.0), (pts, 1.0, 2.0, -1.0),
                 (np.empty((0, 2)), 1.0, 2.0, 1.0)]:
-        with pytest.raises(InvalidGeometryError):
+        # bad sizes are option errors, no points a geometry error
+        with pytest.raises((OptionError, InvalidGeometryError)):
             distance_to_points_size(*bad)
 
 

@@ -18,6 +18,7 @@ import pytest
 
 import pebigrid
 from pebigrid import InvalidGeometryError, InvalidGridError, ReadError
+from pebigrid.errors import OptionError
 from pebigrid.io import supported_formats
 from pebigrid.io import tough as tough_io
 from pebigrid.structured import cartesian_grid_2d, cartesian_grid_3d
@@ -261,17 +262,17 @@ def test_tough_bad_input(tmp_path, fault_grid):
     with pytest.raises(InvalidGridError, match="lies on or beyond its face"):
         pebigrid.write(dataclasses.replace(fault_grid, sites=fault_grid.sites[::-1]), path)
     for thickness in (0.0, -1.0, np.nan, [1.0, 2.0], "1"):
-        with pytest.raises(InvalidGeometryError, match="thickness"):
+        with pytest.raises(OptionError, match="thickness"):
             pebigrid.write(fault_grid, path, thickness=thickness)
-    with pytest.raises(InvalidGeometryError, match="2D grids only"):
+    with pytest.raises(OptionError, match="2D grids only"):
         pebigrid.write(box_3d(), path, thickness=2.0)
     with pytest.raises(InvalidGeometryError, match="1 to 5 printable"):
         pebigrid.write(fault_grid, path, material="SANDSTONE")
-    with pytest.raises(InvalidGeometryError, match="one per cell"):
+    with pytest.raises(OptionError, match="one per cell"):
         pebigrid.write(fault_grid, path, material=["ROCK1", "ROCK2"])
-    with pytest.raises(InvalidGeometryError, match="gravity"):
+    with pytest.raises(OptionError, match="gravity"):
         pebigrid.write(fault_grid, path, gravity=(0.0, 0.0, -1.0))
-    with pytest.raises(InvalidGeometryError, match="name_length"):
+    with pytest.raises(OptionError, match="name_length"):
         pebigrid.write(fault_grid, path, name_length=4)
     with pytest.raises(TypeError, match="takes no option thickness"):
         pebigrid.write(fault_grid, tmp_path / "grid.npz", thickness=1.0)
@@ -431,7 +432,7 @@ def test_modflow_through_write_and_bad_input(tmp_path, random_grid):
         pebigrid.write_modflow_disv(box_3d(), ws, top=0.0, botm=-1.0)
     with pytest.raises(InvalidGeometryError, match="decrease downwards"):
         pebigrid.write_modflow_disv(random_grid, ws, top=0.0, botm=[-1.0, -1.0])
-    with pytest.raises(InvalidGeometryError, match="one per cell"):
+    with pytest.raises(OptionError, match="one per cell"):
         pebigrid.write_modflow_disv(random_grid, ws, top=[0.0, 1.0], botm=-1.0)
     with pytest.raises(InvalidGridError, match="centers='centroids'"):
         pebigrid.write_modflow_disv(dataclasses.replace(random_grid, sites=None), ws,

@@ -12,8 +12,14 @@ import pytest
 
 import pebigrid
 from pebigrid.edit_cells import compartments, remove_cells
-from pebigrid.geomodel import (erode_layers, layered_lognormal_permeability,
-                               lognormal_layers, peaks, sample_from_box, shift_depth)
+from pebigrid.geomodel import (
+    erode_layers,
+    layered_lognormal_permeability,
+    lognormal_layers,
+    peaks,
+    sample_from_box,
+    shift_depth,
+)
 from pebigrid.layered import make_layered_grid
 from pebigrid.testing import assert_valid_grid
 
@@ -128,7 +134,7 @@ def test_remove_cells_bad_input(mask, match):
         mask = np.ones(G.num_cells, bool)
     elif mask == "short":
         mask = np.ones(3, bool)
-    with pytest.raises(pebigrid.InvalidGeometryError, match=match):
+    with pytest.raises((pebigrid.InvalidGeometryError, pebigrid.OptionError), match=match):
         remove_cells(G, mask)
 
 
@@ -238,7 +244,7 @@ def test_layered_lognormal_permeability_is_deterministic_and_layered():
     same_layer = rng.permutation(np.flatnonzero(G.cell_layer == 1))
     d_rand = np.mean(np.abs(np.diff(la[same_layer])))
     assert d_nb < 0.6 * d_rand
-    with pytest.raises(pebigrid.InvalidGeometryError, match="one finite value per layer"):
+    with pytest.raises(pebigrid.OptionError, match="one finite value per layer"):
         layered_lognormal_permeability(G, [1.0, 2.0], 0.5)
     with pytest.raises(pebigrid.InvalidGeometryError, match="cell_layer"):
         layered_lognormal_permeability(areal(), 1.0)
@@ -276,7 +282,7 @@ def test_sample_from_box_linear_field():
         sample_from_box(G, np.ones((2, 2)))
     with pytest.raises(pebigrid.InvalidGeometryError, match="lo < hi"):
         sample_from_box(G, v, [[0, 1], [1, 0], [0, 1]])
-    with pytest.raises(pebigrid.InvalidGeometryError, match="method"):
+    with pytest.raises(pebigrid.OptionError, match="method"):
         sample_from_box(G, v, ext, method="cubic")
 
 

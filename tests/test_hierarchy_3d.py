@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 import shapely
 
-from pebigrid.errors import ConstraintConflictError, InvalidGeometryError, PebigridError
+from pebigrid.errors import (
+    ConstraintConflictError,
+    InvalidGeometryError,
+    OptionError,
+    PebigridError,
+)
 from pebigrid.hierarchy_3d import (
     elliptic_surface_3d,
     line_grid_3d,
@@ -302,9 +307,9 @@ def test_coplanar_overlap_refused():
 def test_bad_sizes_and_domain(chapter):
     I, g1, g2, _ = chapter
     surf = chapter_surfaces()
-    with pytest.raises(InvalidGeometryError):
+    with pytest.raises(OptionError):
         line_grid_3d(I, 0.0)
-    with pytest.raises(InvalidGeometryError):
+    with pytest.raises(OptionError):
         surface_grid_3d(surf, g1, I, -1.0, 0.1)
     with pytest.raises(InvalidGeometryError):
         surface_grid_3d(surf[:2], g1, I, DS, 0.1)

@@ -9,6 +9,7 @@ import pytest
 
 import pebigrid
 from pebigrid import Csr, Grid, PebigridError, ReadError
+from pebigrid.errors import WriteError
 from pebigrid.io import mrst as mrst_io
 from pebigrid.io import supported_formats
 from pebigrid.io import vtk as vtu_io
@@ -143,7 +144,7 @@ def test_supported_formats_lists_the_extensions():
 def test_unknown_extension(tmp_path, call):
     path = tmp_path / "grid.xyz"
     path.write_text("whatever")
-    with pytest.raises(ReadError) as info:
+    with pytest.raises(ReadError if call == "read" else WriteError) as info:
         if call == "read":
             pebigrid.read(path)
         else:

@@ -116,7 +116,7 @@ def test_files(tmp_path):
     ([], {}, "positive"), (0.1, {"num_layers": 0}, "num_layers"),
     ([0.1, 0.2], {"num_layers": 3}, "num_layers"), (0.1, {"z_top": np.inf}, "z_top")])
 def test_bad_input(thickness, kw, match):
-    with pytest.raises(pebigrid.InvalidGeometryError, match=match):
+    with pytest.raises(pebigrid.OptionError, match=match):
         make_layered_grid(areal(), thickness, **kw)
 
 

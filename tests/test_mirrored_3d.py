@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 import pebigrid
 from pebigrid import InvalidGeometryError, mirrored_pebi_3d, voronoi_to_grid_3d
+from pebigrid.errors import OptionError
 from pebigrid.geometry.polyhedra import as_convex_polyhedron
 from pebigrid.quality import duplicate_nodes, quality, tpfa_linear_pressure_error
 from pebigrid.testing import assert_valid_grid
@@ -294,7 +295,7 @@ def test_bad_sites():
         mirrored_pebi_3d(np.zeros((4, 2)), CUBE)
     with pytest.raises(InvalidGeometryError, match="non-finite"):
         mirrored_pebi_3d([[0.5, np.nan, 0.5]], CUBE)
-    with pytest.raises(InvalidGeometryError, match="snap_tol"):
+    with pytest.raises(OptionError, match="snap_tol"):
         mirrored_pebi_3d([[0.5, 0.5, 0.5]], CUBE, snap_tol=-1)
 
 
@@ -347,7 +348,7 @@ def test_voronoi_to_grid_3d_merges_split_ridges():
 def test_voronoi_to_grid_3d_bad_input():
     with pytest.raises(InvalidGeometryError, match="3D"):
         voronoi_to_grid_3d(Voronoi(np.random.default_rng(0).random((10, 2))))
-    with pytest.raises(InvalidGeometryError, match="num_sites"):
+    with pytest.raises(OptionError, match="num_sites"):
         voronoi_to_grid_3d(Voronoi(lattice(3)), num_sites=0)
     with pytest.raises(InvalidGeometryError, match="no bounded"):
         voronoi_to_grid_3d(Voronoi(lattice(2)))

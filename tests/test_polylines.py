@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pebigrid
-from pebigrid.errors import InvalidGeometryError
+from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.geometry.polylines import (
     CELL,
     FACE,
@@ -372,7 +372,7 @@ def test_closed_ring_is_one_loop_or_pieces_between_cuts():
 
 
 def test_tol_validation_and_empty_input():
-    with pytest.raises(InvalidGeometryError, match="tol must be a finite length"):
+    with pytest.raises(OptionError, match="tol must be a finite length"):
         split_at_intersections_2d([[[0, 0], [1, 1]]], tol=-1.0)
     s = split_at_intersections_2d([])
     assert s.num_pieces == 0 and s.nodes.shape == (0, 2)

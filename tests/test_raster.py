@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.errors import InvalidGeometryError
+from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.raster import channelised_field, raster_contours, raster_size_function
 from pebigrid.testing import assert_face_conformity, assert_valid_grid
 
@@ -101,11 +101,11 @@ def test_channelised_field_is_deterministic_and_channelised():
 
 
 def test_channelised_field_rejects_bad_input():
-    with pytest.raises(InvalidGeometryError, match="fraction"):
+    with pytest.raises(OptionError, match="fraction"):
         channelised_field((10, 10), fraction=1.0)
     with pytest.raises(InvalidGeometryError, match="shape"):
         channelised_field((1, 10))
-    with pytest.raises(InvalidGeometryError, match="correlation"):
+    with pytest.raises(OptionError, match="correlation"):
         channelised_field((10, 10), correlation=(0, 2))
 
 
@@ -142,9 +142,9 @@ def test_size_function_from_gradient():
 
 def test_size_function_rejects_bad_input():
     k = field()
-    with pytest.raises(InvalidGeometryError, match="h_max"):
+    with pytest.raises(OptionError, match="h_max"):
         raster_size_function(k, EXT, threshold=THR, h_min=10, h_max=5)
-    with pytest.raises(InvalidGeometryError, match="does not split"):
+    with pytest.raises(OptionError, match="does not split"):
         raster_size_function(k, EXT, threshold=1e9, h_min=1, h_max=5)
     with pytest.raises(InvalidGeometryError, match="extent"):
         raster_size_function(k, (0, 0, 0, 1), threshold=THR, h_min=1, h_max=5)
@@ -196,7 +196,7 @@ def test_contours_cleaning_and_splitting():
     # lines leaving the raster end on the extent's edge
     (line,) = raster_contours(x, (0, 40, 0, 40), 12.3)
     assert sorted(line[[0, -1], 1].tolist()) == [0.0, 40.0]
-    with pytest.raises(InvalidGeometryError, match="level"):
+    with pytest.raises(OptionError, match="level"):
         raster_contours(x, (0, 40, 0, 40), np.nan)
 
 
@@ -258,9 +258,9 @@ def test_pebi_grid_2d_with_a_raster_size_function():
     assert_valid_grid(G, domain_measure=600 * 400)
     assert_face_conformity(G, lines, boundary=bd)
     assert G.num_cells > 1.3 * U.num_cells      # the channels are refined
-    with pytest.raises(pebigrid.InvalidGeometryError, match="size_function"):
+    with pytest.raises(pebigrid.OptionError, match="size_function"):
         pebigrid.pebi_grid_2d(40.0, boundary=bd, size_function=lambda p: -np.ones(len(p)))
-    with pytest.raises(pebigrid.InvalidGeometryError, match="size_function"):
+    with pytest.raises(pebigrid.OptionError, match="size_function"):
         pebigrid.pebi_grid_2d(40.0, boundary=bd, size_function=3.0)
 
 
@@ -285,7 +285,7 @@ def test_contours_split_at_sharp_turns():
     sides = raster_contours(sq, (0, 40, 0, 40), 10.0, max_turn=60)
     assert len(sides) == 4 and all(len(s) == 2 for s in sides)
     for bad in (0, 180, -5, np.nan):
-        with pytest.raises(InvalidGeometryError, match="max_turn"):
+        with pytest.raises(OptionError, match="max_turn"):
             raster_contours(v, (0, 40, 0, 40), 10.0, max_turn=bad)
 
 

@@ -8,7 +8,7 @@ import pytest
 import shapely
 
 import pebigrid
-from pebigrid.errors import InvalidGeometryError
+from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.grid import Grid
 from pebigrid.structured import cartesian_grid_2d
 from pebigrid.voronoi.triangles import pebi, triangle_grid
@@ -389,7 +389,7 @@ def test_pebi_bad_input(make, match):
 @pytest.mark.parametrize("kw", [{"merge_tol": -1.0}, {"delaunay_tol": np.nan},
                                 {"merge_tol": 0.1}])
 def test_pebi_bad_tolerances(kw):
-    with pytest.raises(InvalidGeometryError, match="must lie in"):
+    with pytest.raises(OptionError, match="must lie in"):
         pebi(triangle_grid(CHAPTER_SITES), **kw)
 
 

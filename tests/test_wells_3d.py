@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.errors import InvalidGeometryError
+from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.sites.cell_sites_3d import line_conflict_removal_3d, line_sites_3d
 from pebigrid.testing import assert_valid_grid, well_cell_offsets
 
@@ -197,9 +197,9 @@ def test_line_sites_bad_input(paths, match):
 
 @pytest.mark.parametrize("h", [0.0, -1.0, np.nan])
 def test_bad_cell_size(h):
-    with pytest.raises(InvalidGeometryError, match="cell_size"):
+    with pytest.raises((OptionError, OptionError), match="cell_size"):
         line_sites_3d([[[0, 0, 0], [1, 1, 1]]], h)
-    with pytest.raises(InvalidGeometryError, match="cell_size"):
+    with pytest.raises((OptionError, OptionError), match="cell_size"):
         pebigrid.composite_pebi_grid_3d(h, (1, 1, 1))
 
 
@@ -208,9 +208,9 @@ def test_builder_bad_input():
         _build([[[0.5, 0.5, 0.2], [0.5, 0.5, 0.8]], [[0.2, 0.2, 0.5], [1.2, 0.2, 0.5]]])
     with pytest.raises(InvalidGeometryError, match="domain_size"):
         pebigrid.composite_pebi_grid_3d(0.2, (1, 1))
-    with pytest.raises(InvalidGeometryError, match="larger than the domain"):
+    with pytest.raises(OptionError, match="larger than the domain"):
         pebigrid.composite_pebi_grid_3d(2.0, (1, 1, 1))
     with pytest.raises(InvalidGeometryError, match="lies on the boundary"):
         _build([[[0.2, 0.0, 0.5], [0.8, 0.0, 0.5]]])
-    with pytest.raises(InvalidGeometryError, match="cc_factor"):
+    with pytest.raises(OptionError, match="cc_factor"):
         pebigrid.composite_pebi_grid_3d(0.2, (1, 1, 1), cc_factor=0)

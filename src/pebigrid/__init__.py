@@ -10,11 +10,16 @@ import importlib
 from typing import Any
 
 from .errors import (
+    CaseFileError,
     ConstraintConflictError,
+    ConvergenceWarning,
+    InternalError,
     InvalidGeometryError,
     InvalidGridError,
+    OptionError,
     PebigridError,
     ReadError,
+    WriteError,
 )
 from .grid import Csr, Geometry, Grid
 from .quality import quality  # eager: the function shadows its module's name
@@ -94,7 +99,12 @@ __all__ = [
     "InvalidGeometryError",
     "InvalidGridError",
     "ConstraintConflictError",
+    "OptionError",
+    "CaseFileError",
     "ReadError",
+    "WriteError",
+    "InternalError",
+    "ConvergenceWarning",
     "quality",
     *_LAZY,
 ]

@@ -18,7 +18,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from .errors import ConstraintConflictError, InvalidGeometryError
+from .errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from .geometry.polygons import as_boundary, rectangle
 from .grid import Grid
 
@@ -28,14 +28,14 @@ __all__ = ["composite_pebi_grid_2d", "pebi_grid_2d"]
 def _domain(domain_size, boundary):
     if boundary is None:
         if domain_size is None:
-            raise InvalidGeometryError("give domain_size=(width, height) or boundary=polygon")
+            raise OptionError("give domain_size=(width, height) or boundary=polygon")
         size = np.asarray(domain_size, dtype=float).ravel()
         if size.shape != (2,) or not np.all(np.isfinite(size) & (size > 0)):
             raise InvalidGeometryError(
                 f"domain_size must be (width, height) with positive entries, got {domain_size!r}")
         return as_boundary(rectangle(size[0], size[1]))
     if domain_size is not None:
-        raise InvalidGeometryError("give either domain_size or boundary, not both")
+        raise OptionError("give either domain_size or boundary, not both")
     return as_boundary(boundary)
 
 
@@ -43,26 +43,26 @@ def _cell_size(cell_size, bnd, per_axis: bool):
     try:
         h = np.asarray(cell_size, dtype=float).ravel()
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"cell_size must be a number, got {cell_size!r}") from None
+        raise OptionError(f"cell_size must be a number, got {cell_size!r}") from None
     if h.size == 1:
         h = np.repeat(h, 2)
     if h.shape != (2,) or not per_axis and h[0] != h[1] and np.isfinite(h).all():
-        raise InvalidGeometryError(
+        raise OptionError(
             f"cell_size must be a scalar{' or (dx, dy)' if per_axis else ''}, got {cell_size!r}")
     if not np.all(np.isfinite(h) & (h > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"cell_size must be finite and positive, got {cell_size!r}")
     x0, y0, x1, y1 = bnd.bounds
     if np.any(h > [x1 - x0, y1 - y0]):
         shown = f"{h[0]:.6g}" if h[0] == h[1] else f"({h[0]:.6g}, {h[1]:.6g})"
-        raise InvalidGeometryError(
+        raise OptionError(
             f"cell_size {shown} is larger than the domain ({x1 - x0:.6g} x {y1 - y0:.6g})")
     return h
 
 
 def _check_optimize(optimize):
     if optimize not in (None, "cvt"):
-        raise InvalidGeometryError(f"optimize must be None or 'cvt', got {optimize!r}")
+        raise OptionError(f"optimize must be None or 'cvt', got {optimize!r}")
     return optimize
 
 
@@ -70,7 +70,7 @@ def _check_factor(name, value, lo=0.0, hi=np.inf, lo_open=True, hi_open=False):
     v = float(value)
     ok = np.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
-        raise InvalidGeometryError(f"{name} must lie in {'(' if lo_open else '['}{lo}, "
+        raise OptionError(f"{name} must lie in {'(' if lo_open else '['}{lo}, "
                                    f"{hi}{')' if hi_open else ']'}, got {value!r}")
     return v
 
@@ -1092,7 +1092,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     iters = _check_iterations(max_iter)
     levels = int(mlq_max_level)
     if levels < 0:
-        raise InvalidGeometryError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
+        raise OptionError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h.min(),
                              cc * h.min(), circle_factor, interpolate_fc, interpolate_cc,
                              prot_layer, prot_d, join_gaps=gap, gradation=grad,
@@ -1102,7 +1102,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         steps = (np.asarray(mlq_level_steps, dtype=float) if mlq_level_steps is not None
                  else h.min() * (levels - np.arange(levels) + 0.0))
         if steps.shape != (levels,):
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"mlq_level_steps needs {levels} radii, got {mlq_level_steps!r}")
         base = _mlq_base(cons, float(h.max()), levels, steps)
     field_ = _size_field(cons, bnd, float(h.max()), grad, base)
@@ -1122,7 +1122,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
 
 def _check_iterations(max_iter):
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer))             or max_iter < 0:
-        raise InvalidGeometryError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+        raise OptionError(f"max_iter must be an integer >= 0, got {max_iter!r}")
     return int(max_iter)
 
 
@@ -1282,13 +1282,13 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
         refine.append((cKDTree(cons.cell_sites), cc, cc_eps))
 
     if size_function is not None and not callable(size_function):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"size_function must be callable, got {type(size_function).__name__}")
 
     def user_size(p):
         v = np.asarray(size_function(p), dtype=float).reshape(-1)
         if v.shape[0] != len(p) or not np.all(np.isfinite(v) & (v > 0)):
-            raise InvalidGeometryError(
+            raise OptionError(
                 "size_function must return one finite positive value per point")
         return np.minimum(v, 1.0)
 

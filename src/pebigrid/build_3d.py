@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import ConstraintConflictError, InvalidGeometryError
+from .errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from .grid import Grid
 
 __all__ = ["composite_pebi_grid_3d"]
@@ -64,15 +64,15 @@ def _cell_size_3d(cell_size, size):
     try:
         h = np.asarray(cell_size, dtype=float).ravel()
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"cell_size must be a number or (dx, dy, dz), got "
+        raise OptionError(f"cell_size must be a number or (dx, dy, dz), got "
                                    f"{cell_size!r}") from None
     if h.size == 1:
         h = np.repeat(h, 3)
     if h.shape != (3,) or not np.all(np.isfinite(h) & (h > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"cell_size must be a positive number or (dx, dy, dz), got {cell_size!r}")
     if np.any(h > size * (1 + 1e-12)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"cell_size {tuple(h.tolist())} is larger than the domain {tuple(size.tolist())}")
     return h
 
@@ -205,10 +205,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     h = _cell_size_3d(cell_size, size)
     fcf = float(fc_factor)
     if not (np.isfinite(fcf) and fcf > 0):
-        raise InvalidGeometryError(f"fc_factor must be positive, got {fc_factor!r}")
+        raise OptionError(f"fc_factor must be positive, got {fc_factor!r}")
     cc = float(cc_factor)
     if not (np.isfinite(cc) and cc > 0):
-        raise InvalidGeometryError(f"cc_factor must be positive, got {cc_factor!r}")
+        raise OptionError(f"cc_factor must be positive, got {cc_factor!r}")
     if cell_constraints is None:
         cell_constraints = ()
     bg, shape = _lattice_3d(o, size, h)

@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import PebigridError
+from .errors import CaseFileError, PebigridError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .grid import Grid
@@ -105,10 +105,6 @@ _OUTPUT_KEYS = ("file", "plot", "report", "options")
 _LAYER_KEYS = ("thickness", "count", "z_top", "fold", "fold_amplitude", "fold_scale",
                "erode_top", "erode_bottom")
 FOLDS = ("peaks",)
-
-
-class CaseFileError(PebigridError):
-    """A case file cannot be read or is invalid; the message names file, key and problem."""
 
 
 @dataclass(frozen=True, eq=False)

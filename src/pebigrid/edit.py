@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InvalidGeometryError
+from .errors import InvalidGeometryError, OptionError
 from .grid import Csr, Grid
 
 __all__ = ["remove_short_edges"]
@@ -41,7 +41,7 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
         raise InvalidGeometryError("remove_short_edges works on 2D grids")
     L = float(min_length)
     if not (np.isfinite(L) and L > 0):
-        raise InvalidGeometryError(f"min_length must be positive, got {min_length!r}")
+        raise OptionError(f"min_length must be positive, got {min_length!r}")
     fn = G.face_nodes.indices.reshape(-1, 2)
     length = G.geometry.face_areas
     pinned_face = (G.face_constraint >= 0) | (G.neighbors < 0).any(axis=1)
@@ -95,7 +95,7 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
     counts = np.bincount(cf.row_of_entry[keep_entry], minlength=G.num_cells)
     if np.any(counts < 3):
         c = int(np.flatnonzero(counts < 3)[0])
-        raise InvalidGeometryError(
+        raise OptionError(
             f"min_length {L:.6g} would collapse cell {c} (fewer than 3 faces left)")
     out = Grid(nodes=xy[used], face_nodes=Csr(np.arange(int(keep_face.sum()) + 1) * 2,
                                                inv),

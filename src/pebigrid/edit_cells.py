@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidGeometryError, InvalidGridError
+from .errors import InvalidGeometryError, InvalidGridError, OptionError
 from .grid import Csr, Grid
 
 __all__ = ["IndexMaps", "compartments", "remove_cells"]
@@ -65,7 +65,7 @@ def _removal_mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:
     if m.size == 0:
         return np.zeros(n, bool)
     if not np.issubdtype(m.dtype, np.integer):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"mask must be booleans (one per cell) or cell indices, got dtype {m.dtype}")
     m = m.ravel()
     bad = (m < 0) | (m >= n)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .edit_cells import IndexMaps, remove_cells
-from .errors import InvalidGeometryError, InvalidGridError
+from .errors import InvalidGeometryError, InvalidGridError, OptionError
 from .grid import Grid
 
 __all__ = ["erode_layers", "layered_lognormal_permeability", "lognormal_layers", "peaks",
@@ -327,7 +327,7 @@ def lognormal_layers(shape: tuple[int, int, int], layer_means: ArrayLike, *,
         raise InvalidGeometryError(f"shape must be three positive integers, got {shape!r}")
     means = np.asarray(layer_means, dtype=float).ravel()
     if means.size == 0 or not np.all(np.isfinite(means) & (means > 0)):
-        raise InvalidGeometryError(f"layer_means must be positive numbers, got {layer_means!r}")
+        raise OptionError(f"layer_means must be positive numbers, got {layer_means!r}")
     nz = shape[2]
     if layer_indices is None:
         idx = np.round(np.linspace(0, nz, means.size + 1)).astype(np.int64)
@@ -338,9 +338,9 @@ def lognormal_layers(shape: tuple[int, int, int], layer_means: ArrayLike, *,
             f"layer_indices must rise from 0 to nz={nz} with one more entry than "
             f"layer_means ({means.size}), got {idx.tolist()}")
     if not (np.isfinite(std_log) and std_log >= 0):
-        raise InvalidGeometryError(f"std_log must be >= 0, got {std_log!r}")
+        raise OptionError(f"std_log must be >= 0, got {std_log!r}")
     if not (np.isfinite(correlation) and correlation >= 0):
-        raise InvalidGeometryError(f"correlation must be >= 0, got {correlation!r}")
+        raise OptionError(f"correlation must be >= 0, got {correlation!r}")
     w = _standard_fields(_rng(seed), (nz, shape[0], shape[1]),
                          (float(correlation), float(correlation)))
     mean_of_layer = np.repeat(means, np.diff(idx))
@@ -404,15 +404,15 @@ def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float 
     if mu.size == 1:
         mu = np.full(nl, mu[0])
     if mu.size != nl or not np.all(np.isfinite(mu)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"mean_log needs one finite value per layer ({nl}), got {mean_log!r}")
     if not (np.isfinite(std_log) and std_log >= 0):
-        raise InvalidGeometryError(f"std_log must be >= 0, got {std_log!r}")
+        raise OptionError(f"std_log must be >= 0, got {std_log!r}")
     lo = G.nodes[:, :2].min(axis=0)
     ext = np.maximum(np.ptp(G.nodes[:, :2], axis=0), 1e-300)
     L = float(ext.max()) / 10 if correlation_length is None else float(correlation_length)
     if not (np.isfinite(L) and L > 0):
-        raise InvalidGeometryError(f"correlation_length must be positive, got "
+        raise OptionError(f"correlation_length must be positive, got "
                                    f"{correlation_length!r}")
     dx = min(float(ext.max()) / max(int(resolution), 2), L / 4)
     n = np.maximum(np.ceil(ext / dx).astype(int) + 1, 2)
@@ -501,4 +501,4 @@ def sample_from_box(G: Grid, values: ArrayLike, extent: ArrayLike | None = None,
         f = RegularGridInterpolator(axes, v, method="linear", bounds_error=False,
                                     fill_value=None)
         return f(u)
-    raise InvalidGeometryError(f"method must be 'nearest' or 'linear', got {method!r}")
+    raise OptionError(f"method must be 'nearest' or 'linear', got {method!r}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InvalidGeometryError, InvalidGridError
+from .errors import InvalidGridError, OptionError
 from .grid import Csr, Grid, read_only
 
 __all__ = ["areal_grid", "layer_surfaces", "make_layered_grid"]
@@ -61,17 +61,17 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     t = np.asarray(layer_thickness, dtype=float).reshape(-1)
     if t.size == 1 and num_layers is not None:
         if int(num_layers) < 1:
-            raise InvalidGeometryError(f"num_layers must be >= 1, got {num_layers!r}")
+            raise OptionError(f"num_layers must be >= 1, got {num_layers!r}")
         t = np.full(int(num_layers), float(t[0]))
     elif num_layers is not None and int(num_layers) != t.size:
-        raise InvalidGeometryError(
+        raise OptionError(
             f"num_layers={num_layers} but {t.size} layer thicknesses were given")
     if t.size == 0 or not np.all(np.isfinite(t) & (t > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             "layer_thickness must be one or more finite positive numbers, got "
             f"{layer_thickness!r}")
     if not np.isfinite(z_top):
-        raise InvalidGeometryError(f"z_top must be finite, got {z_top!r}")
+        raise OptionError(f"z_top must be finite, got {z_top!r}")
     g = grid_2d
     nl = t.size
     n2, nf, nc = g.num_nodes, g.num_faces, g.num_cells

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidGeometryError
+from .errors import InvalidGeometryError, OptionError
 
 __all__ = ["RasterSizeFunction", "channelised_field", "raster_contours",
            "raster_size_function"]
@@ -67,9 +67,9 @@ def _positive(value, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a positive number, got {value!r}") from None
+        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
     if not (np.isfinite(v) and v > 0):
-        raise InvalidGeometryError(f"{name} must be positive and finite, got {value!r}")
+        raise OptionError(f"{name} must be positive and finite, got {value!r}")
     return v
 
 
@@ -77,9 +77,9 @@ def _non_negative(value, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a number >= 0, got {value!r}") from None
+        raise OptionError(f"{name} must be a number >= 0, got {value!r}") from None
     if not (np.isfinite(v) and v >= 0):
-        raise InvalidGeometryError(f"{name} must be finite and >= 0, got {value!r}")
+        raise OptionError(f"{name} must be finite and >= 0, got {value!r}")
     return v
 
 
@@ -205,19 +205,19 @@ def raster_size_function(values: ArrayLike, extent: ArrayLike, *,
     h_min = _positive(h_min, "h_min")
     h_max = _positive(h_max, "h_max")
     if h_max < h_min:
-        raise InvalidGeometryError(f"h_max must be >= h_min = {h_min:.6g}, got {h_max:.6g}")
+        raise OptionError(f"h_max must be >= h_min = {h_min:.6g}, got {h_max:.6g}")
     sigma = _non_negative(smooth, "smooth")
     if isinstance(grow, bool) or not isinstance(grow, (int, np.integer)) or grow < 0:
-        raise InvalidGeometryError(f"grow must be an integer >= 0, got {grow!r}")
+        raise OptionError(f"grow must be an integer >= 0, got {grow!r}")
     if threshold is not None:
         from scipy.ndimage import binary_dilation
 
         t = float(threshold)
         if not np.isfinite(t):
-            raise InvalidGeometryError(f"threshold must be finite, got {threshold!r}")
+            raise OptionError(f"threshold must be finite, got {threshold!r}")
         ind = v > t
         if not ind.any() or ind.all():
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"threshold {t:.6g} does not split the raster (values from {v.min():.6g} "
                 f"to {v.max():.6g})")
         if grow:
@@ -352,9 +352,9 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
     try:
         lev = float(level)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"level must be a number, got {level!r}") from None
+        raise OptionError(f"level must be a number, got {level!r}") from None
     if not np.isfinite(lev):
-        raise InvalidGeometryError(f"level must be finite, got {level!r}")
+        raise OptionError(f"level must be finite, got {level!r}")
     ny, nx = v.shape
     dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
     min_len = 3 * max(dx, dy) if min_length is None else _non_negative(min_length,
@@ -362,7 +362,7 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
     tol = 0.5 * min(dx, dy) if simplify is None else _non_negative(simplify, "simplify")
     turn = None if max_turn is None else _positive(max_turn, "max_turn")
     if turn is not None and not turn < 180:
-        raise InvalidGeometryError(
+        raise OptionError(
             f"max_turn must be an angle in (0, 180) degrees, got {max_turn!r}")
     v = np.pad(_smooth(v, _non_negative(smooth, "smooth")), 1, mode="edge")
     xs = np.concatenate([[x0], x0 + (np.arange(nx) + 0.5) * dx, [x1]])
@@ -505,11 +505,11 @@ def channelised_field(shape: tuple[int, int], *, seed: int = 0,
         raise InvalidGeometryError(f"shape must be (ny, nx) with ny, nx >= 2, got {shape!r}")
     sig = np.asarray(correlation, dtype=float).ravel()
     if sig.size != 2 or not np.all(np.isfinite(sig) & (sig > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"correlation must be two positive numbers (sigma_y, sigma_x), got {correlation!r}")
     f = float(fraction)
     if not 0 < f < 1:
-        raise InvalidGeometryError(f"fraction must lie in (0, 1), got {fraction!r}")
+        raise OptionError(f"fraction must lie in (0, 1), got {fraction!r}")
     kc = _positive(k_channel, "k_channel")
     kb = _positive(k_background, "k_background")
     sd = _non_negative(std_log, "std_log")

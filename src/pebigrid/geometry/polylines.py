@@ -38,7 +38,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 from ..grid import Csr
 from .polygons import Boundary, as_boundary
 
@@ -496,7 +496,7 @@ class _Input:
             tol = max(1e-12 * self.diameter, 16.0 * _EPS * self.scale)
         tol = float(tol)
         if not (np.isfinite(tol) and tol >= 0):
-            raise InvalidGeometryError(f"tol must be a finite length >= 0, got {tol!r}")
+            raise OptionError(f"tol must be a finite length >= 0, got {tol!r}")
         self.tol = tol
         # Arc length of every user vertex (after exact de-duplication), then merge
         # consecutive vertices closer than tol.

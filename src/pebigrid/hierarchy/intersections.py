@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 
 
 #: diameter) are not planar.
@@ -91,7 +91,7 @@ def elliptic_surface_3d(centre: ArrayLike, a: float, b: float, alpha: float, bet
             f"elliptic_surface_3d: semi-axes must be positive, got a={a!r}, b={b!r}")
     n = int(num_points)
     if n != num_points or n < 3:
-        raise InvalidGeometryError(f"num_points must be an integer >= 3, got {num_points!r}")
+        raise OptionError(f"num_points must be an integer >= 3, got {num_points!r}")
     t = 2 * np.pi * np.arange(n) / n
     ref = np.column_stack([vals[0] * np.cos(t), vals[1] * np.sin(t), np.zeros(n)])
     z = np.array([0.0, 0.0, 1.0])

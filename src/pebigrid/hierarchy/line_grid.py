@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from .intersections import _TOL, SurfaceIntersections3D
 
 
@@ -53,9 +53,9 @@ def _positive(name: str, value) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a positive number, got {value!r}") from None
+        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
     if not (np.isfinite(v) and v > 0):
-        raise InvalidGeometryError(f"{name} must be a positive number, got {value!r}")
+        raise OptionError(f"{name} must be a positive number, got {value!r}")
     return v
 
 

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 from ..grid import Grid
 from .intersections import surface_intersections_3d
 from .line_grid import line_grid_3d
@@ -81,11 +81,11 @@ def fracture_grid_3d(cell_size: float, domain_size: ArrayLike, *,
             "composite_pebi_grid_3d")
     g = np.asarray(gamma_factors, dtype=float).reshape(-1)
     if g.size != 3 or not np.all(np.isfinite(g) & (g > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"gamma_factors must be three positive numbers, got {gamma_factors!r}")
     ds = float(cell_size)
     if not (np.isfinite(ds) and ds > 0):
-        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}")
+        raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     surfaces = [np.asarray(s, dtype=float) for s in face_constraints]
     gamma = ds / g
     inter = surface_intersections_3d(surfaces)

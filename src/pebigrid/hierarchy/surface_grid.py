@@ -169,7 +169,8 @@ def _end_site(e, p, rho, m, plane, poly2, I, g, k, tol):
 
 def _background_2d(poly2, fixed, ds, seed):
     """DistMesh points of the polygon with the constraint sites fixed (free points)."""
-    from ..optimize.distmesh import ConvergenceWarning, distmesh_2d, polygon_signed_distance
+    from ..errors import ConvergenceWarning
+    from ..optimize.distmesh import distmesh_2d, polygon_signed_distance
 
     lo, hi = poly2.min(axis=0), poly2.max(axis=0)
     fd = polygon_signed_distance(poly2)

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..grid import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, _as_polygon
 from .line_grid import _positive
@@ -120,7 +120,7 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     g = _positive("gamma", gamma)
     g_min = g / 4 if min_gamma is None else _positive("min_gamma", min_gamma)
     if g_min > g:
-        raise InvalidGeometryError(f"min_gamma = {g_min!r} exceeds gamma = {g!r}")
+        raise OptionError(f"min_gamma = {g_min!r} exceeds gamma = {g!r}")
     try:
         ns = len(surfaces)
     except TypeError:

@@ -47,7 +47,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from ..errors import ReadError
+from ..errors import ReadError, WriteError
 from ..grid import Grid
 
 __all__ = ["read", "supported_formats", "write"]
@@ -94,21 +94,21 @@ def _describe_supported() -> str:
     return ", ".join(supported_formats())
 
 
-def _lookup(path: str | os.PathLike, file_format: str | None) -> ModuleType:
+def _lookup(path: str | os.PathLike, file_format: str | None, error=ReadError) -> ModuleType:
     p = Path(path)
     if file_format is not None:
         key = file_format.lower().lstrip(".")
         for fmt in _FORMATS:
             if key == fmt.name or f".{key}" in fmt.suffixes:
                 return importlib.import_module(fmt.module)
-        raise ReadError(f"unknown file_format {file_format!r}; supported: "
+        raise error(f"unknown file_format {file_format!r}; supported: "
                         f"{', '.join(f.name for f in _FORMATS)}")
     suffix = p.suffix.lower()
     for fmt in _FORMATS:
         if p.name.upper() in fmt.filenames or (suffix and suffix in fmt.suffixes):
             return importlib.import_module(fmt.module)
     what = f"extension {suffix!r}" if suffix else "no extension"
-    raise ReadError(f"cannot choose a file format for {str(p)!r}: {what}; "
+    raise error(f"cannot choose a file format for {str(p)!r}: {what}; "
                     f"expected one of {_describe_supported()}")
 
 
@@ -135,17 +135,17 @@ def write(grid: Grid, path: str | os.PathLike, *, file_format: str | None = None
 
     Raises
     ------
-    ReadError
-        If the extension (or ``file_format``) names no supported format.
+    WriteError
+        If the extension (or ``file_format``) names no supported format, or the grid
+        cannot be represented in the format (e.g. a 2D cell with a hole in ``.vtu``).
     TypeError
         If the format does not take one of the ``options``.
-    PebigridError
-        If the grid cannot be represented in the format (e.g. a 2D cell with a hole in
-        ``.vtu``).
+    OptionError
+        If an option's value is out of range (a negative ``thickness``, say).
     """
     if not isinstance(grid, Grid):
         raise TypeError(f"write expects a pebigrid.Grid, got {type(grid).__name__}")
-    module = _lookup(path, file_format)
+    module = _lookup(path, file_format, WriteError)
     if options:
         params = inspect.signature(module.write).parameters
         takes_any = any(q.kind is q.VAR_KEYWORD for q in params.values())

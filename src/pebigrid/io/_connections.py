@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError, InvalidGridError
+from ..errors import InvalidGeometryError, InvalidGridError, OptionError
 from ..grid import Grid
 
 __all__ = ["Connections", "cell_centers", "connections", "slab_thickness"]
@@ -70,7 +70,7 @@ def slab_thickness(grid: Grid, thickness: float | None) -> float:
     """
     if grid.dim == 3:
         if thickness is not None:
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"thickness applies to 2D grids only (their cells become a slab of that "
                 f"thickness); a 3D grid has its own volumes, got thickness={thickness!r}")
         return 1.0
@@ -78,11 +78,11 @@ def slab_thickness(grid: Grid, thickness: float | None) -> float:
         return 1.0
     arr = np.asarray(thickness)
     if arr.ndim != 0 or arr.dtype.kind not in "iuf":
-        raise InvalidGeometryError(
+        raise OptionError(
             f"thickness must be one positive number [m], got {thickness!r}")
     value = float(arr)
     if not np.isfinite(value) or value <= 0:
-        raise InvalidGeometryError(f"thickness must be positive and finite [m], got {value}")
+        raise OptionError(f"thickness must be positive and finite [m], got {value}")
     return value
 
 

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError, InvalidGridError, ReadError
+from ..errors import InvalidGeometryError, InvalidGridError, OptionError, ReadError, WriteError
 from ..grid import Csr, Grid
 from ._common import check_readable
 from ._connections import cell_centers
@@ -101,7 +101,7 @@ def _layers(top: ArrayLike, botm: ArrayLike, ncpl: int) -> tuple[NDArray, NDArra
     if t.ndim == 0:
         t = np.full(ncpl, float(t))
     if t.shape != (ncpl,):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"top must be one elevation or one per cell ({ncpl}), got shape {t.shape}")
     if isinstance(botm, (int, float, np.number)) or (isinstance(botm, np.ndarray)
                                                       and botm.ndim == 0):
@@ -118,10 +118,10 @@ def _layers(top: ArrayLike, botm: ArrayLike, ncpl: int) -> tuple[NDArray, NDArra
                     f"{arr.shape}")
             rows.append(arr)
         if not rows:
-            raise InvalidGeometryError("botm must give at least one layer bottom")
+            raise OptionError("botm must give at least one layer bottom")
         b = np.vstack(rows)
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(b))):
-        raise InvalidGeometryError("top and botm must be finite")
+        raise OptionError("top and botm must be finite")
     above = np.vstack([t, b[:-1]])
     thin = above <= b
     if thin.any():
@@ -229,13 +229,13 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
             botm = [-d for d in depth[1:]]
         grid = areal_2d
     elif grid.dim != 2:  # pragma: no cover - Grid has dim 2 or 3
-        raise InvalidGridError(f"MODFLOW 6 DISV takes a 2D grid, got a {grid.dim}D grid")
+        raise WriteError(f"MODFLOW 6 DISV takes a 2D grid, got a {grid.dim}D grid")
     else:
         idomain = None
     if top is None or botm is None:
         raise InvalidGeometryError("a 2D grid needs top and botm (the layer elevations)")
     if not isinstance(name, str) or not name or any(ch in name for ch in " /\\"):
-        raise InvalidGeometryError(f"name must be a non-empty word (a file name), got "
+        raise OptionError(f"name must be a non-empty word (a file name), got "
                                    f"{name!r}")
     ncpl = grid.num_cells
     t, b = _layers(top, botm, ncpl)
@@ -243,7 +243,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     try:
         indptr, ring = polygon_nodes_2d(grid)
     except PebigridError as err:
-        raise InvalidGridError(f"cannot write the grid as DISV: {err}") from err
+        raise WriteError(f"cannot write the grid as DISV: {err}") from err
     import flopy  # heavy: only here
 
     # clockwise: reverse every counter-clockwise ring (keeping its first vertex first)

@@ -79,7 +79,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError, ReadError
+from ..errors import InvalidGeometryError, OptionError, ReadError, WriteError
 from ..grid import Grid
 from ._common import check_readable
 from ._connections import connections
@@ -106,7 +106,7 @@ def max_elements(name_length: int = 5) -> int:
 
 def _check_name_length(name_length: int) -> None:
     if not isinstance(name_length, (int, np.integer)) or not 5 <= name_length <= 9:
-        raise InvalidGeometryError(
+        raise OptionError(
             f"name_length must be an integer from 5 to 9 (TOUGH3's MOP2(2)), got "
             f"{name_length!r}")
 
@@ -176,7 +176,7 @@ def format_fields(values: ArrayLike, width: int = _WIDTH) -> list[str]:
     width -= 1
     x = np.asarray(values, dtype=np.float64).ravel()
     if not np.all(np.isfinite(x)):
-        raise InvalidGeometryError("cannot write NaN or infinite numbers to a TOUGH file")
+        raise WriteError("cannot write NaN or infinite numbers to a TOUGH file")
     out = np.empty(x.size, dtype=object)
     a = np.abs(x)
     zero = a == 0
@@ -198,7 +198,7 @@ def format_fields(values: ArrayLike, width: int = _WIDTH) -> list[str]:
             for d in np.unique(digits[idx]):
                 group = idx[digits[idx] == d]
                 if d < 0:
-                    raise InvalidGeometryError(
+                    raise WriteError(
                         f"cannot write {x[group[0]]!r} in {width} characters")
                 vals = x[group].tolist()
                 if use_fixed:
@@ -218,7 +218,7 @@ def format_fields(values: ArrayLike, width: int = _WIDTH) -> list[str]:
         fixed = fixed & ~to_sci
         digits = np.where(to_sci, fraction, np.where(todo, digits - 1, digits))
     else:  # pragma: no cover - a few retries always suffice
-        raise InvalidGeometryError(f"cannot write {x[todo][0]!r} in {width} characters")
+        raise WriteError(f"cannot write {x[todo][0]!r} in {width} characters")
     return [s.rjust(field) for s in out]
 
 
@@ -229,7 +229,7 @@ def _materials(material: str | int | Sequence | NDArray, num_cells: int) -> list
     if arr.ndim == 0:
         arr = np.full(num_cells, arr.item(), dtype=object)
     if arr.shape != (num_cells,):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"material must be one name or one per cell ({num_cells}), got shape {arr.shape}")
     fields: dict[Any, str] = {}
     for value in dict.fromkeys(arr.tolist()):
@@ -256,7 +256,7 @@ def _gravity(gravity: ArrayLike | None, dim: int) -> NDArray[np.float64] | None:
         return np.array([0.0, 0.0, -1.0]) if dim == 3 else None
     g = np.asarray(gravity, dtype=np.float64)
     if g.shape != (dim,) or not np.all(np.isfinite(g)) or not np.any(g != 0):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"gravity must be a nonzero direction of {dim} finite components, got "
             f"{np.asarray(gravity).tolist()}")
     return g / np.linalg.norm(g)

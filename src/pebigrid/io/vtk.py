@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import PebigridError, ReadError
+from ..errors import PebigridError, ReadError, WriteError
 from ..grid import Grid
 from ._common import check_readable, grid_from_arrays
 
@@ -395,7 +395,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
         try:
             indptr, connectivity = polygon_nodes_2d(grid)
         except PebigridError as err:
-            raise PebigridError(f"cannot write {os.fspath(path)!r} as VTK XML, whose 2D cells "
+            raise WriteError(f"cannot write {os.fspath(path)!r} as VTK XML, whose 2D cells "
                                 f"are single VTK_POLYGONs: {err}") from err
         offsets = indptr[1:]
         types = np.full(grid.num_cells, VTK_POLYGON, dtype=np.uint8)

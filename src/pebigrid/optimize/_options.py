@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidGeometryError
+from ..errors import OptionError
 
 
 def check_cvt_options(max_iter, tol, method, callback) -> float:
@@ -12,17 +12,17 @@ def check_cvt_options(max_iter, tol, method, callback) -> float:
     ``callback``; returns ``tol`` as a float."""
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) \
             or max_iter < 0:
-        raise InvalidGeometryError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+        raise OptionError(f"max_iter must be a non-negative integer, got {max_iter!r}")
     try:
         tol = float(tol)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"tol must be a number, got {tol!r}") from None
+        raise OptionError(f"tol must be a number, got {tol!r}") from None
     if not (np.isfinite(tol) and tol >= 0):
-        raise InvalidGeometryError(f"tol must be finite and non-negative, got {tol!r}")
+        raise OptionError(f"tol must be finite and non-negative, got {tol!r}")
     if method not in ("lbfgs", "lloyd"):
-        raise InvalidGeometryError(f"method must be 'lbfgs' or 'lloyd', got {method!r}")
+        raise OptionError(f"method must be 'lbfgs' or 'lloyd', got {method!r}")
     if callback is not None and not callable(callback):
-        raise InvalidGeometryError(f"callback must be callable, got {type(callback).__name__}")
+        raise OptionError(f"callback must be callable, got {type(callback).__name__}")
     return tol
 
 

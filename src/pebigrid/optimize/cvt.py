@@ -63,7 +63,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..grid import Grid
 from ._lbfgs import lbfgs_direction
@@ -199,7 +199,7 @@ def _check_distinct(dom: _Domain, p: NDArray[np.float64], names) -> None:
 
 def _check_density(density) -> None:
     if density is not None and not callable(density):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"density must be a callable (n, 2) -> (n,) or None, got {type(density).__name__}")
 
 
@@ -382,18 +382,18 @@ def _density_values(density, pts: NDArray[np.float64]) -> NDArray[np.float64]:
     try:
         rho = np.asarray(density(pts), dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidGeometryError(f"density must return numbers: {exc}") from None
+        raise OptionError(f"density must return numbers: {exc}") from None
     if rho.ndim == 0:
         rho = np.full(len(pts), float(rho))
     rho = rho.reshape(-1)
     if rho.size != len(pts):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"density must return one value per point: called with {len(pts)} points, "
             f"returned {rho.size} values")
     bad = ~(np.isfinite(rho) & (rho > 0))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InvalidGeometryError(
+        raise OptionError(
             f"density must be finite and positive; it is {rho[i]:.6g} at "
             f"({pts[i, 0]:.9g}, {pts[i, 1]:.9g}) ({int(bad.sum())} such points)")
     return rho
@@ -869,7 +869,7 @@ def _cpg(sites, boundary, *, fixed_points=None, density=None, max_iter=300, tol=
     tol = check_cvt_options(max_iter, tol, method, callback)
     _check_density(density)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
-        raise InvalidGeometryError(f"seed must be an integer or None, got {seed!r}")
+        raise OptionError(f"seed must be an integer or None, got {seed!r}")
     fixed_user = (as_points(fixed_points, "fixed_points") if fixed_points is not None
                   and np.size(fixed_points) else np.zeros((0, 2)))
     circles = _as_circles(forbidden_circles, dom)

@@ -26,13 +26,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError
+from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_points
 from ..geometry.polyhedra import ConvexPolyhedron, as_convex_polyhedron
 from ..grid import Grid, read_only
 from ..voronoi.mirrored_3d import (
     _Diagram,
-    _DiagramError,
     _grid,
     _mirrored_diagram,
     _sites_inside,
@@ -72,7 +71,7 @@ class _Problem:
     def __init__(self, boundary, density):
         self.dom: ConvexPolyhedron = as_convex_polyhedron(boundary)
         if density is not None and not callable(density):
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"density must be callable (points -> values), got {type(density).__name__}")
         self.density = density
         L = self.dom.diameter
@@ -85,14 +84,14 @@ class _Problem:
         if vals.shape != (len(local),):
             vals = vals.reshape(-1)
             if vals.size != len(local):
-                raise InvalidGeometryError(
+                raise OptionError(
                     f"density must return one value per point: got {vals.size} values for "
                     f"{len(local)} points")
         bad = np.flatnonzero(~(np.isfinite(vals) & (vals > 0)))
         if bad.size:
             k = int(bad[0])
             p = local[k] + self.dom.centre
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"density must be finite and positive; it is {vals[k]!r} at the {what} "
                 f"({p[0]:.9g}, {p[1]:.9g}, {p[2]:.9g}) ({bad.size} bad values)")
         return vals
@@ -227,7 +226,7 @@ def cvt_energy_3d(sites: ArrayLike, boundary, *, density: Density | None = None
     _, _, _, pts = _prepare_sites(prob, sites, None)
     try:
         r = prob.integrate(pts)
-    except _DiagramError as exc:
+    except InternalError as exc:
         raise InvalidGeometryError(f"cvt_energy_3d: {exc}") from None
     return r.energy, -2.0 * r.m1
 
@@ -350,7 +349,7 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
 
     try:
         r = evaluate(x)
-    except _DiagramError as exc:
+    except InternalError as exc:
         raise InvalidGeometryError(f"cpg_3d: {exc}") from None
     E = r.energy
     g = -2.0 * r.m1[nfix:]
@@ -366,7 +365,7 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
     def trial(xt):
         try:
             return evaluate(xt)
-        except _DiagramError:
+        except InternalError:
             return None  # e.g. two sites met: treat as an infinite energy
 
     while stop == "max_iter" and it < max_iter:

@@ -66,7 +66,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError
+from ..errors import ConvergenceWarning, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..geometry.triangulation import MovingDelaunay as _Triangulation
 
@@ -91,10 +91,6 @@ _DEPS = math.sqrt(np.finfo(float).eps)   # numerical-gradient step, relative to 
 _DUPLICATE = 1e-8      # points closer than _DUPLICATE·h0 coincide
 _MAX_LATTICE = 20_000_000   # points of the initial lattice
 _CHUNK = 1 << 20       # lattice points evaluated per call while filling the box
-
-
-class ConvergenceWarning(UserWarning):
-    """DistMesh stopped at its iteration cap before the points came to rest."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,9 +157,9 @@ def _positive(value, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a positive number, got {value!r}") from None
+        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
     if not (math.isfinite(v) and v > 0):
-        raise InvalidGeometryError(f"{name} must be a positive finite number, got {v}")
+        raise OptionError(f"{name} must be a positive finite number, got {v}")
     return v
 
 
@@ -191,7 +187,7 @@ class _Evaluator:
 
     def __init__(self, func, centre: NDArray[np.float64], name: str, positive: bool):
         if not callable(func):
-            raise InvalidGeometryError(f"{name} must be callable, got {type(func).__name__}")
+            raise OptionError(f"{name} must be callable, got {type(func).__name__}")
         self.func = func
         self.centre = centre
         self.name = name
@@ -204,7 +200,7 @@ class _Evaluator:
         q = p_local + self.centre
         v = np.asarray(self.func(q), dtype=np.float64)
         if v.size != n:
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"{self.name} must return one value per point: got shape {v.shape} for "
                 f"{n} points")
         v = v.reshape(n)
@@ -212,7 +208,7 @@ class _Evaluator:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             want = "positive finite" if self.positive else "finite"
-            raise InvalidGeometryError(
+            raise OptionError(
                 f"{self.name} must return {want} values; got {v[i]} at "
                 f"({q[i, 0]:.6g}, {q[i, 1]:.6g})")
         return v
@@ -226,7 +222,7 @@ def _lattice(fd: _Evaluator, lo, hi, h0: float, geps: float):
     nx = math.floor((hi[0] - lo[0]) / h0 + 1e-10) + 1
     ny = math.floor((hi[1] - lo[1]) / dy + 1e-10) + 1
     if nx * ny > _MAX_LATTICE:
-        raise InvalidGeometryError(
+        raise OptionError(
             f"h0 = {h0:.6g} fills the bounding box with a lattice of {nx * ny} points "
             f"(limit {_MAX_LATTICE}); use a larger h0 or pass initial_points")
     x = lo[0] + np.arange(nx) * h0
@@ -387,9 +383,9 @@ def distmesh_2d(
     tol = _positive(tol, "tol")
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) \
             or max_iter < 0:
-        raise InvalidGeometryError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+        raise OptionError(f"max_iter must be a non-negative integer, got {max_iter!r}")
     if callback is not None and not callable(callback):
-        raise InvalidGeometryError(f"callback must be callable, got {type(callback).__name__}")
+        raise OptionError(f"callback must be callable, got {type(callback).__name__}")
     centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
     fd = _Evaluator(signed_distance, centre, "signed_distance", positive=False)
     fh = _Evaluator(size_function, centre, "size_function", positive=True)
@@ -765,9 +761,9 @@ def distance_to_points_size(points: ArrayLike, h_near: float, h_far: float,
     try:
         h_far = float(h_far)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"h_far must be a number, got {h_far!r}") from None
+        raise OptionError(f"h_far must be a number, got {h_far!r}") from None
     if math.isnan(h_far) or h_far < h_near:
-        raise InvalidGeometryError(f"h_far must be >= h_near = {h_near:.6g}, got {h_far}")
+        raise OptionError(f"h_far must be >= h_near = {h_near:.6g}, got {h_far}")
     cap = math.log(h_far / h_near) if math.isfinite(h_far) else 700.0
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     c = 0.5 * (lo + hi)

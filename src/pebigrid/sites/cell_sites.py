@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InvalidGeometryError
+from ..errors import OptionError
 
 __all__ = ["CellSites", "line_sites_2d"]
 
@@ -73,7 +73,7 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
 
     h0 = float(cell_size)
     if not (np.isfinite(h0) and h0 > 0):
-        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}")
+        raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     paths = as_polylines(paths, "cell_constraints", allow_points=True)
     interp = np.broadcast_to(np.asarray(interpolate, dtype=bool), (len(paths),))
     sites, spacing, owner, normals = [], [], [], []
@@ -127,7 +127,7 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
         else:
             dist = np.full(len(S), float(prot_d))
         if not np.all(np.isfinite(dist) & (dist > 0)):
-            raise InvalidGeometryError("prot_d must be positive")
+            raise OptionError("prot_d must be positive")
         ok = np.isfinite(nrm).all(axis=1)
         prot = np.vstack([S[ok] + dist[ok, None] * nrm[ok], S[ok] - dist[ok, None] * nrm[ok]])
         prot_sp = np.concatenate([dist[ok], dist[ok]])

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 
 __all__ = ["CellSites3D", "line_sites_3d", "line_conflict_removal_3d"]
@@ -101,11 +101,11 @@ def _size_functions(size_function, n: int) -> list:
     try:
         fs = list(size_function)
     except TypeError:
-        raise InvalidGeometryError(
+        raise OptionError(
             f"size_function must be a callable or a sequence of {n} callables, got "
             f"{type(size_function).__name__}") from None
     if len(fs) != n or not all(f is None or callable(f) for f in fs):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"size_function must be a callable or a sequence of {n} callables (one per "
             f"path), got {len(fs)} entries")
     return fs
@@ -117,12 +117,12 @@ def _eval_size(f, xyz: NDArray, h0: float, k: int) -> NDArray[np.float64]:
     try:
         v = np.asarray(f(xyz), dtype=np.float64).ravel()
     except (TypeError, ValueError) as exc:
-        raise InvalidGeometryError(f"size_function of cell_constraints[{k}] failed: {exc}") \
+        raise OptionError(f"size_function of cell_constraints[{k}] failed: {exc}") \
             from None
     if v.size == 1:
         v = np.repeat(v, len(xyz))
     if v.size != len(xyz) or not np.all(np.isfinite(v) & (v > 0)):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"size_function of cell_constraints[{k}] must return {len(xyz)} finite positive "
             f"factors, got {v[:5]!r}{' ...' if v.size > 5 else ''}")
     return h0 * v
@@ -314,10 +314,10 @@ def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
     try:
         h0 = float(cell_size)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}") \
+        raise OptionError(f"cell_size must be a positive number, got {cell_size!r}") \
             from None
     if not (np.isfinite(h0) and h0 > 0):
-        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}")
+        raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     plist = _as_paths(paths)
     n = len(plist)
     fs = _size_functions(size_function, n)
@@ -328,7 +328,7 @@ def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
     scale = max(float(np.linalg.norm(np.ptp(allv, axis=0))), h0)
     jt = float(junction_tol)
     if not (np.isfinite(jt) and 0 <= jt < 1e-2):
-        raise InvalidGeometryError(f"junction_tol must lie in [0, 0.01), got {junction_tol!r}")
+        raise OptionError(f"junction_tol must lie in [0, 0.01), got {junction_tol!r}")
     tol = jt * scale
     junc = _junctions(plist, tol)
     pts_all, fixed_all, path_of = [], [], []
@@ -413,7 +413,7 @@ def _protection(sites, spacing, path_sites, prot_d):
     else:
         d = float(prot_d)
         if not (np.isfinite(d) and d > 0):
-            raise InvalidGeometryError(f"prot_d must be a positive number, got {prot_d!r}")
+            raise OptionError(f"prot_d must be a positive number, got {prot_d!r}")
         dist = np.full(len(sites), d)
     ang = 2 * np.pi * np.arange(_RING) / _RING
     cs, sn = np.cos(ang), np.sin(ang)

@@ -27,7 +27,7 @@ import shapely
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..errors import ConstraintConflictError, OptionError
 from ..geometry.graph import lowest_in_component
 from .spread import circle_sites, spread_near_cocircular
 
@@ -450,11 +450,11 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     from ..geometry.polylines import as_polylines, split_at_intersections_2d
 
     if not (np.isfinite(circle_factor) and 0.5 < circle_factor < 1.0):
-        raise InvalidGeometryError(
+        raise OptionError(
             f"circle_factor must lie strictly between 0.5 and 1, got {circle_factor!r}")
     h0 = float(cell_size)
     if not (np.isfinite(h0) and h0 > 0):
-        raise InvalidGeometryError(f"cell_size must be a positive number, got {cell_size!r}")
+        raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     lines = as_polylines(lines, "face_constraints")
     nlines = len(lines)
     interp = np.broadcast_to(np.asarray(interpolate, dtype=bool), (nlines,)).copy() \
@@ -477,7 +477,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
         def base(x):
             v = np.asarray(size_function(x), dtype=float).reshape(-1)
             if v.shape[0] != len(x) or not np.all(np.isfinite(v) & (v > 0)):
-                raise InvalidGeometryError(
+                raise OptionError(
                     "size_function must return one finite positive value per point")
             return h0 * v
     field_ = _SizeField(base, grading)

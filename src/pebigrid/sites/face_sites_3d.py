@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, cKDTree
 
-from ..errors import ConstraintConflictError, InvalidGeometryError
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 
 __all__ = ["SurfaceSites3D", "surface_sites_3d", "surface_conflict_removal_3d",
            "triangulate_polygon_3d"]
@@ -248,7 +248,7 @@ def triangulate_polygon_3d(polygon: ArrayLike, cell_size: float, *,
     p = kind[1]
     h = float(cell_size)
     if not (np.isfinite(h) and h > 0):
-        raise InvalidGeometryError(f"cell_size must be positive, got {cell_size!r}")
+        raise OptionError(f"cell_size must be positive, got {cell_size!r}")
     c, e1, e2, n = _plane_frame(p, k)
     q = p - c
     poly = shapely.Polygon(np.column_stack([q @ e1, q @ e2]))
@@ -565,10 +565,10 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
         raise InvalidGeometryError("face_constraints must be a sequence of surfaces") from None
     h = float(cell_size)
     if not (np.isfinite(h) and h > 0):
-        raise InvalidGeometryError(f"cell_size must be positive, got {cell_size!r}")
+        raise OptionError(f"cell_size must be positive, got {cell_size!r}")
     of = float(offset_factor)
     if not (np.isfinite(of) and 0 < of < 2):
-        raise InvalidGeometryError(f"offset_factor must lie in (0, 2), got {offset_factor!r}")
+        raise OptionError(f"offset_factor must lie in (0, 2), got {offset_factor!r}")
     lo = hi = None
     if domain is not None:
         lo, hi = (np.asarray(x, dtype=float).ravel() for x in domain)
@@ -582,7 +582,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
             if size_function is not None:
                 v = np.asarray(size_function(s[1]), dtype=float).ravel()
                 if v.size == 0 or not np.all(np.isfinite(v) & (v > 0)):
-                    raise InvalidGeometryError(
+                    raise OptionError(
                         f"size_function must return positive sizes (face_constraints[{k}])")
                 hk = float(v.min())
             P, T, onb = triangulate_polygon_3d(s[1], hk, domain=domain)

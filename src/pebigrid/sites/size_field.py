@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 
 __all__ = ["DEFAULT_GRADATION", "SizeField", "SizeRefinement"]
 
@@ -96,7 +96,7 @@ class SizeField:
     def __post_init__(self):
         g = float(self.gradation)
         if not (np.isfinite(g) and g > 0):
-            raise InvalidGeometryError(f"gradation must be a positive number, got "
+            raise OptionError(f"gradation must be a positive number, got "
                                        f"{self.gradation!r}")
         pts = np.asarray(self.points, dtype=float).reshape(-1, 2)
         hs = np.asarray(self.sizes, dtype=float).reshape(-1)

@@ -33,7 +33,7 @@ import shapely
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError, PebigridError
+from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
 from ..grid import Csr, Grid, read_only
@@ -41,10 +41,6 @@ from ..grid import Csr, Grid, read_only
 __all__ = ["clipped_pebi_2d"]
 
 _MAXOUT = 16  # vertices stored per cell in the main pass (more: recomputed)
-
-
-class _InternalTopologyError(PebigridError):
-    pass
 
 
 class _Hull:
@@ -111,7 +107,7 @@ def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np
         h2 = c[t1] - n
         corner = np.where(h2 == h1 + 1, h2, np.where((h1 == 0) & (h2 == m - 1), 0, -1))
         if np.any(corner < 0):
-            raise _InternalTopologyError("a cell vertex joins two non-adjacent hull edges")
+            raise InternalError("a cell vertex joins two non-adjacent hull edges")
         out[t1] = H[corner]
     return out
 
@@ -352,7 +348,7 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
                 done[int(c)] = (labels[a:b].copy(), flags[a:b].copy())
         todo = np.asarray(nxt, dtype=np.int64)
     if todo.size:
-        raise _InternalTopologyError("vertex certification did not converge")
+        raise InternalError("vertex certification did not converge")
     return done
 
 
@@ -457,9 +453,9 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
     xy = as_points(sites)
     for name, val in (("duplicate_tol", duplicate_tol), ("snap_tol", snap_tol)):
         if not (np.isfinite(val) and 0 <= val < 1e-3):
-            raise InvalidGeometryError(f"{name} must lie in [0, 1e-3), got {val!r}")
+            raise OptionError(f"{name} must lie in [0, 1e-3), got {val!r}")
     if int(neighbors) < 1:
-        raise InvalidGeometryError(f"neighbors must be >= 1, got {neighbors!r}")
+        raise OptionError(f"neighbors must be >= 1, got {neighbors!r}")
     L = bnd.diameter
     x0, y0, x1, y1 = bnd.bounds
     c0 = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
@@ -585,7 +581,7 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
         pair_a.append(pieces["pairs"][:, 0])
         pair_b.append(pieces["pairs"][:, 1])
     if np.any(he_lab[np.repeat(~touch, np.diff(ptr))] == lid_label):
-        raise _InternalTopologyError("a cell reaches a hull lid but was not clipped")
+        raise InternalError("a cell reaches a hull lid but was not clipped")
 
     del labels, flags, vid
     # 6. Merge vertices (union-find over every id); representative coordinates chosen by
@@ -646,7 +642,7 @@ def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, k
     if not keep.all():
         g_cell, ga, gb, glab, gsite = g_cell[keep], ga[keep], gb[keep], glab[keep], gsite[keep]
     if np.any(glab == np.iinfo(np.int64).min):
-        raise _InternalTopologyError("a piece edge lies neither on a cell edge nor the boundary")
+        raise InternalError("a piece edge lies neither on a cell edge nor the boundary")
     num_cells = g_site.size
     counts = np.bincount(g_cell, minlength=num_cells)
     cell_ptr = np.concatenate([[0], np.cumsum(counts)])
@@ -655,7 +651,7 @@ def _assemble(g_cell, ga, gb, glab, gsite, g_site, node_xy_by_id, c0, xy_user, k
     twin = K.match_twins(cell_ptr, gsite, glab, ga, gb, site_ptr, site_order)
     if np.any(twin == -2):
         h = int(np.flatnonzero(twin == -2)[0])
-        raise _InternalTopologyError(
+        raise InternalError(
             f"unmatched interior face between sites {kept[gsite[h]]} and {kept[glab[h]]}; "
             "please report this input")
     he = np.arange(twin.size)
@@ -757,7 +753,7 @@ def _clip_to_domain(cand, ptr, labels, vid, vxy, seg0, seg1, bnd, c0, n, tol):
                               seg0[:, 0].copy(), seg0[:, 1].copy(), seg1[:, 0].copy(),
                               seg1[:, 1].copy(), 2.0 * tol)
     if np.any(lab >= n):
-        raise _InternalTopologyError("a piece of a cell has an edge on a hull lid")
+        raise InternalError("a piece of a cell has an edge on a hull lid")
     bid = num_v + np.arange(len(seg0))
     pid = num_v + len(seg0) + np.arange(len(coords))
     cv = np.unique(vid[rows])

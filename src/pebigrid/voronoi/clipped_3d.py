@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError, PebigridError
+from ..errors import InternalError, InvalidGeometryError, NearDegenerateSitesError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
 from ..geometry.polyhedra import as_convex_polyhedron
@@ -79,16 +79,6 @@ _SNAP_GROWTH = 4.0
 _SNAP_RETRIES = 3
 
 
-class _InternalTopologyError(PebigridError):
-    pass
-
-
-class _NearDegenerateSites(InvalidGeometryError):
-    """Faces of near-cospherical sites the kernel could not make agree (the Qhull-based
-    :func:`~pebigrid.voronoi.mirrored_3d.mirrored_pebi_3d` takes them, in convex
-    domains)."""
-
-
 def box_pebi_3d(sites, corners):
     """The PEBI grid of ``sites`` in a convex box (its 8 ``corners``) for the builders:
     :func:`clipped_pebi_3d` (about four times faster), and
@@ -99,7 +89,7 @@ def box_pebi_3d(sites, corners):
     try:
         g = clipped_pebi_3d(sites, corners)
         builder = "clipped_pebi_3d"
-    except (_NearDegenerateSites, _InternalTopologyError):
+    except (NearDegenerateSitesError, InternalError):
         from .mirrored_3d import mirrored_pebi_3d
 
         g = mirrored_pebi_3d(sites, corners)
@@ -265,7 +255,7 @@ def _prism_domain(boundary) -> _Domain:
             try:
                 ids = [vid[tuple(p)] for p in xy]
             except KeyError:
-                raise _InternalTopologyError("the triangulation of the polygon added a "
+                raise InternalError("the triangulation of the polygon added a "
                                              "vertex") from None
             r = pl_xy[ids] - c0[:2]
             if (r[1, 0] - r[0, 0]) * (r[2, 1] - r[0, 1]) - \
@@ -448,12 +438,12 @@ def _clip_all(dom, pts, n, bk: _Buckets, item_site, item_pptr, item_planes, item
             per *= 2
         if ovf.any():
             if maxv > 1 << 20:
-                raise _InternalTopologyError(f"the cell of site {int(sites[ovf][0])} is too "
+                raise InternalError(f"the cell of site {int(sites[ovf][0])} is too "
                                              "complex")
             maxv, maxf, hcap = 2 * maxv, 2 * maxf, 2 * hcap
         if deg.any():
             if scale > 64:
-                raise _InternalTopologyError(f"the clipping of cell {int(sites[deg][0])} failed "
+                raise InternalError(f"the clipping of cell {int(sites[deg][0])} failed "
                                              "(degenerate configuration)")
             scale *= 4  # a slightly larger clipping tolerance settles round-off cycles
         todo = todo[left | ovf | deg]
@@ -503,7 +493,7 @@ def _merge_cycles(cycles):
     nxt = {}
     for (a, b) in edges:
         if a in nxt:
-            raise _InternalTopologyError("merged face pinches at a node")
+            raise InternalError("merged face pinches at a node")
         nxt[a] = b
     out = []
     while nxt:
@@ -513,7 +503,7 @@ def _merge_cycles(cycles):
         while b != a:
             cyc.append(b)
             if b not in nxt:
-                raise _InternalTopologyError("merged face does not close")
+                raise InternalError("merged face does not close")
             b = nxt.pop(b)
         out.append(cyc)
     return out
@@ -660,9 +650,9 @@ def _check_tol(name, val):
     try:
         val = float(val)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a number, got {val!r}") from None
+        raise OptionError(f"{name} must be a number, got {val!r}") from None
     if not (np.isfinite(val) and 0 <= val < 1e-3):
-        raise InvalidGeometryError(f"{name} must lie in [0, 1e-3), got {val!r}")
+        raise OptionError(f"{name} must lie in [0, 1e-3), got {val!r}")
     return val
 
 
@@ -834,7 +824,7 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
     else:
         what = "has no partner in the other cell" if bad_code == 1 else \
             "differs between its two cells"
-        raise _NearDegenerateSites(
+        raise NearDegenerateSitesError(
             f"near-degenerate sites: the face between sites {bad_pair[0]} and {bad_pair[1]} "
             f"{what} even with the vertex snapping radius raised to {r_snap:.3g} "
             "(cospherical sites perturbed by more than round-off); use mirrored_pebi_3d "
@@ -858,7 +848,7 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
             t = item_tri[fitem[src]]
             seg[k] = _edge_on_hull_line(dom, t, int(blab[k]))
         if np.any(seg >= E + 2) or np.any(seg < 0):
-            raise _InternalTopologyError("a boundary face lies on no polygon edge")
+            raise InternalError("a boundary face lies on no polygon edge")
         bseg[bf] = seg
     fptr_out, fn, node_old = K.gather_faces(face_rec, f_cnt, f_nodes, len(coords))
     nodes = coords[node_old] + dom.centre

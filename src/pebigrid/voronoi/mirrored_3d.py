@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from ..errors import InvalidGeometryError, PebigridError
+from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_points
 from ..geometry.polyhedra import ConvexPolyhedron, as_convex_polyhedron
@@ -62,10 +62,6 @@ _REFINE = 1e-3
 _MAX_PASSES = 8
 #: Largest round-off (relative to L) by which a Voronoi vertex may leave the domain.
 _CLAMP = 1e-6
-
-
-class _DiagramError(PebigridError):
-    """Internal: Qhull or the ring walk failed (reported to the user as a geometry error)."""
 
 
 @dataclass
@@ -95,7 +91,7 @@ def _delaunay(points: NDArray[np.float64]):
         return Delaunay(points)
     except (QhullError, ValueError) as exc:
         msg = str(exc).strip().splitlines()
-        raise _DiagramError(f"Qhull failed: {msg[0] if msg else type(exc).__name__}") from None
+        raise InternalError(f"Qhull failed: {msg[0] if msg else type(exc).__name__}") from None
 
 
 def _circumcentres(tri, pts: NDArray[np.float64], tets: NDArray[np.int64]):
@@ -355,7 +351,7 @@ def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: f
         if cop.size and np.any(cop[:, 0] < n):
             k = int(cop[cop[:, 0] < n][0, 0])
             j = int(simp[cop[cop[:, 0] == k][0, 1]].ravel()[0])
-            raise _DiagramError(f"site {k} coincides with point {j} to within Qhull's "
+            raise InternalError(f"site {k} coincides with point {j} to within Qhull's "
                                 "precision")
         tets = np.flatnonzero((simp < n).any(axis=1))
         centres, quality = _circumcentres(tri, P, tets)
@@ -375,7 +371,7 @@ def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: f
         add &= ~need
         if not add.any():
             if hull_sites.size:
-                raise _DiagramError("mirroring every site across every plane left an "
+                raise InternalError("mirroring every site across every plane left an "
                                     "unbounded cell")
             if bt.size:
                 # Every site of these tetrahedra has its mirror across the plane, so the
@@ -383,13 +379,13 @@ def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: f
                 # ill-conditioned vertex (sites very near the boundary).  Clamp it.
                 worst = float(excess[bt, bp].max())
                 if worst > _CLAMP * dom.diameter:
-                    raise _DiagramError(f"a Voronoi vertex lies {worst:.3g} outside the "
+                    raise InternalError(f"a Voronoi vertex lies {worst:.3g} outside the "
                                         "domain although every mirror is present")
                 _snap_to_planes(centres, bt, bp, dom)
             break
         need |= add
     else:
-        raise _DiagramError("mirror sites did not converge")
+        raise InternalError("mirror sites did not converge")
     # every centre equidistant from a site and a mirror lies on the mirror's plane
     _refine_at_mirrors(centres, quality, simp[tets], P, n, mi, mp, dom)
     on_rows, on_planes = _mirror_planes_of(simp[tets], n, mp, dom.num_planes)
@@ -402,7 +398,7 @@ def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: f
         simp64, np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]),
         np.ascontiguousarray(P[:, 2]), n, vt_ptr, vt_idx, tet_node)
     if np.any(status != K.STATUS_OK):
-        raise _DiagramError(f"the tetrahedra around an edge of site "
+        raise InternalError(f"the tetrahedra around an edge of site "
                             f"{int(np.flatnonzero(status)[0])} do not close")
     used = np.zeros(tets.size, bool)
     used[fnodes] = True
@@ -453,9 +449,9 @@ def _check_tol(name: str, val: float) -> float:
     try:
         val = float(val)
     except (TypeError, ValueError):
-        raise InvalidGeometryError(f"{name} must be a number, got {val!r}") from None
+        raise OptionError(f"{name} must be a number, got {val!r}") from None
     if not (np.isfinite(val) and 0 <= val < 1e-3):
-        raise InvalidGeometryError(f"{name} must lie in [0, 1e-3), got {val!r}")
+        raise OptionError(f"{name} must lie in [0, 1e-3), got {val!r}")
     return val
 
 
@@ -575,7 +571,7 @@ def mirrored_pebi_3d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
     tol_out = max(1e-10 * L, 4 * ulp)
     try:
         diag = _mirrored_diagram(pts[kept], dom, r_snap, tol_out)
-    except _DiagramError as exc:
+    except InternalError as exc:
         raise InvalidGeometryError(f"mirrored_pebi_3d: {exc}") from None
     info = dict(duplicate_tol=duplicate_tol, snap_tol=snap_tol, length_scale=L,
                 num_sites_input=len(xyz), num_duplicate_sites=int(len(xyz) - kept.size),
@@ -672,7 +668,7 @@ def voronoi_to_grid_3d(vor, num_sites: int | None = None, *, snap_tol: float = 1
     N = len(P)
     ns = N if num_sites is None else num_sites
     if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 < ns <= N:
-        raise InvalidGeometryError(f"num_sites must be an integer in [1, {N}], got "
+        raise OptionError(f"num_sites must be an integer in [1, {N}], got "
                                    f"{num_sites!r}")
     snap_tol = _check_tol("snap_tol", snap_tol)
     nr = rp.shape[0]

@@ -27,7 +27,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, QhullError
 
-from ..errors import InvalidGeometryError
+from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_points
 from ..grid import Csr, Grid, read_only
 
@@ -446,7 +446,7 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     """
     for name, val in (("merge_tol", merge_tol), ("delaunay_tol", delaunay_tol)):
         if not (np.isfinite(val) and 0 <= val < 1e-3):
-            raise InvalidGeometryError(f"{name} must lie in [0, 1e-3), got {val!r}")
+            raise OptionError(f"{name} must lie in [0, 1e-3), got {val!r}")
     tris = _triangles_of(tri_grid)
     xy = tri_grid.nodes
     n = xy.shape[0]
