@@ -32,3 +32,5 @@ nav:
   - Case files: case-files.md
   - From MRST upr: upr.md
   - API reference: api.md
+  - Conventions: conventions.md
+  - Contributing: contributing.md

@@ -4,7 +4,7 @@ next to the previous behaviour and to MRST upr; then the cost as the grid grows.
     python benchmarks/bench_cell_quality.py            # the cases (about a minute)
     python benchmarks/bench_cell_quality.py --scaling  # also 1e4, 1e5, 1e6 cells
 
-Measures (as ../shared/tools/cell_shape.py and pebigrid.quality): elongation =
+Measures (as ../shared/tools/cell_shape.py and pebigrid.checks.metrics): elongation =
 diameter^2 / area (a regular hexagon is 1), neighbour ratio = larger / smaller area of two
 cells sharing a face, smallest cell / h^2, non-convex cells, and pebigrid's TPFA
 linear-pressure error with centroids (what MRST's computeTrans uses).

@@ -50,7 +50,7 @@ def run_case(domain: str, n: int, repeat: int) -> dict:
     from scipy.spatial import Delaunay
 
     import pebigrid
-    from pebigrid.geometry.grid_geometry import compute_geometry
+    from pebigrid.grid.geometry import compute_geometry
 
     sites, boundary = _sites(domain, n)
     small, sb = _sites(domain, 1000, seed=1)

@@ -197,7 +197,7 @@ def section_tpfa() -> None:
     br = pebigrid.load_example("branets")
     bdr = br["boundary"]
     h = float(np.abs(bdr).max() / 50)
-    F = pebigrid.surface_sites_2d(br["faults"], h, interpolate=True, boundary=bdr)
+    F = pebigrid.surface_sites_2d(br["faults"], h, interpolate_fc=True, boundary=bdr)
     lo, hi = bdr.min(axis=0), bdr.max(axis=0)
     p = lo + (hi - lo) * rng.random((1500, 2))
     p = p[shapely.contains_xy(shapely.Polygon(bdr), p[:, 0], p[:, 1])]

@@ -40,7 +40,7 @@ def run_case(n: int, repeat: int, full: bool) -> dict:
 
     import pebigrid
     from pebigrid.optimize.cvt_3d import _Problem
-    from pebigrid.voronoi.mirrored_3d import _mirrored_diagram
+    from pebigrid.voronoi.mirrored_3d import mirrored_diagram
 
     rng = np.random.default_rng(0)
     sites = rng.random((n, 3))
@@ -56,7 +56,7 @@ def run_case(n: int, repeat: int, full: bool) -> dict:
     t_eval, r = best_of(lambda: prob.integrate(local), repeat)
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t_del, _ = best_of(lambda: Delaunay(sites), repeat)
-    diag = _mirrored_diagram(local, prob.dom, prob.r_snap, prob.tol_out)
+    diag = mirrored_diagram(local, prob.dom, prob.r_snap, prob.tol_out)
     dist = prob.dom.local_offsets[diag.mirror_plane] - np.einsum(
         "ij,ij->i", local[diag.mirror_site], prob.dom.normals[diag.mirror_plane])
     mirrors = local[diag.mirror_site] + 2.0 * dist[:, None] * prob.dom.normals[diag.mirror_plane]

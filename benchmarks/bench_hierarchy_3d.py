@@ -19,7 +19,7 @@ import time
 import numpy as np
 from scipy.spatial import Delaunay
 
-from pebigrid.hierarchy_3d import (
+from pebigrid.hierarchy import (
     elliptic_surface_3d,
     line_grid_3d,
     surface_grid_3d,

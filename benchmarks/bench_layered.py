@@ -10,12 +10,12 @@ the same run, next to each other: scipy's Delaunay of the areal sites (the refer
 of one 2D triangulation), ``clipped_pebi_2d`` of them, the extrusion
 (:func:`pebigrid.make_layered_grid`), and the 3D grid's geometry (``G.geometry``: face
 areas, normals, centroids, cell volumes and centroids), which is
-:func:`pebigrid.geometry.geometry_3d.geometry_3d` (two compiled passes, no
+:func:`pebigrid.grid.geometry_3d.geometry_3d` (two compiled passes, no
 per-triangle arrays).  Times are the best of ``--repeat`` runs after a warm-up on a small
 grid, printed in seconds and as ratios to the Delaunay time.  The peak RSS covers the
 whole case: areal grid, extrusion and geometry of all ``--layers`` layers, checked by
 ``sum(volumes) == area x thickness``.  For comparison the numpy reference geometry
-(:func:`pebigrid.geometry.grid_geometry.fan_geometry_3d`: about 9 kB per cell, more memory than
+(:func:`pebigrid.grid.geometry.fan_geometry_3d`: about 9 kB per cell, more memory than
 this 23 GB machine has at 5e6 cells) runs on the top ``--generic-layers`` layers (default
 2; 0 skips it), after the peak RSS of the lean path was taken.  Target (issue 7):
 extrusion under 10 s, extrusion and geometry within 8 GB.
@@ -46,7 +46,7 @@ def run_case(n: int, layers: int, repeat: int, generic_layers: int) -> dict:
     from scipy.spatial import Delaunay
 
     import pebigrid
-    from pebigrid.geometry.grid_geometry import compute_geometry, fan_geometry_3d
+    from pebigrid.grid.geometry import compute_geometry, fan_geometry_3d
 
     rng = np.random.default_rng(0)
     sites = rng.random((n, 2))

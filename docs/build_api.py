@@ -12,8 +12,8 @@ from pathlib import Path
 import pebigrid
 
 MODULES = ["pebigrid.testing", "pebigrid.io", "pebigrid.io.tough", "pebigrid.io.pflotran",
-           "pebigrid.io.modflow", "pebigrid.structured", "pebigrid.examples",
-           "pebigrid.casefile"]
+           "pebigrid.io.modflow", "pebigrid.builders.cartesian", "pebigrid.cases.examples",
+           "pebigrid.cases.casefile"]
 
 
 def _entry(name: str, obj) -> str:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import pebigrid
-from pebigrid.edit_cells import compartments
+from pebigrid.grid.cells import compartments
 from pebigrid.geomodel import (erode_layers, lognormal_layers, peaks, sample_from_box,
                                shift_depth)
 

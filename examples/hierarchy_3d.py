@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import pebigrid
-from pebigrid.hierarchy_3d import (
+from pebigrid.hierarchy import (
     elliptic_surface_3d,
     line_grid_3d,
     surface_grid_3d,

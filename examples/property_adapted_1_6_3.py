@@ -2,14 +2,14 @@
 
 The chapter takes a layer of SPE10 (60 x 220 cells, fluvial channels), which cannot be
 downloaded here; a seeded synthetic channelised field of the same size
-(:func:`pebigrid.raster.channelised_field`, 10 m pixels) stands in for it.  Three grids:
+(:func:`pebigrid.geomodel.raster.channelised_field`, 10 m pixels) stands in for it.  Three grids:
 
 * the Cartesian original (one cell per pixel);
 * a density-adapted PEBI grid: the thresholded, grown and smoothed channel indicator
-  becomes a cell size (:func:`pebigrid.raster.raster_size_function`), small in and along
+  becomes a cell size (:func:`pebigrid.geomodel.raster.raster_size_function`), small in and along
   the channels and large in the background, passed to ``pebi_grid_2d(size_function=...)``;
 * a contour-conforming PEBI grid: the channel outlines (contours of the smoothed
-  ``log10`` permeability, :func:`pebigrid.raster.raster_contours`, split at sharp turns)
+  ``log10`` permeability, :func:`pebigrid.geomodel.raster.raster_contours`, split at sharp turns)
   are face constraints traced along interpolated curves (``interpolate_fc=True``).
 
 Printed: cell counts against the original next to the chapter's reductions (-40% and
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import pebigrid
-from pebigrid.raster import channelised_field, raster_contours, raster_size_function
+from pebigrid.geomodel.raster import channelised_field, raster_contours, raster_size_function
 
 #: the SPE10 layer's size in cells, (ny, nx), and the pixel size here [m]
 SHAPE = (60, 220)

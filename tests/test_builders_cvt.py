@@ -107,7 +107,7 @@ def test_branets_workflow_of_example_1_6_1():
     benchmarks/bench_cvt.py: well under a second, against ~90 s in the chapter)."""
     br = pebigrid.load_example("branets")
     h = float(np.abs(br["boundary"]).max() / 50)
-    F = pebigrid.surface_sites_2d(br["faults"], h, interpolate=True,
+    F = pebigrid.surface_sites_2d(br["faults"], h, interpolate_fc=True,
                                   boundary=br["boundary"])
     lo, hi = br["boundary"].min(axis=0), br["boundary"].max(axis=0)
     pts = lo + (hi - lo) * np.random.default_rng(0).random((3000, 2))

@@ -1,4 +1,4 @@
-"""Case files (pebigrid.casefile) and the build, example, info, plot, convert commands."""
+"""Case files (pebigrid.cases.casefile) and the build, example, info, plot, convert commands."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.casefile import (
+from pebigrid.cases.casefile import (
     CaseFileError,
     build_case,
     case_to_toml,
@@ -278,6 +278,7 @@ def _find(name):
 @pytest.mark.parametrize("name, builder", [("branets", "composite"),
                                            ("fractures", "composite"),
                                            ("geothermal", "composite")])
+@pytest.mark.slow
 def test_example_case_builds(tmp_path, monkeypatch, capsys, name, builder):
     monkeypatch.chdir(tmp_path)
     assert main(["example", name]) == 0
@@ -368,7 +369,7 @@ def test_missing_case_file_and_bad_set(tmp_path, monkeypatch, capsys):
 
 
 def test_bad_outputs_refused_before_building(case_dir, monkeypatch, capsys):
-    monkeypatch.setattr("pebigrid.casefile.build_case", _must_not_run)
+    monkeypatch.setattr("pebigrid.cases.casefile.build_case", _must_not_run)
     for args, fragment in ((["-o", "g.xyz"], "cannot choose a file format"),
                            (["-o", "no/dir/g.vtu"], "does not exist"),
                            (["--report", "r.txt"], "expected .md or .html")):
@@ -503,7 +504,7 @@ def test_bad_layers_name_file_key_problem(layers, key, problem):
 
 
 def test_build_case_layers_equal_the_library_steps(case_dir):
-    from pebigrid.edit_cells import compartments
+    from pebigrid.grid.cells import compartments
     from pebigrid.geomodel import erode_layers, peaks, shift_depth
 
     (case_dir / "layered.toml").write_text(LAYERED)
@@ -646,7 +647,7 @@ BAD_3D = {
                        "faults[0].triangles[0]", "0 .. 2"),
     "well triangles": ("[[wells]]\npoints = [[0.5, 0.5, 0.5]]\ntriangles = [[0, 1, 2]]\n",
                        "wells[0].triangles", "unknown key"),
-    "callable": ("[grid]\ncc_size_function = 1.0\n", "grid.cc_size_function",
+    "callable": ("[grid]\ncc_rho = 1.0\n", "grid.cc_rho",
                  "Python function"),
 }
 

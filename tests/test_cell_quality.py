@@ -13,7 +13,7 @@ import shapely
 import pebigrid
 from pebigrid.geometry.gaps import join_gaps_2d
 from pebigrid.geometry.polygons import as_boundary
-from pebigrid.quality import (
+from pebigrid.checks.metrics import (
     cell_elongations,
     neighbour_volume_ratios,
     nonconvex_cells,
@@ -185,7 +185,7 @@ def test_acute_crossing_shares_one_site_per_wedge():
 def test_node_arms_do_not_shrink_their_own_node():
     # a Y junction: node 0 (size 6) with two arms whose vertices are small because the
     # arms face each other; a foreign vertex near the node keeps its own size
-    from pebigrid.build import _node_arm_sources
+    from pebigrid.builders.pebi_2d import _node_arm_sources
 
     V = np.array([[0, 0], [-5, 0], [2, 0.4], [4, 0.8], [2, -0.4], [4, -0.8], [0.5, 3.0]],
                  float)

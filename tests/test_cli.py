@@ -16,7 +16,7 @@ import pytest
 import pebigrid
 from pebigrid import PebigridError
 from pebigrid.cli import main
-from pebigrid.examples import demo_grid, list_examples, load_example
+from pebigrid.cases.examples import demo_grid, list_examples, load_example
 from pebigrid.geometry.polygons import as_boundary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,7 +152,7 @@ def test_demo_unknown_name_exits_2_with_one_line(tmp_path):
 def test_demo_bad_input_exits_2_before_any_work(tmp_path, monkeypatch, capsys, args,
                                                 fragment):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr("pebigrid.examples.demo_grid", _must_not_run)
+    monkeypatch.setattr("pebigrid.cases.examples.demo_grid", _must_not_run)
     assert main(["demo", *args]) == 2
     assert_one_line_error(capsys.readouterr().err, fragment)
     assert list(tmp_path.iterdir()) == []
@@ -168,7 +168,7 @@ def _boom(*args, **kwargs):
 
 def test_internal_error_exits_1_with_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
+    monkeypatch.setattr("pebigrid.cases.examples.demo_grid", _boom)
     assert main(["demo", "--no-plot", "--cells", "10"]) == 1
     assert_one_line_error(capsys.readouterr().err, "internal error", "RuntimeError: boom",
                           "--debug")
@@ -177,7 +177,7 @@ def test_internal_error_exits_1_with_one_line(tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("where", ["before", "after"])
 def test_debug_shows_traceback(tmp_path, monkeypatch, capsys, where):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr("pebigrid.examples.demo_grid", _boom)
+    monkeypatch.setattr("pebigrid.cases.examples.demo_grid", _boom)
     args = ["--debug", "demo", "--no-plot", "--cells", "10"] if where == "before" else \
         ["demo", "--no-plot", "--cells", "10", "--debug"]
     assert main(args) == 1
@@ -294,7 +294,7 @@ def test_readme_first_block_is_exactly_install_demo_and_tests():
     assert len(commands) == 2, commands
     install, tests = commands
     assert install.startswith("pip install ") and "pebigrid demo" in install
-    assert tests == "python -m pytest -q"
+    assert tests == "python -m pytest -q --slow"  # everything; without --slow a quick loop
 
 
 def test_readme_demo_command_runs_as_written(tmp_path):
@@ -336,6 +336,7 @@ def test_readme_python_quickstart_runs(tmp_path, monkeypatch, capsys):
         assert (tmp_path / name).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_demo_default_builds_the_example_with_its_faults(tmp_path, capsys):
     """Without --cells the demo is the worked example itself: every fault traced by
     labelled faces (the settings of `pebigrid example NAME`)."""

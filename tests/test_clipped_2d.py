@@ -347,9 +347,9 @@ def test_strongly_clustered_sites(snap):
     if snap:
         sites = np.round(sites * 4000) / 4000  # cocircular quadruples and duplicates
     from pebigrid.geometry.polygons import as_boundary
-    from pebigrid.voronoi.clipped_2d import _Buckets, _Hull
+    from pebigrid.voronoi.clipped_2d import Buckets, Hull
 
-    assert _Buckets(sites - 0.5, _Hull(as_boundary(UNIT), np.array([0.5, 0.5]))).clustered
+    assert Buckets(sites - 0.5, Hull(as_boundary(UNIT), np.array([0.5, 0.5]))).clustered
     g = clipped_pebi_2d(sites, UNIT)
     assert_valid_grid(g, domain_measure=1.0)
     assert g.num_cells == len(np.unique(sites, axis=0))
@@ -386,9 +386,9 @@ def test_fault_pair_sites_at_any_offset_and_scale(clustered, monkeypatch):
     several offsets and scales, through the bucket kernel and the k-nearest fallback:
     always a valid grid with the same topology."""
     if clustered:
-        from pebigrid.voronoi.clipped_2d import _Buckets
+        from pebigrid.voronoi.clipped_2d import Buckets
 
-        monkeypatch.setattr(_Buckets, "clustered", property(lambda self: True))
+        monkeypatch.setattr(Buckets, "clustered", property(lambda self: True))
     P = (np.load(FAULT_PAIRS) - 5e5) / 1e3
     P = P[((P >= 0.0) & (P <= 1.0)).all(axis=1)]
     ref = clipped_pebi_2d(P, UNIT)

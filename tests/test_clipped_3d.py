@@ -246,6 +246,7 @@ def test_single_site_is_the_domain():
 
 
 # ------------------------------------------------------------------ kernel paths
+@pytest.mark.slow
 def test_same_grid_whatever_threads_and_reserve(monkeypatch):
     """Cells are clipped in parallel parts into reserved output regions; the grid does not
     depend on the number of threads or on items redone because a region was full."""
@@ -273,6 +274,7 @@ def test_same_grid_whatever_threads_and_reserve(monkeypatch):
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_isolated_site_many_candidates():
     """A site far from a dense cluster: its cell has every site as a candidate (the
     candidate heap grows), and a non-convex prism whose pocket cells are rebuilt from

@@ -349,6 +349,7 @@ def _v_junction_angles(lines):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_statistical_fractures():
     ex = pebigrid.load_example("fractures")
     fr = ex["fractures"]
@@ -406,6 +407,9 @@ _P_ON = np.array([0.1, 0.3]) + (np.array([0.9, 0.7]) - [0.1, 0.3]) / 3   # inexa
 
 # fc: face constraints; cc: wells; kw: builder options; nodes: points that must be grid
 # nodes (junctions, where a line meets the boundary); shared: constraints overlap
+#: the sharpest angles take seconds each: the quick loop keeps the others (conftest.py)
+SLOW_CASES = {"X1", "X5", "V0.57", "V3.4"}
+
 CATALOGUE = {
     **{f"X{d}": dict(fc=_x(d), nodes=[_C]) for d in (90, 45, 20, 5, 1)},
     "T": dict(fc=[np.array([[0.2, 0.5], [0.8, 0.5]]), np.array([[0.5, 0.5], [0.5, 0.85]])],
@@ -464,6 +468,8 @@ def _params(frame):
         for builder in BUILDERS:
             marks = [pytest.mark.xfail(strict=True, reason=XFAIL[case, frame])] \
                 if (case, frame) in XFAIL else []
+            if case in SLOW_CASES:
+                marks.append(pytest.mark.slow)
             out.append(pytest.param(case, builder, marks=marks, id=f"{case}-{builder}"))
     return out
 
@@ -525,6 +531,8 @@ def _map_params():
         for builder in BUILDERS:
             reason = XFAIL.get((case, "map"))
             marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+            if case in SLOW_CASES:
+                marks.append(pytest.mark.slow)
             out.append(pytest.param(case, builder, marks=marks, id=f"{case}-{builder}"))
     return out
 
@@ -655,3 +663,10 @@ def test_checks_detect_broken_grids():
     c[np.argmax(np.linalg.norm(G.sites - [0.5, 0.5], axis=1))] = 0
     with pytest.raises(AssertionError, match="well 0"):
         check_wells(dataclasses.replace(G, cell_constraint=c), cc, bd)
+
+
+def test_composite_without_constraints_is_a_valid_grid():
+    # no fault, no well: no constraint site to probe around (used to crash in the probe)
+    G = pebigrid.composite_pebi_grid_2d(0.25, (1.0, 1.0))
+    assert_valid_grid(G, domain_measure=1.0)
+    assert G.num_cells == 16

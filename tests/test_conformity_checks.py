@@ -399,7 +399,9 @@ def test_path_cells_on_a_pebi_grid_match_the_cells_the_path_crosses(seed):
     path = np.array([[0.1, 1.7], [1.6, 1.5], [1.8, 0.2], [0.2, 0.6]])  # leaves the L, back
     cells = path_cells_2d(G, path)
     # the same set as brute force: cells the path crosses with positive length
-    polys = T._cell_polygons(G)
+    from pebigrid.grid.paths import _cell_polygons
+
+    polys = _cell_polygons(G)
     inter = shapely.length(shapely.intersection(shapely.LineString(path), polys))
     assert set(cells.tolist()) == set(np.flatnonzero(inter > 1e-12).tolist())
     assert np.all(cells[1:] != cells[:-1])

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+import pebigrid
 from scipy.spatial.transform import Rotation
 
 from pebigrid import InvalidGeometryError, cpg_3d, cvt_energy_3d
 from pebigrid.errors import OptionError
-from pebigrid.quality import quality
+from pebigrid.checks.metrics import quality
 from pebigrid.testing import assert_valid_grid
 
 CUBE = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
@@ -29,17 +31,28 @@ def monotone(e):
 def test_energy_of_a_lattice_is_exact():
     # a cube of side h has ∫ |x - c|^2 = h^5 / 4, and the centroid on its site
     for m in (1, 3):
-        E, g = cvt_energy_3d(lattice(m), CUBE)
+        E, g, _ = cvt_energy_3d(lattice(m), CUBE)
         assert E == pytest.approx(m**3 * (1 / m) ** 5 / 4, rel=1e-13)
         assert np.abs(g).max() < 1e-14
 
 
 def test_energy_with_a_linear_density_is_exact():
     # ∫ (1 + x) |x - c|^2 over the unit cube about its centre = 1/4 + 1/8
-    E, g = cvt_energy_3d([[0.5, 0.5, 0.5]], CUBE, density=lambda p: 1.0 + p[:, 0])
+    E, g, _ = cvt_energy_3d([[0.5, 0.5, 0.5]], CUBE, density=lambda p: 1.0 + p[:, 0])
     assert E == pytest.approx(0.375, rel=1e-13)
     # the gradient 2 m (s - c) = -2 ∫ rho (x - s) = -2 (1/3 - 1/4) along x
     assert g[0] == pytest.approx([-1 / 6, 0, 0], abs=1e-13)
+
+
+def test_energy_info_gives_the_cells_moments():
+    s = np.random.default_rng(4).random((12, 3)) * 0.8 + 0.1
+    E, g, info = cvt_energy_3d(s, CUBE)
+    assert info["volume"].sum() == pytest.approx(1.0, rel=1e-12)
+    assert np.array_equal(info["mass"], info["volume"])          # uniform density
+    assert np.allclose(g, 2 * info["mass"][:, None] * (s - info["centroids"]), atol=1e-14)
+    assert info["cell_energy"].sum() == pytest.approx(E, rel=1e-13)
+    G = pebigrid.mirrored_pebi_3d(s, CUBE)
+    assert np.allclose(np.sort(G.geometry.cell_volumes), np.sort(info["volume"]))
 
 
 @pytest.mark.parametrize("boundary", ["cube", "tet"])
@@ -50,7 +63,7 @@ def test_gradient_matches_finite_differences(boundary):
         s = rng.random((40, 3)) * 0.9 + 0.05
     else:
         s = rng.dirichlet(np.ones(4), 40) @ TET
-    E, g = cvt_energy_3d(s, poly)
+    E, g, _ = cvt_energy_3d(s, poly)
     h = 1e-6
     worst = 0.0
     for i in (0, 7, 23):

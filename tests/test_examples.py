@@ -44,6 +44,7 @@ def test_every_worked_example_has_a_script():
 
 
 @pytest.mark.parametrize("stem", SCRIPTS)
+@pytest.mark.slow
 def test_example_script_runs_small(stem, tmp_path, capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")            # DistMesh convergence at coarse sizes
@@ -75,6 +76,7 @@ SMALL = {"example_1_3_four_lines.toml": {"grid.cell_size": 0.08},
 
 
 @pytest.mark.parametrize("name", CASES)
+@pytest.mark.slow
 def test_example_case_file_builds(name):
     case = pebigrid.load_case(EXAMPLES / name, overrides=SMALL.get(name, {}))
     with warnings.catch_warnings():
@@ -101,7 +103,7 @@ def test_save_grid_3d_png(tmp_path, backend):
     if backend == "pyvista":
         pytest.importorskip("pyvista")
     import pebigrid
-    from pebigrid.plot3d import save_grid_3d_png
+    from pebigrid.plot.plot_3d import save_grid_3d_png
 
     G = pebigrid.composite_pebi_grid_3d(0.2, (1, 1, 1),
                                         cell_constraints=[[[0.2, 0.5, 0.5], [0.8, 0.5, 0.5]]])
@@ -113,7 +115,7 @@ def test_save_grid_3d_png(tmp_path, backend):
 
 def test_save_grid_3d_png_errors(tmp_path):
     import pebigrid
-    from pebigrid.plot3d import save_grid_3d_png
+    from pebigrid.plot.plot_3d import save_grid_3d_png
 
     with pytest.raises(pebigrid.PebigridError, match="3D"):
         save_grid_3d_png(pebigrid.cartesian_grid_2d((2, 2), (1, 1)), tmp_path / "x.png")

@@ -21,7 +21,7 @@ from pebigrid import InvalidGeometryError, InvalidGridError, ReadError
 from pebigrid.errors import OptionError
 from pebigrid.io import supported_formats
 from pebigrid.io import tough as tough_io
-from pebigrid.structured import cartesian_grid_2d, cartesian_grid_3d
+from pebigrid.builders.cartesian import cartesian_grid_2d, cartesian_grid_3d
 
 # The TOUGH fields are 10 characters, a blank and 9 for the number: 5 significant digits
 # at least (positive numbers from 1e-9 to 1e10), 6 from 0.01 up, 8 from 1 up.
@@ -180,6 +180,7 @@ def test_tough_mesh_round_trip_with_our_reader(tmp_path, fault_grid):
     assert mesh["materials"].tolist() == ["ROCK1"] * g.num_cells
 
 
+@pytest.mark.slow
 def test_tough_names_unique_on_a_large_grid(tmp_path):
     g = cartesian_grid_2d((400, 260), (400.0, 260.0))  # 104,000 cells
     path = tmp_path / "MESH"

@@ -215,7 +215,7 @@ def test_intersecting_faults_raise():
 
 
 def test_surface_sites_pairs_mirror():
-    F = surface_sites_3d([PLANAR["vertical"]], 0.25, domain=([0, 0, 0], [1, 1, 1]))
+    F = surface_sites_3d([PLANAR["vertical"]], 0.25, bbox=([0, 0, 0], [1, 1, 1]))
     s = F.sites
     np.testing.assert_allclose(s[F.pairs[:, 0], 0] + s[F.pairs[:, 1], 0], 1.0)
     # empty spheres: no site strictly inside a vertex sphere except its own triangle's

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.edit_cells import compartments, remove_cells
+from pebigrid.grid.cells import compartments, remove_cells
 from pebigrid.geomodel import (
     erode_layers,
     layered_lognormal_permeability,
@@ -20,7 +20,7 @@ from pebigrid.geomodel import (
     sample_from_box,
     shift_depth,
 )
-from pebigrid.layered import make_layered_grid
+from pebigrid.grid.layered import make_layered_grid
 from pebigrid.testing import assert_valid_grid
 
 ROOT = Path(__file__).resolve().parents[1]

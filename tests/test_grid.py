@@ -25,7 +25,7 @@ def test_compiled_3d_geometry_matches_the_numpy_reference_on_every_3d_builder():
     """G.geometry of 3D grids (compiled, no temporaries) against the numpy reference
     fan_geometry_3d on grids of every 3D builder."""
     import pebigrid
-    from pebigrid.geometry.grid_geometry import fan_geometry_3d
+    from pebigrid.grid.geometry import fan_geometry_3d
 
     rng = np.random.default_rng(5)
     cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)

@@ -11,14 +11,14 @@ from pebigrid.errors import (
     OptionError,
     PebigridError,
 )
-from pebigrid.hierarchy_3d import (
+from pebigrid.hierarchy import (
     elliptic_surface_3d,
     line_grid_3d,
     surface_grid_3d,
     surface_intersections_3d,
     volume_grid_3d,
 )
-from pebigrid.quality import tpfa_linear_pressure_error
+from pebigrid.checks.metrics import tpfa_linear_pressure_error
 from pebigrid.testing import assert_valid_grid
 
 DS = 0.25
@@ -237,6 +237,7 @@ def _crossing(deg, x0=1.5, x1=4.5, half=2.0):
 
 
 @pytest.mark.parametrize("deg", [90, 80])
+@pytest.mark.slow
 def test_crossing_fractures_handled(deg):
     _, _, g2, G = build(_crossing(deg))
     _check_3d(G, g2)
@@ -244,6 +245,7 @@ def test_crossing_fractures_handled(deg):
 
 
 @pytest.mark.parametrize("deg", [70, 45, 30])
+@pytest.mark.slow
 def test_crossing_sharp_t(deg):
     # the line ends inside the horizontal rectangle: the end sites and the background
     # sites near the other surface are placed so that both keep their faces
@@ -255,6 +257,7 @@ def test_crossing_sharp_t(deg):
 
 
 @pytest.mark.parametrize("deg", [60, 45, 30])
+@pytest.mark.slow
 def test_crossing_sharp_x(deg):
     # the line runs through both rectangles (of different widths: different 2D grids)
     _, _, g2, G = build(_crossing(deg, 1.0, 5.0, 1.7))

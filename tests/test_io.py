@@ -13,7 +13,7 @@ from pebigrid.errors import WriteError
 from pebigrid.io import mrst as mrst_io
 from pebigrid.io import supported_formats
 from pebigrid.io import vtk as vtu_io
-from pebigrid.structured import cartesian_grid_2d, cartesian_grid_3d
+from pebigrid.builders.cartesian import cartesian_grid_2d, cartesian_grid_3d
 
 EXTENSIONS = (".vtu", ".mat", ".npz")
 GRID_ARRAY_NAMES = ("nodes", "neighbors", "sites", "face_constraint", "cell_constraint",
@@ -260,9 +260,9 @@ def test_structured_2d_cells_are_counter_clockwise():
 
 
 @pytest.mark.parametrize("bad", [{"shape": (0, 2)}, {"shape": (2.5, 2)},
-                                 {"size": (1.0, -1.0)}, {"shape": (2, 2, 2)}])
+                                 {"domain_size": (1.0, -1.0)}, {"shape": (2, 2, 2)}])
 def test_structured_rejects_bad_input(bad):
-    kw = {"shape": (2, 2), "size": (1.0, 1.0)} | bad
+    kw = {"shape": (2, 2), "domain_size": (1.0, 1.0)} | bad
     with pytest.raises(pebigrid.InvalidGeometryError, match="must"):
         cartesian_grid_2d(**kw)
 
@@ -693,7 +693,7 @@ def test_vtu_quality_fields_read_by_vtk(tmp_path, name):
     offset = np.linalg.norm(geo.cell_centroids - g.sites, axis=1) / \
         geo.cell_volumes ** (1 / g.dim)
     np.testing.assert_allclose(cells["centroid_offset"], offset, rtol=1e-12)
-    from pebigrid.quality import face_orthogonality_angles
+    from pebigrid.checks.metrics import face_orthogonality_angles
 
     fa = np.degrees(face_orthogonality_angles(g))
     for c in range(g.num_cells):
@@ -722,7 +722,7 @@ def test_vtu_quality_fields_are_optional(tmp_path):
 
 def test_vtu_writes_compartments_and_areal_cells_of_layered_grids(tmp_path):
     from pebigrid.geomodel import erode_layers
-    from pebigrid.layered import make_layered_grid
+    from pebigrid.grid.layered import make_layered_grid
 
     g2 = cartesian_grid_2d((3, 2), (3.0, 2.0))
     G, _ = erode_layers(make_layered_grid(g2, 1.0, num_layers=3), [0, 0, 1, 1, 1, 0],

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import pebigrid
-from pebigrid.layered import make_layered_grid
+from pebigrid.grid.layered import make_layered_grid
 from pebigrid.testing import assert_valid_grid
 
 FAULTS = [[[0.2, 0.2], [0.8, 0.7]], [[0.1, 0.8], [0.6, 0.4]]]
@@ -127,7 +127,7 @@ def test_needs_a_2d_grid():
 
 
 def test_areal_grid_and_surfaces_of_a_folded_layered_grid(tmp_path):
-    from pebigrid.layered import areal_grid, layer_surfaces
+    from pebigrid.grid.layered import areal_grid, layer_surfaces
 
     g2 = areal()
     G = make_layered_grid(g2, [0.1, 0.2, 0.1], z_top=5.0)
@@ -155,7 +155,7 @@ def test_areal_grid_and_surfaces_of_a_folded_layered_grid(tmp_path):
 
 def test_disv_of_an_eroded_layered_grid(tmp_path):
     flopy = pytest.importorskip("flopy")
-    from pebigrid.layered import layer_surfaces
+    from pebigrid.grid.layered import layer_surfaces
 
     g2 = areal()
     G = make_layered_grid(g2, [0.1, 0.2, 0.1, 0.1])
@@ -179,13 +179,13 @@ def test_disv_of_an_eroded_layered_grid(tmp_path):
 
 def _generic(G):
     """The numpy reference 3D geometry."""
-    from pebigrid.geometry.grid_geometry import fan_geometry_3d
+    from pebigrid.grid.geometry import fan_geometry_3d
 
     return fan_geometry_3d(G)
 
 
 def test_lean_geometry_of_folded_eroded_grids_matches_the_generic_one():
-    from pebigrid.geometry.geometry_3d import geometry_3d
+    from pebigrid.grid.geometry_3d import geometry_3d
 
     g2 = areal()
     G = make_layered_grid(g2, [0.05, 0.1, 0.08, 0.06], z_top=2.0)

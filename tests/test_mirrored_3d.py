@@ -13,7 +13,7 @@ import pebigrid
 from pebigrid import InvalidGeometryError, mirrored_pebi_3d, voronoi_to_grid_3d
 from pebigrid.errors import OptionError
 from pebigrid.geometry.polyhedra import as_convex_polyhedron
-from pebigrid.quality import duplicate_nodes, quality, tpfa_linear_pressure_error
+from pebigrid.checks.metrics import duplicate_nodes, quality, tpfa_linear_pressure_error
 from pebigrid.testing import assert_valid_grid
 
 CUBE = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)

@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+import pebigrid
+
 from pebigrid import PebigridError
 from pebigrid.plot import plot_grid, save_grid_png  # imports matplotlib lazily
-from pebigrid.structured import cartesian_grid_2d, cartesian_grid_3d
+from pebigrid.builders.cartesian import cartesian_grid_2d, cartesian_grid_3d
 
 mpl = pytest.importorskip("matplotlib")
 
@@ -132,9 +134,16 @@ def test_grid_without_constraints_has_empty_highlight():
     assert len(collection(ax, "faces").get_segments()) == g.num_faces
 
 
-def test_3d_is_not_implemented():
-    with pytest.raises(NotImplementedError, match="2D grids only.*3D"):
-        plot_grid(cartesian_grid_3d((1, 1, 1), (1.0, 1.0, 1.0)), new_axes())
+def test_a_3d_grid_is_drawn_by_plot_grid_3d(tmp_path):
+    from matplotlib.figure import Figure
+
+    G = cartesian_grid_3d((2, 2, 2), (1.0, 1.0, 1.0))
+    ax = plot_grid(G, Figure().add_subplot(projection="3d"), title="box")
+    assert ax.name == "3d" and ax.get_title() == "box"
+    with pytest.raises(pebigrid.OptionError, match="cell_values draw 2D grids only"):
+        plot_grid(G, cell_values=np.ones(G.num_cells))
+    pebigrid.save_grid_png(G, tmp_path / "g.png")
+    assert (tmp_path / "g.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(TypeError, match="expects a pebigrid.Grid"):
         plot_grid(np.zeros((3, 2)))
 

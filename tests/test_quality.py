@@ -1,4 +1,4 @@
-"""Tests of pebigrid.quality and pebigrid.testing.assert_valid_grid.
+"""Tests of pebigrid.checks.metrics and pebigrid.testing.assert_valid_grid.
 
 Grids are built here by hand (vectorised numpy) so that these tests depend on nothing but
 Grid itself: tensor-product PEBI grids in 2D and 3D, Voronoi grids from scipy.spatial in 2D
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, Voronoi
 
 from pebigrid import Csr, Grid, InvalidGridError
-from pebigrid.quality import (
+from pebigrid.checks.metrics import (
     QualityReport,
     cell_closure_errors,
     duplicate_nodes,

@@ -11,7 +11,7 @@ import pytest
 
 import pebigrid
 from pebigrid.errors import InvalidGeometryError, OptionError
-from pebigrid.raster import channelised_field, raster_contours, raster_size_function
+from pebigrid.geomodel.raster import channelised_field, raster_contours, raster_size_function
 from pebigrid.testing import assert_face_conformity, assert_valid_grid
 
 # half an SPE10 Upper Ness layer: 60 x 110 pixels, here of 10 m

@@ -10,7 +10,7 @@ import shapely
 import pebigrid
 from pebigrid.errors import InvalidGeometryError, OptionError
 from pebigrid.grid import Grid
-from pebigrid.structured import cartesian_grid_2d
+from pebigrid.builders.cartesian import cartesian_grid_2d
 from pebigrid.voronoi.triangles import pebi, triangle_grid
 
 try:

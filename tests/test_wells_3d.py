@@ -173,7 +173,7 @@ def test_line_sites_3d_spacing_and_size_function():
     ws = line_sites_3d([[[0, 0, 0], [1, 0, 0]]], 0.1)
     np.testing.assert_allclose(np.diff(ws.sites[:, 0]), 0.1)
     np.testing.assert_allclose(ws.spacing, 0.1)
-    ws = line_sites_3d([[[0, 0, 0], [1, 0, 0]]], 0.1, size_function=lambda x: 0.5 + 0 * x[:, 0])
+    ws = line_sites_3d([[[0, 0, 0], [1, 0, 0]]], 0.1, cc_rho=lambda x: 0.5 + 0 * x[:, 0])
     assert ws.num_sites == 21
     assert tuple(ws.path_sites[0].tolist()) == tuple(range(21))
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from . import _moved
+from .checks.metrics import quality
 from .errors import (
     CaseFileError,
     ConstraintConflictError,
@@ -21,10 +23,11 @@ from .errors import (
     ReadError,
     WriteError,
 )
-from .grid import Csr, Geometry, Grid
-from .quality import quality  # eager: the function shadows its module's name
+from .grid.core import Csr, Geometry, Grid
 
 __version__ = "0.1.0"
+
+_moved.install()  # old module paths (pebigrid.build, ...) keep working, with a warning
 
 # name -> module that defines it (imported lazily on first attribute access)
 _LAZY = {
@@ -38,27 +41,33 @@ _LAZY = {
     "write_pflotran_uge": "pebigrid.io.pflotran",
     "read_pflotran_uge": "pebigrid.io.pflotran",
     "write_modflow_disv": "pebigrid.io.modflow",
-    "plot_grid": "pebigrid.plot",
-    "save_grid_png": "pebigrid.plot",
-    "plot_grid_3d": "pebigrid.plot3d",
-    "save_grid_3d_png": "pebigrid.plot3d",
-    "cartesian_grid_2d": "pebigrid.structured",
-    "cartesian_grid_3d": "pebigrid.structured",
-    "load_example": "pebigrid.examples",
-    "composite_pebi_grid_2d": "pebigrid.build",
-    "pebi_grid_2d": "pebigrid.build",
+    "plot_grid": "pebigrid.plot.plot_2d",
+    "save_grid_png": "pebigrid.plot.plot_2d",
+    "plot_grid_3d": "pebigrid.plot.plot_3d",
+    "save_grid_3d_png": "pebigrid.plot.plot_3d",
+    "cartesian_grid_2d": "pebigrid.builders.cartesian",
+    "cartesian_grid_3d": "pebigrid.builders.cartesian",
+    "load_example": "pebigrid.cases.examples",
+    "composite_pebi_grid_2d": "pebigrid.builders.pebi_2d",
+    "pebi_grid_2d": "pebigrid.builders.pebi_2d",
     "surface_sites_2d": "pebigrid.sites.face_sites",
+    "SurfaceSites2D": "pebigrid.sites.face_sites",
+    "SurfaceSites3D": "pebigrid.sites.face_sites_3d",
+    "LineSites2D": "pebigrid.sites.cell_sites",
+    "LineSites3D": "pebigrid.sites.cell_sites_3d",
+    "QualityReport": "pebigrid.checks.metrics",
+    "DistMeshResult": "pebigrid.optimize.distmesh",
     "line_sites_2d": "pebigrid.sites.cell_sites",
     "line_sites_3d": "pebigrid.sites.cell_sites_3d",
     "surface_sites_3d": "pebigrid.sites.face_sites_3d",
     "surface_conflict_removal_3d": "pebigrid.sites.face_sites_3d",
-    "composite_pebi_grid_3d": "pebigrid.build_3d",
-    "elliptic_surface_3d": "pebigrid.hierarchy_3d",
-    "fracture_grid_3d": "pebigrid.hierarchy_3d",
-    "surface_intersections_3d": "pebigrid.hierarchy_3d",
-    "line_grid_3d": "pebigrid.hierarchy_3d",
-    "surface_grid_3d": "pebigrid.hierarchy_3d",
-    "volume_grid_3d": "pebigrid.hierarchy_3d",
+    "composite_pebi_grid_3d": "pebigrid.builders.pebi_3d",
+    "elliptic_surface_3d": "pebigrid.hierarchy",
+    "fracture_grid_3d": "pebigrid.hierarchy",
+    "surface_intersections_3d": "pebigrid.hierarchy",
+    "line_grid_3d": "pebigrid.hierarchy",
+    "surface_grid_3d": "pebigrid.hierarchy",
+    "volume_grid_3d": "pebigrid.hierarchy",
     "remove_conflict_points": "pebigrid.sites.conflicts",
     "split_at_intersections_2d": "pebigrid.geometry.polylines",
     "distmesh_2d": "pebigrid.optimize.distmesh",
@@ -69,25 +78,25 @@ _LAZY = {
     "clipped_pebi_3d": "pebigrid.voronoi.clipped_3d",
     "cpg_3d": "pebigrid.optimize.cvt_3d",
     "cvt_energy_3d": "pebigrid.optimize.cvt_3d",
-    "remove_short_edges": "pebigrid.edit",
-    "make_layered_grid": "pebigrid.layered",
-    "areal_grid": "pebigrid.layered",
-    "layer_surfaces": "pebigrid.layered",
-    "remove_cells": "pebigrid.edit_cells",
-    "IndexMaps": "pebigrid.edit_cells",
-    "compartments": "pebigrid.edit_cells",
-    "shift_depth": "pebigrid.geomodel",
-    "peaks": "pebigrid.geomodel",
-    "erode_layers": "pebigrid.geomodel",
-    "lognormal_layers": "pebigrid.geomodel",
-    "layered_lognormal_permeability": "pebigrid.geomodel",
-    "sample_from_box": "pebigrid.geomodel",
-    "raster_size_function": "pebigrid.raster",
-    "raster_contours": "pebigrid.raster",
-    "channelised_field": "pebigrid.raster",
-    "list_examples": "pebigrid.examples",
-    "load_case": "pebigrid.casefile",
-    "build_case": "pebigrid.casefile",
+    "remove_short_edges": "pebigrid.grid.edit",
+    "make_layered_grid": "pebigrid.grid.layered",
+    "areal_grid": "pebigrid.grid.layered",
+    "layer_surfaces": "pebigrid.grid.layered",
+    "remove_cells": "pebigrid.grid.cells",
+    "IndexMaps": "pebigrid.grid.cells",
+    "compartments": "pebigrid.grid.cells",
+    "shift_depth": "pebigrid.geomodel.layers",
+    "peaks": "pebigrid.geomodel.layers",
+    "erode_layers": "pebigrid.geomodel.layers",
+    "lognormal_layers": "pebigrid.geomodel.layers",
+    "layered_lognormal_permeability": "pebigrid.geomodel.layers",
+    "sample_from_box": "pebigrid.geomodel.layers",
+    "raster_size_function": "pebigrid.geomodel.raster",
+    "raster_contours": "pebigrid.geomodel.raster",
+    "channelised_field": "pebigrid.geomodel.raster",
+    "list_examples": "pebigrid.cases.examples",
+    "load_case": "pebigrid.cases.casefile",
+    "build_case": "pebigrid.cases.casefile",
 }
 
 __all__ = [

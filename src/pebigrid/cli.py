@@ -156,7 +156,7 @@ def _seconds(t: float) -> str:
 
 # --------------------------------------------------------------------------------- demo
 def _add_demo(sub: Any, common: argparse.ArgumentParser) -> None:
-    from .examples import list_examples
+    from .cases.examples import list_examples
 
     names = ", ".join(list_examples())
     p = sub.add_parser(
@@ -186,7 +186,7 @@ def _add_demo(sub: Any, common: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from .examples import demo_grid, load_example
+    from .cases.examples import demo_grid, load_example
 
     example = load_example(args.name)  # unknown name: PebigridError, before any work
     name = example["name"]
@@ -199,7 +199,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     if args.cells is None:
-        from .casefile import build_case, example_case, parse_case
+        from .cases.casefile import build_case, example_case, parse_case
 
         case = parse_case(example_case(name), source=f"example {name}")
         with warnings.catch_warnings(record=True) as caught:
@@ -234,7 +234,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     write(grid, out)
     _say(args, f"  wrote {out} ({_seconds(time.perf_counter() - t0)})")
     if png is not None:
-        from .plot import save_grid_png
+        from .plot.plot_2d import save_grid_png
 
         t0 = time.perf_counter()
         save_grid_png(grid, png, title=f"{name}: {what}, {grid.num_cells} cells")
@@ -275,8 +275,13 @@ class _Progress:
             self._ticker.start()
         if show and importlib.util.find_spec("rich") is not None:
             from rich.console import Console
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                       TimeElapsedColumn)
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+            )
 
             self._rich = Progress(TextColumn("{task.description}"), BarColumn(),
                                   MofNCompleteColumn(), TimeElapsedColumn(),
@@ -395,7 +400,7 @@ def _output_paths(args: argparse.Namespace, case: Any) -> tuple[Path | None, ...
 def _run_build(args: argparse.Namespace) -> int:
     import warnings
 
-    from .casefile import build_case, layer_case, load_case, parse_value
+    from .cases.casefile import build_case, layer_case, load_case, parse_value
 
     t0 = time.perf_counter()
     overrides = {k: parse_value(v) for k, v in args.overrides}
@@ -487,11 +492,11 @@ def _run_build(args: argparse.Namespace) -> int:
 def _save_png(grid: Any, path: Path, name: str) -> None:
     title = f"{name}: {grid.kind}, {grid.num_cells} cells"
     if grid.dim == 3:  # pyvista if installed, else matplotlib
-        from .plot3d import save_grid_3d_png
+        from .plot.plot_3d import save_grid_3d_png
 
         save_grid_3d_png(grid, path, title=title)
         return
-    from .plot import save_grid_png
+    from .plot.plot_2d import save_grid_png
 
     save_grid_png(grid, path, title=title)
 
@@ -552,7 +557,7 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
 
     import numpy as np
 
-    from .quality import quality
+    from .checks.metrics import quality
 
     t0 = time.perf_counter()
     q = quality(grid)
@@ -585,7 +590,7 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
     if grid.dim == 3 and grid_2d is not None and case.layers is not None:
         tables.append(("Layers", ["metric", "value"], _layers_table(case, grid, grid_2d)))
     if case.faults and areal is not None:
-        from .testing import face_conformity_2d
+        from .checks.conformity import face_conformity_2d
 
         c = face_conformity_2d(areal, case.faults, boundary=case.boundary_polygon)
         rows = [[str(i), case.fault_names[i], _fmt(int(c.num_faces[i])),
@@ -595,7 +600,7 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
                        ["#", "name", "faces", "length inside", "covered fraction",
                         "max offset / diameter"], rows))
     if case.wells and areal is not None:
-        from .testing import well_cell_offsets
+        from .checks.conformity import well_cell_offsets
 
         w = well_cell_offsets(areal, case.wells)
         cols = ["#", "name", "cells", "median offset", "max offset",
@@ -657,7 +662,7 @@ def _write_report(path: Path, case: Any, grid: Any, picture: Path,
 
 # -------------------------------------------------------------------------- example
 def _add_example(sub: Any, common: argparse.ArgumentParser) -> None:
-    from .examples import list_examples
+    from .cases.examples import list_examples
 
     names = ", ".join(list_examples())
     p = sub.add_parser(
@@ -674,8 +679,8 @@ def _add_example(sub: Any, common: argparse.ArgumentParser) -> None:
 def _run_example(args: argparse.Namespace) -> int:
     import json
 
-    from .casefile import case_to_toml, example_case
-    from .examples import load_example
+    from .cases.casefile import case_to_toml, example_case
+    from .cases.examples import load_example
 
     ex = load_example(args.name)
     case = example_case(ex["name"])
@@ -720,7 +725,7 @@ def _add_info(sub: Any, common: argparse.ArgumentParser) -> None:
 def _run_info(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .quality import quality
+    from .checks.metrics import quality
 
     grid = _read_grid(args.grid)
     _say(args, f"{args.grid}: {grid.dim}D grid ({grid.kind})")

@@ -12,20 +12,21 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InvalidGridError
-from .grid import Csr, Grid
-from .quality import (
+from ._deprecation import renamed
+from .checks.metrics import (
     DUPLICATE_NODE_RTOL,
-    _cell_face_entries,
-    _index_range_problem,
-    _next_in_row,
-    _relative_max_error,
-    _tpfa_pressure,
     cell_closure_errors,
+    cell_face_entries,
     duplicate_nodes,
     face_bisector_offsets,
     face_orthogonality_angles,
+    index_range_problem,
+    next_in_row,
+    relative_max_error,
+    tpfa_pressure,
 )
+from .errors import InvalidGridError
+from .grid.core import Csr, Grid
 
 __all__ = ["assert_valid_grid", "example_grid_2d"]
 
@@ -63,7 +64,7 @@ def _check_arrays(g: Grid) -> None:
 
 
 def _check_index_ranges(g: Grid) -> None:
-    problem = _index_range_problem(g)
+    problem = index_range_problem(g)
     if problem is not None:
         _fail(*problem)
 
@@ -81,7 +82,7 @@ def _check_neighbors(g: Grid) -> None:
 
 def _check_cell_face_consistency(g: Grid) -> None:
     nf = max(g.num_faces, 1)
-    cells, faces, _ = _cell_face_entries(g)
+    cells, faces, _ = cell_face_entries(g)
     listed, counts = np.unique(cells * nf + faces, return_counts=True)
     twice = listed[counts > 1]
     if twice.size:
@@ -181,7 +182,7 @@ def _paired_groups(cell, key1, key2, flag, face):
 
 def _check_closed_surfaces(g: Grid) -> None:
     """Every cell's outward-oriented faces form closed loops (2D) or a closed surface (3D)."""
-    cells, faces, sign = _cell_face_entries(g)
+    cells, faces, sign = cell_face_entries(g)
     if g.dim == 2:
         fn = g.face_nodes.indices.reshape(-1, 2)
         start = np.where(sign > 0, fn[faces, 0], fn[faces, 1])
@@ -202,7 +203,7 @@ def _check_closed_surfaces(g: Grid) -> None:
                   f"(reversed node order, swapped neighbors or a missing face?)")
         return
     fnc = g.face_nodes
-    nxt = _next_in_row(fnc.indptr)
+    nxt = next_in_row(fnc.indptr)
     nedge = fnc.counts[faces]
     entry = np.repeat(np.arange(faces.size), nedge)
     within = np.arange(entry.size) - np.repeat(np.cumsum(nedge) - nedge, nedge)
@@ -225,11 +226,11 @@ def _check_closed_surfaces(g: Grid) -> None:
 
 def _check_face_order_2d(g: Grid) -> None:
     """In 2D, consecutive faces of a cell's row in cell_faces must chain counter-clockwise."""
-    cells, faces, sign = _cell_face_entries(g)
+    cells, faces, sign = cell_face_entries(g)
     fn = g.face_nodes.indices.reshape(-1, 2)
     start = np.where(sign > 0, fn[faces, 0], fn[faces, 1])
     end = np.where(sign > 0, fn[faces, 1], fn[faces, 0])
-    nxt = _next_in_row(g.cell_faces.indptr)
+    nxt = next_in_row(g.cell_faces.indptr)
     bad = np.flatnonzero(end != start[nxt])
     if bad.size:
         shown = ", ".join(f"cell {cells[e]}: face {faces[e]} ends at node {end[e]} but the next "
@@ -242,7 +243,7 @@ def _check_face_order_2d(g: Grid) -> None:
 # --------------------------------------------------------------------------- geometry
 def _check_closure(g: Grid, rtol: float, xmax: float) -> None:
     err = cell_closure_errors(g)
-    cells, faces, _ = _cell_face_entries(g)
+    cells, faces, _ = cell_face_entries(g)
     total = np.bincount(cells, weights=g.geometry.face_areas[faces], minlength=g.num_cells)
     length = (total / np.maximum(g.cell_faces.counts, 1)) ** (1.0 / (g.dim - 1))
     with np.errstate(divide="ignore"):
@@ -318,8 +319,8 @@ def _check_bisector(g: Grid, rtol: float, xmax: float) -> None:
 
 
 def _check_tpfa(g: Grid, tol: float) -> None:
-    p, exact = _tpfa_pressure(g, "sites", None)
-    err = _relative_max_error(p, exact)
+    p, exact = tpfa_pressure(g, "sites", None)
+    err = relative_max_error(p, exact)
     if not err <= tol:
         span = float(exact.max() - exact.min()) or 1.0
         cell_err = np.abs(p - exact) / span
@@ -330,8 +331,9 @@ def _check_tpfa(g: Grid, tol: float) -> None:
 
 
 # --------------------------------------------------------------------------- public
+@renamed(G="grid")
 def assert_valid_grid(
-    G: Grid,
+    grid: Grid,
     *,
     domain_measure: float | None = None,
     pebi: bool = True,
@@ -395,7 +397,7 @@ def assert_valid_grid(
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
     domain_measure : float, optional
         Area (2D) or volume (3D) of the domain [m^2 or m^3].
     pebi : bool, default True
@@ -418,39 +420,39 @@ def assert_valid_grid(
 
     Examples
     --------
-    >>> G = example_grid_2d()
-    >>> assert_valid_grid(G, domain_measure=12.0)
-    >>> assert_valid_grid(G, domain_measure=13.0)  # doctest: +ELLIPSIS
+    >>> grid = example_grid_2d()
+    >>> assert_valid_grid(grid, domain_measure=12.0)
+    >>> assert_valid_grid(grid, domain_measure=13.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     pebigrid.errors.InvalidGridError: domain measure: cell volumes sum to 12, the domain ...
     """
-    _check_arrays(G)
-    _check_index_ranges(G)
-    _check_neighbors(G)
-    _check_cell_face_consistency(G)
-    _check_face_nodes(G)
-    _check_cell_face_counts(G)
-    diam = float(np.linalg.norm(G.nodes.max(axis=0) - G.nodes.min(axis=0))) if G.num_nodes else 0.0
-    xmax = float(np.abs(G.nodes).max()) if G.num_nodes else 0.0
-    _check_degenerate_faces(G, diam)
-    _check_duplicate_nodes(G, diam)
-    _check_closed_surfaces(G)
-    if G.dim == 2:
-        _check_face_order_2d(G)
-    _check_closure(G, rtol, xmax)
-    _check_volumes(G)
+    _check_arrays(grid)
+    _check_index_ranges(grid)
+    _check_neighbors(grid)
+    _check_cell_face_consistency(grid)
+    _check_face_nodes(grid)
+    _check_cell_face_counts(grid)
+    diam = float(np.linalg.norm(grid.nodes.max(axis=0) - grid.nodes.min(axis=0))) if grid.num_nodes else 0.0
+    xmax = float(np.abs(grid.nodes).max()) if grid.num_nodes else 0.0
+    _check_degenerate_faces(grid, diam)
+    _check_duplicate_nodes(grid, diam)
+    _check_closed_surfaces(grid)
+    if grid.dim == 2:
+        _check_face_order_2d(grid)
+    _check_closure(grid, rtol, xmax)
+    _check_volumes(grid)
     if domain_measure is not None:
         if not float(domain_measure) > 0:
             raise ValueError(f"domain_measure must be positive, got {domain_measure!r}")
-        _check_domain_measure(G, float(domain_measure), rtol, xmax)
+        _check_domain_measure(grid, float(domain_measure), rtol, xmax)
     if not pebi:
         return
-    _check_sites(G, diam)
-    _check_orthogonality(G, rtol, xmax)
-    _check_bisector(G, rtol, xmax)
+    _check_sites(grid, diam)
+    _check_orthogonality(grid, rtol, xmax)
+    _check_bisector(grid, rtol, xmax)
     if check_tpfa:
-        _check_tpfa(G, tpfa_tol)
+        _check_tpfa(grid, tpfa_tol)
 
 
 def example_grid_2d(nx: int = 4, ny: int = 3) -> Grid:
@@ -508,238 +510,31 @@ def example_grid_2d(nx: int = 4, ny: int = 3) -> Grid:
 
 
 # =========================================================================== conformity
-# How closely a grid follows its constraints: faces along face constraints (faults,
-# fractures), cell centroids along cell constraints (wells), and the cells a well path
-# perforates.  Measurements return dataclasses; ``assert_face_conformity`` raises.
-from dataclasses import dataclass
+# The measurements live in pebigrid.checks.conformity (and the path walker in
+# pebigrid.grid.paths); they are re-exported here, where the tests have always found them.
+import shapely  # noqa: E402
 
-import shapely
-
-from .geometry.polygons import as_points
-from .geometry.polylines import _split, as_polylines
+from .checks.conformity import (  # noqa: E402
+    FaceConformity,
+    WellCellOffsets,
+    face_conformity_2d,
+    well_cell_offsets,
+)
+from .geometry.polylines import as_polylines  # noqa: E402
+from .grid.paths import path_cells_2d  # noqa: E402
 
 __all__ += ["FaceConformity", "WellCellOffsets", "assert_face_conformity",
             "face_conformity_2d", "path_cells_2d", "well_cell_offsets"]
 
 
-@dataclass(frozen=True, eq=False)
-class FaceConformity:
-    """How well the faces of a 2D grid trace its face constraints.
-
-    Every array has one entry per face constraint, in the user's numbering; lengths are in
-    the grid's units.
-
-    Attributes
-    ----------
-    length : (n,) ndarray of float [m]
-        Length of each constraint inside the domain (all of it without a boundary).
-    covered : (n,) ndarray of float [m]
-        Length of the constraint (inside the domain) covered by the projections of the
-        faces labelled with it that lie on it.
-    fraction : (n,) ndarray of float
-        ``covered / length``; 1 for a constraint with no length inside the domain.
-    max_offset : (n,) ndarray of float
-        Largest distance of a labelled face's node from the constraint, relative to the
-        bounding-box diagonal of the grid (0 where no face is labelled).
-    num_faces : (n,) ndarray of int
-        Number of faces labelled with each constraint.
-    num_off : (n,) ndarray of int
-        Labelled faces that do not lie on their constraint (a node farther than ``tol``).
-    off_faces : list of (k,) ndarray of int
-        Those faces, farthest first.
-    uncovered : list of (m, 2) ndarray of float [m]
-        Stretches of each constraint inside the domain that no labelled face covers, as
-        arc-length intervals from the constraint's first vertex.
-    uncovered_points : list of (m, 2) ndarray of float [m]
-        The midpoint of each uncovered stretch.
-    bad_labels : (k,) ndarray of int
-        Faces whose ``face_constraint`` is neither -1 nor the index of a given constraint.
-    diameter : float [m]
-        Bounding-box diagonal of the grid's nodes.
-    tol : float [m]
-        The absolute distance within which a node lies on a constraint.
-    """
-
-    length: NDArray[np.float64]
-    covered: NDArray[np.float64]
-    fraction: NDArray[np.float64]
-    max_offset: NDArray[np.float64]
-    num_faces: NDArray[np.int64]
-    num_off: NDArray[np.int64]
-    off_faces: list
-    uncovered: list
-    uncovered_points: list
-    bad_labels: NDArray[np.int64]
-    diameter: float
-    tol: float
-
-
-def _interval_union(lo: NDArray, hi: NDArray) -> NDArray[np.float64]:
-    """Disjoint sorted intervals covering the union of ``[lo[k], hi[k]]``, ``(m, 2)``."""
-    if lo.size == 0:
-        return np.zeros((0, 2))
-    o = np.argsort(lo, kind="stable")
-    lo, hi = lo[o], hi[o]
-    reach = np.maximum.accumulate(hi)
-    head = np.r_[True, lo[1:] > reach[:-1]]
-    starts = np.flatnonzero(head)
-    return np.column_stack([lo[starts], np.maximum.reduceat(hi, starts)])
-
-
-def _interval_overlap(a: NDArray, b: NDArray) -> NDArray[np.float64]:
-    """Pairwise intersections of two sets of intervals (positive length only), ``(m, 2)``."""
-    lo = np.maximum(a[:, None, 0], b[None, :, 0]).ravel()
-    hi = np.minimum(a[:, None, 1], b[None, :, 1]).ravel()
-    keep = hi > lo
-    out = np.column_stack([lo[keep], hi[keep]])
-    return out[np.argsort(out[:, 0], kind="stable")]
-
-
-def _unwrap(iv: NDArray, total: float) -> NDArray[np.float64]:
-    """Intervals of a closed line that run across its closing vertex (end < start), split
-    in two."""
-    wrap = iv[:, 1] < iv[:, 0]
-    if not wrap.any():
-        return iv
-    return np.vstack([iv[~wrap], np.column_stack([iv[wrap, 0], np.full(wrap.sum(), total)]),
-                      np.column_stack([np.zeros(wrap.sum()), iv[wrap, 1]])])
-
-
-def _diameter(G: Grid) -> float:
-    if G.num_nodes == 0:
-        return 0.0
-    return float(np.linalg.norm(G.nodes.max(axis=0) - G.nodes.min(axis=0)))
-
-
-def _face_node_pairs(G: Grid) -> NDArray[np.int64]:
-    counts = G.face_nodes.counts
-    if np.any(counts != 2):
-        f = int(np.flatnonzero(counts != 2)[0])
-        _fail("face nodes", f"2D faces need exactly 2 nodes; face {f} has {counts[f]}")
-    return G.face_nodes.indices.reshape(-1, 2)
-
-
-def face_conformity_2d(G: Grid, face_constraints, *, boundary=None,
-                       tol: float = 1e-9) -> FaceConformity:
-    """Measure how completely and how closely the faces of a 2D grid trace its faults.
-
-    A face *lies on* constraint ``c`` when both its nodes are within ``tol`` (relative to
-    the bounding-box diagonal of the grid) of the polyline ``c``.  The faces labelled
-    ``G.face_constraint == c`` that lie on it cover the arc-length interval between the
-    projections of their two nodes onto ``c``; the covered length is the exact measure of
-    the union of those intervals within the part of ``c`` inside the domain.
-
-    Parameters
-    ----------
-    G : Grid
-        A 2D grid with ``face_constraint`` labels (indices into ``face_constraints``).
-    face_constraints : sequence of (k, 2) array_like of float [m]
-        The face constraints as given to the builder.
-    boundary : (k, 2) array_like of float [m] or shapely.Polygon, optional
-        The domain: constraints are clipped to it first (with
-        :func:`~pebigrid.geometry.polylines.split_at_intersections_2d`), so the parts
-        outside, and parts running along the boundary, need no faces.  Without it the
-        whole of every constraint must be covered.
-    tol : float, default 1e-9
-        Distance, relative to the grid's bounding-box diagonal, within which a node lies on
-        a constraint.
-
-    Returns
-    -------
-    FaceConformity
-
-    Raises
-    ------
-    InvalidGridError
-        If ``G`` is not 2D or a face does not have two nodes.
-    InvalidGeometryError
-        Malformed constraints or boundary.
-
-    See Also
-    --------
-    assert_face_conformity : raise when a constraint is not traced.
-
-    Examples
-    --------
-    >>> import dataclasses
-    >>> G = example_grid_2d(4, 3)              # unit squares on [0, 4] x [0, 3]
-    >>> on_y1 = np.flatnonzero(np.all(G.nodes[G.face_nodes.indices.reshape(-1, 2), 1] == 1,
-    ...                               axis=1))
-    >>> labels = np.full(G.num_faces, -1)
-    >>> labels[on_y1[:3]] = 0                  # three of the four faces on y = 1
-    >>> r = face_conformity_2d(dataclasses.replace(G, face_constraint=labels),
-    ...                        [[[0, 1], [4, 1]]])
-    >>> r.fraction.tolist(), r.uncovered[0].tolist(), r.uncovered_points[0].tolist()
-    ([0.75], [[3.0, 4.0]], [[3.5, 1.0]])
-    """
-    if G.dim != 2:
-        raise InvalidGridError(f"face_conformity_2d needs a 2D grid, got dim={G.dim}")
-    lines = as_polylines(face_constraints, "face_constraints")
-    n = len(lines)
-    diam = _diameter(G)
-    atol = float(tol) * diam
-    labels = G.face_constraint
-    bad_labels = np.flatnonzero((labels < -1) | (labels >= n))
-    fn = _face_node_pairs(G)
-    total = np.array([float(np.sum(np.hypot(*np.diff(a, axis=0).T))) for a in lines])
-    if boundary is not None:
-        split = _split(lines, (), boundary, None, require_inside=False)
-        inside = [_interval_union(*_unwrap(split.spans_of("face", c), total[c]).T)
-                  for c in range(n)]
-    else:
-        inside = [np.array([[0.0, t]]) for t in total]
-    length = np.array([float(np.sum(iv[:, 1] - iv[:, 0])) for iv in inside])
-
-    covered = np.zeros(n)
-    max_offset = np.zeros(n)
-    num_faces = np.zeros(n, dtype=np.int64)
-    num_off = np.zeros(n, dtype=np.int64)
-    off_faces, uncovered, uncovered_points = [], [], []
-    order = np.argsort(labels, kind="stable")
-    bounds = np.searchsorted(labels[order], np.arange(n + 1))
-    for c in range(n):
-        faces = order[bounds[c]:bounds[c + 1]]
-        line = shapely.LineString(lines[c])
-        a = shapely.points(G.nodes[fn[faces, 0]])
-        b = shapely.points(G.nodes[fn[faces, 1]])
-        dist = np.maximum(shapely.distance(line, a), shapely.distance(line, b))
-        on = dist <= atol
-        num_faces[c] = faces.size
-        num_off[c] = int((~on).sum())
-        worst = np.argsort(-dist[~on], kind="stable")
-        off_faces.append(faces[~on][worst])
-        max_offset[c] = float(dist.max()) / diam if faces.size and diam > 0 else 0.0
-        sa = shapely.line_locate_point(line, a[on])
-        sb = shapely.line_locate_point(line, b[on])
-        iv = np.column_stack([np.minimum(sa, sb), np.maximum(sa, sb)])
-        if np.array_equal(lines[c][0], lines[c][-1]):  # closed: the short way round
-            wrap = iv[:, 1] - iv[:, 0] > 0.5 * total[c]
-            iv[wrap] = iv[wrap][:, ::-1]
-            iv = _unwrap(iv, total[c])
-        union = _interval_union(iv[:, 0], iv[:, 1])
-        got = _interval_overlap(union, inside[c])
-        covered[c] = float(np.sum(got[:, 1] - got[:, 0]))
-        gaps = np.column_stack([np.r_[-np.inf, union[:, 1]], np.r_[union[:, 0], np.inf]])
-        miss = _interval_overlap(gaps, inside[c])
-        uncovered.append(miss)
-        mid = shapely.line_interpolate_point(line, miss.mean(axis=1)) if miss.size else []
-        uncovered_points.append(shapely.get_coordinates(mid).reshape(-1, 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        fraction = np.where(length > 0, covered / length, 1.0)
-    return FaceConformity(
-        length=length, covered=covered, fraction=np.minimum(fraction, 1.0),
-        max_offset=max_offset, num_faces=num_faces, num_off=num_off, off_faces=off_faces,
-        uncovered=uncovered, uncovered_points=uncovered_points, bad_labels=bad_labels,
-        diameter=diam, tol=atol)
-
-
-def assert_face_conformity(G: Grid, face_constraints, *, boundary=None, tol: float = 1e-9,
+@renamed(G="grid")
+def assert_face_conformity(grid: Grid, face_constraints, *, boundary=None, tol: float = 1e-9,
                            min_fraction: float = 1 - 1e-9) -> None:
     """Check that every face constraint is traced by faces labelled with it.
 
     Three checks, in this order, each naming the constraint index:
 
-    1. every ``G.face_constraint`` is -1 or the index of a given constraint;
+    1. every ``grid.face_constraint`` is -1 or the index of a given constraint;
     2. every face labelled ``c`` lies on constraint ``c`` (both nodes within ``tol``
        relative to the grid's bounding-box diagonal);
     3. those faces cover at least ``min_fraction`` of each constraint's length inside the
@@ -747,7 +542,7 @@ def assert_face_conformity(G: Grid, face_constraints, *, boundary=None, tol: flo
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         A 2D grid with ``face_constraint`` labels.
     face_constraints : sequence of (k, 2) array_like of float [m]
         The face constraints as given to the builder.
@@ -771,24 +566,24 @@ def assert_face_conformity(G: Grid, face_constraints, *, boundary=None, tol: flo
     Examples
     --------
     >>> import dataclasses
-    >>> G = example_grid_2d(4, 3)
-    >>> f = np.flatnonzero(np.all(G.nodes[G.face_nodes.indices.reshape(-1, 2), 1] == 1,
+    >>> grid = example_grid_2d(4, 3)
+    >>> f = np.flatnonzero(np.all(grid.nodes[grid.face_nodes.indices.reshape(-1, 2), 1] == 1,
     ...                           axis=1))
-    >>> labels = np.full(G.num_faces, -1)
+    >>> labels = np.full(grid.num_faces, -1)
     >>> labels[f] = 0
     >>> fault = [[-1, 1], [5, 1]]             # reaches beyond the domain [0, 4] x [0, 3]
-    >>> H = dataclasses.replace(G, face_constraint=labels)
+    >>> H = dataclasses.replace(grid, face_constraint=labels)
     >>> assert_face_conformity(H, [fault], boundary=[[0, 0], [4, 0], [4, 3], [0, 3]])
     >>> assert_face_conformity(H, [fault])  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     pebigrid.errors.InvalidGridError: face conformity: face constraint 0 is covered to a ...
     """
-    r = face_conformity_2d(G, face_constraints, boundary=boundary, tol=tol)
+    r = face_conformity_2d(grid, face_constraints, boundary=boundary, tol=tol)
     n = r.length.size
     if r.bad_labels.size:
         f = r.bad_labels[:_SHOW]
-        shown = ", ".join(f"face {k} ({G.face_constraint[k]})" for k in f)
+        shown = ", ".join(f"face {k} ({grid.face_constraint[k]})" for k in f)
         _fail("face conformity", f"{r.bad_labels.size} faces are labelled with a face "
               f"constraint that does not exist (expected -1 or 0..{n - 1}, {n} constraints "
               f"given): {shown}")
@@ -796,7 +591,7 @@ def assert_face_conformity(G: Grid, face_constraints, *, boundary=None, tol: flo
     if off.size:
         c = int(off[0])
         f = int(r.off_faces[c][0])
-        xy = G.nodes[G.face_nodes.row(f)]
+        xy = grid.nodes[grid.face_nodes.row(f)]
         line = shapely.LineString(as_polylines([face_constraints[c]])[0])
         d = float(shapely.distance(line, shapely.points(xy)).max())
         rel = d / r.diameter if r.diameter > 0 else np.inf
@@ -819,181 +614,3 @@ def assert_face_conformity(G: Grid, face_constraints, *, boundary=None, tol: flo
               f"{r.fraction[c]:.12g} (expected >= {min_fraction:.12g}) by the "
               f"{r.num_faces[c]} faces labelled with it: {r.covered[c]:.6g} of its "
               f"{r.length[c]:.6g} inside the domain{where}")
-
-
-@dataclass(frozen=True, eq=False)
-class WellCellOffsets:
-    """Distances of the centroids of well cells from their well paths.
-
-    Attributes
-    ----------
-    cells : (m,) ndarray of int
-        Every cell with ``G.cell_constraint >= 0``, sorted by well, then cell.
-    well : (m,) ndarray of int
-        Its cell constraint (well) index.
-    offset : (m,) ndarray of float [m]
-        Distance of its centroid from the well's polyline (or point).
-    ratio : (m,) ndarray of float
-        ``offset`` over the cell's size (square root of its area in 2D, cube root of its
-        volume in 3D).
-    num_cells : (n,) ndarray of int
-        Cells of each well.
-    median_offset, max_offset, median_ratio, max_ratio : (n,) ndarray of float
-        Per well; NaN for a well without cells.
-    """
-
-    cells: NDArray[np.int64]
-    well: NDArray[np.int64]
-    offset: NDArray[np.float64]
-    ratio: NDArray[np.float64]
-    num_cells: NDArray[np.int64]
-    median_offset: NDArray[np.float64]
-    max_offset: NDArray[np.float64]
-    median_ratio: NDArray[np.float64]
-    max_ratio: NDArray[np.float64]
-
-
-def _point_polyline_distance(p: NDArray, v: NDArray) -> NDArray[np.float64]:
-    """Distance of each point ``p`` (m, d) to the polyline (or single point) ``v`` (k, d)."""
-    if v.shape[0] == 1:
-        return np.linalg.norm(p - v[0], axis=1)
-    a, e = v[:-1], np.diff(v, axis=0)
-    ee = np.einsum("ij,ij->i", e, e)
-    out = np.empty(p.shape[0])
-    step = max(1, 2_000_000 // a.shape[0])
-    for k in range(0, p.shape[0], step):
-        w = p[k:k + step, None, :] - a[None]
-        t = np.clip(np.einsum("mij,ij->mi", w, e) / ee, 0.0, 1.0)
-        out[k:k + step] = np.linalg.norm(w - t[..., None] * e, axis=2).min(axis=1)
-    return out
-
-
-def well_cell_offsets(G: Grid, cell_constraints) -> WellCellOffsets:
-    """How far the centroids of the cells that trace each well lie from the well path.
-
-    Parameters
-    ----------
-    G : Grid
-        A 2D or 3D grid with ``cell_constraint`` labels (indices into ``cell_constraints``).
-    cell_constraints : sequence of (k, dim) array_like of float [m]
-        The well paths as given to the builder; a single point is a vertical well.
-
-    Returns
-    -------
-    WellCellOffsets
-        Per cell: centroid distance from its well (``G.geometry.cell_centroids``) and its
-        ratio to the local cell size; per well: median and max of both.
-
-    Raises
-    ------
-    InvalidGridError
-        A cell labelled with a well index that was not given.
-
-    Examples
-    --------
-    >>> import dataclasses
-    >>> G = example_grid_2d(4, 3)
-    >>> labels = np.full(G.num_cells, -1)
-    >>> labels[4:8] = 0                        # the middle row, centroids at y = 1.5
-    >>> H = dataclasses.replace(G, cell_constraint=labels)
-    >>> r = well_cell_offsets(H, [[[0, 1.5], [4, 1.75]]])
-    >>> r.num_cells.tolist(), r.cells.tolist(), round(float(r.max_offset[0]), 4)
-    ([4], [4, 5, 6, 7], 0.2183)
-    """
-    wells = as_polylines(cell_constraints, "cell_constraints", allow_points=True, dim=G.dim)
-    n = len(wells)
-    labels = G.cell_constraint
-    bad = np.flatnonzero((labels < -1) | (labels >= n))
-    if bad.size:
-        shown = ", ".join(f"cell {k} ({labels[k]})" for k in bad[:_SHOW])
-        _fail("well cells", f"{bad.size} cells are labelled with a cell constraint that does "
-              f"not exist (expected -1 or 0..{n - 1}, {n} given): {shown}")
-    cells = np.flatnonzero(labels >= 0)
-    cells = cells[np.lexsort((cells, labels[cells]))]
-    well = labels[cells]
-    offset = np.empty(cells.size)
-    geo = G.geometry
-    bounds = np.searchsorted(well, np.arange(n + 1))
-    for k in range(n):
-        sel = slice(bounds[k], bounds[k + 1])
-        offset[sel] = _point_polyline_distance(geo.cell_centroids[cells[sel]], wells[k])
-    size = np.abs(geo.cell_volumes[cells]) ** (1.0 / G.dim)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = offset / size
-    stats = np.full((4, n), np.nan)
-    for k in range(n):
-        sel = slice(bounds[k], bounds[k + 1])
-        if bounds[k + 1] > bounds[k]:
-            stats[:, k] = (np.median(offset[sel]), offset[sel].max(),
-                           np.median(ratio[sel]), ratio[sel].max())
-    return WellCellOffsets(cells=cells, well=well, offset=offset, ratio=ratio,
-                           num_cells=np.diff(bounds), median_offset=stats[0],
-                           max_offset=stats[1], median_ratio=stats[2], max_ratio=stats[3])
-
-
-def _cell_polygons(G: Grid) -> NDArray:
-    cn = G.cell_nodes
-    rings = shapely.linearrings(G.nodes[cn.indices], indices=cn.row_of_entry)
-    return shapely.polygons(rings)
-
-
-def path_cells_2d(G: Grid, path) -> NDArray[np.int64]:
-    """The cells a polyline passes through, in order along it (the cells a well perforates).
-
-    A cell is listed when the path crosses its interior, once per entry: a path that
-    leaves a cell and comes back lists it again.  Stretches of the path running exactly
-    along a face (or outside the grid) belong to no cell.
-
-    Parameters
-    ----------
-    G : Grid
-        A 2D grid.
-    path : (k, 2) array_like of float [m]
-        The polyline, or a single point ``(2,)`` / ``(1, 2)``.
-
-    Returns
-    -------
-    (num,) ndarray of int64
-        Cell indices in order along the path.  For a point, the one cell containing it
-        (the lowest-numbered cell touching it if it lies on a face or node; empty outside
-        the grid).
-
-    Examples
-    --------
-    >>> G = example_grid_2d(4, 3)              # cells numbered row by row
-    >>> path_cells_2d(G, [[0.5, 0.5], [3.5, 0.5], [3.5, 2.5]]).tolist()
-    [0, 1, 2, 3, 7, 11]
-    >>> path_cells_2d(G, [[2.5, 1.5], [0.5, 1.5], [2.5, 1.6]]).tolist()   # turns back
-    [6, 5, 4, 5, 6]
-    >>> path_cells_2d(G, [1.5, 2.5]).tolist()
-    [9]
-    """
-    if G.dim != 2:
-        raise InvalidGridError(f"path_cells_2d needs a 2D grid, got dim={G.dim}")
-    xy = as_points(path, name="path")
-    xy = xy[np.r_[True, np.any(xy[1:] != xy[:-1], axis=1)]]
-    polys = _cell_polygons(G)
-    tree = shapely.STRtree(polys)
-    if xy.shape[0] == 1:
-        cand = np.sort(tree.query(shapely.Point(xy[0]), predicate="intersects"))
-        strict = cand[shapely.contains_xy(polys[cand], xy[0, 0], xy[0, 1])]
-        return (strict[:1] if strict.size else cand[:1]).astype(np.int64)
-    eps = 1e-12 * _diameter(G) + 16.0 * _EPS * float(np.abs(G.nodes).max())
-    a, d = xy[:-1], np.diff(xy, axis=0)
-    segs = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
-    si, ci = tree.query(segs, predicate="intersects")
-    parts, k = shapely.get_parts(shapely.intersection(segs[si], polys[ci]), return_index=True)
-    line = (shapely.get_type_id(parts) == 1) & (shapely.length(parts) > 0)
-    parts, si, ci = parts[line], si[k[line]], ci[k[line]]
-    ends = np.stack([shapely.get_coordinates(shapely.get_point(parts, 0)),
-                     shapely.get_coordinates(shapely.get_point(parts, -1))], axis=1)
-    dd = np.einsum("ij,ij->i", d[si], d[si])
-    t = np.einsum("ikj,ij->ik", ends - a[si][:, None], d[si]) / dd[:, None]
-    t0, t1 = t.min(axis=1), t.max(axis=1)
-    mid = a[si] + (0.5 * (t0 + t1))[:, None] * d[si]
-    interior = shapely.contains_xy(polys[ci], mid[:, 0], mid[:, 1]) & \
-        (shapely.distance(shapely.boundary(polys[ci]), shapely.points(mid)) > eps)
-    si, ci, t0 = si[interior], ci[interior], t0[interior]
-    o = np.lexsort((ci, t0, si))
-    cells = ci[o].astype(np.int64)
-    return cells[np.r_[True, cells[1:] != cells[:-1]]] if cells.size else cells

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..errors import InvalidGeometryError
 from .polygons import as_points
 
-__all__ = ["ConvexPolyhedron", "as_convex_polyhedron"]
+__all__ = ["ConvexPolyhedron", "as_convex_polyhedron", "box_domain"]
 
 #: Points within this distance (relative to the bounding-box diagonal) of a plane lie on it.
 PLANE_RTOL = 1e-9
@@ -248,3 +248,21 @@ def as_convex_polyhedron(boundary) -> ConvexPolyhedron:
     if isinstance(boundary, tuple) and len(boundary) == 2:
         return _from_halfspaces(*boundary)
     return _from_vertices(boundary)
+
+
+def box_domain(domain_size, origin):
+    """``(origin, size)`` of the box ``origin + [0, W] x [0, H] x [0, D]`` as float arrays,
+    or :class:`~pebigrid.errors.InvalidGeometryError` naming the bad entry."""
+    try:
+        size = np.asarray(domain_size, dtype=float).ravel()
+        o = np.asarray(origin, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InvalidGeometryError(
+            f"domain_size must be (width, height, depth), got {domain_size!r}") from None
+    if size.shape != (3,) or not np.all(np.isfinite(size) & (size > 0)):
+        raise InvalidGeometryError(
+            f"domain_size must be (width, height, depth) with positive entries, got "
+            f"{domain_size!r}")
+    if o.shape != (3,) or not np.all(np.isfinite(o)):
+        raise InvalidGeometryError(f"origin must be three finite numbers, got {origin!r}")
+    return o, size

@@ -39,7 +39,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidGeometryError, OptionError
-from ..grid import Csr
+from ..grid.arrays import Csr
 from .polygons import Boundary, as_boundary
 
 __all__ = ["CELL", "FACE", "SplitLines", "as_polylines", "split_at_intersections_2d"]
@@ -468,7 +468,7 @@ def split_at_intersections_2d(face_lines: Sequence[ArrayLike],
     >>> s.cut[:2].tolist()
     [[False, True], [True, False]]
     """
-    return _split(face_lines, cell_lines, boundary, tol, require_inside=True)
+    return split_lines(face_lines, cell_lines, boundary, tol, require_inside=True)
 
 
 class _Input:
@@ -591,7 +591,7 @@ class _Segments:
         self.num_con = int(self.seg_off[-1])
 
 
-def _split(face_lines, cell_lines, boundary, tol, *, require_inside: bool) -> SplitLines:
+def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) -> SplitLines:
     inp = _Input(face_lines, cell_lines, boundary, tol)
     tol = inp.tol
     if inp.num == 0:

@@ -12,7 +12,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 
-
 #: diameter) are not planar.
 _PLANAR_TOL = 1e-9
 #: Geometric coincidence (points, segment ends, rim contact) relative to the length scale.

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from .intersections import _TOL, SurfaceIntersections3D
 
@@ -88,8 +89,9 @@ def _line_params(length: float, at_a: bool, at_b: bool, gamma: float, ds: float,
     return (np.arange(k) + 0.5) * (length / k)
 
 
+@renamed(ds="cell_size")
 def line_grid_3d(intersections: SurfaceIntersections3D, gamma: float,
-                 ds: float | None = None) -> list[LineGrid3D]:
+                 cell_size: float | None = None) -> list[LineGrid3D]:
     """1D PEBI grids of all intersection lines.
 
     Parameters
@@ -99,7 +101,7 @@ def line_grid_3d(intersections: SurfaceIntersections3D, gamma: float,
     gamma : float [m]
         Distance of the site nearest to a 0D point from it, the same on every line through
         the point (exactly, to round-off): the 2D grids rely on it.
-    ds : float [m], optional
+    cell_size : float [m], optional
         Target distance between the other sites, spread equidistantly between the sites
         fixed by ``gamma`` (a free line end gets a half cell).  Default ``gamma`` (the
         chapter calls ``lineGrid3D(intersections, gamma(1))`` with ``gamma(1) = ds``).
@@ -135,7 +137,7 @@ def line_grid_3d(intersections: SurfaceIntersections3D, gamma: float,
     if not isinstance(intersections, SurfaceIntersections3D):
         raise InvalidGeometryError("intersections must come from surface_intersections_3d")
     g = _positive("gamma", gamma)
-    h = g if ds is None else _positive("ds", ds)
+    h = g if cell_size is None else _positive("ds", cell_size)
     tol = _TOL * intersections.length_scale
     out = []
     for k in range(intersections.num_lines):

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InvalidGeometryError, OptionError
-from ..grid import Grid
+from ..grid.core import Grid
 from .intersections import surface_intersections_3d
 from .line_grid import line_grid_3d
 from .surface_grid import surface_grid_3d

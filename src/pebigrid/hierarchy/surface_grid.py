@@ -12,8 +12,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError
-from ..grid import Grid
+from ..grid.core import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, SurfaceIntersections3D
 from .line_grid import LineGrid3D, _positive
 
@@ -300,8 +301,9 @@ def _site_line(p, cells_of, lines, npair):
     return "?"
 
 
+@renamed(ds="cell_size")
 def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D],
-                    intersections: SurfaceIntersections3D, ds: float, gamma: float, *,
+                    intersections: SurfaceIntersections3D, cell_size: float, gamma: float, *,
                     seed: int = 0) -> list[SurfaceGrid3D]:
     """2D PEBI grids of the surfaces, conforming to the 1D grids of their lines.
 
@@ -313,7 +315,7 @@ def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D
     grids_1d : sequence of LineGrid3D
         From :func:`line_grid_3d`.
     intersections : SurfaceIntersections3D
-    ds : float [m]
+    cell_size : float [m]
         Background cell size (DistMesh edge length).
     gamma : float [m]
         Offset of the pair sites from their line (the chapter's ``gamma(2) = ds / 4``);
@@ -378,7 +380,7 @@ def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D
         raise InvalidGeometryError(
             f"grids_1d has {len(grids_1d)} grids, intersections has "
             f"{intersections.num_lines} lines")
-    h = _positive("ds", ds)
+    h = _positive("ds", cell_size)
     g = _positive("gamma", gamma)
     tol = _TOL * intersections.length_scale
     st = [list(_one_surface_sites(k, intersections, grids_1d, h, g, seed)) for k in range(ns)]

@@ -10,18 +10,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
+from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
-from ..grid import Grid
+from ..geometry.polyhedra import box_domain
+from ..grid.core import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, _as_polygon
 from .line_grid import _positive
-from .surface_grid import (SurfaceGrid3D, _empty_pairs, _face_between, _near_balls,
-                           _surface_sites_3d)
-
-
-def _box(domain_size, origin):
-    from ..build_3d import _box as box
-
-    return box(domain_size, origin)
+from .surface_grid import (
+    SurfaceGrid3D,
+    _empty_pairs,
+    _face_between,
+    _near_balls,
+    _surface_sites_3d,
+)
 
 
 def _lattice(o, size, h):
@@ -31,8 +32,9 @@ def _lattice(o, size, h):
     return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
 
 
+@renamed(ds="cell_size")
 def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
-                   grids_2d: Sequence[SurfaceGrid3D], ds: float, gamma: float, *,
+                   grids_2d: Sequence[SurfaceGrid3D], cell_size: float, gamma: float, *,
                    origin: ArrayLike = (0.0, 0.0, 0.0),
                    min_gamma: float | None = None) -> Grid:
     """3D PEBI grid of a box whose faces trace the surfaces' 2D grids.
@@ -46,7 +48,7 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         closed box.
     grids_2d : sequence of SurfaceGrid3D
         From :func:`surface_grid_3d`, one per surface.
-    ds : float [m]
+    cell_size : float [m]
         Spacing of the Cartesian background sites (cell centres, ``round(size / ds)`` per
         axis).
     gamma : float [m]
@@ -115,8 +117,8 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
 
     from ..voronoi.clipped_3d import box_pebi_3d
 
-    o, size = _box(domain_size, origin)
-    h = _positive("ds", ds)
+    o, size = box_domain(domain_size, origin)
+    h = _positive("ds", cell_size)
     g = _positive("gamma", gamma)
     g_min = g / 4 if min_gamma is None else _positive("min_gamma", min_gamma)
     if g_min > g:

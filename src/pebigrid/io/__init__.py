@@ -48,7 +48,7 @@ from types import ModuleType
 from typing import Any
 
 from ..errors import ReadError, WriteError
-from ..grid import Grid
+from ..grid.core import Grid
 
 __all__ = ["read", "supported_formats", "write"]
 

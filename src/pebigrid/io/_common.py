@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import PebigridError, ReadError
-from ..grid import Csr, Grid
+from ..grid.core import Csr, Grid
 
 __all__ = ["GRID_ARRAYS", "check_readable", "grid_arrays", "grid_from_arrays"]
 

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError
-from ..grid import Grid
+from ..grid.core import Grid
 
 __all__ = ["Connections", "cell_centers", "connections", "slab_thickness"]
 

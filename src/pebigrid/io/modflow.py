@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError, ReadError, WriteError
-from ..grid import Csr, Grid
+from ..grid.core import Csr, Grid
 from ._common import check_readable
 from ._connections import cell_centers
 
@@ -209,7 +209,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     if grid.dim == 3:
         # a layered grid (make_layered_grid, folded or not): its areal grid and, unless
         # given, its layer surfaces (MODFLOW elevations are minus our depths)
-        from ..layered import areal_grid, layer_surfaces
+        from ..grid.layered import areal_grid, layer_surfaces
 
         idomain = None
         try:

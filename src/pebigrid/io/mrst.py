@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import PebigridError, ReadError
-from ..grid import Csr, Grid
+from ..grid.core import Csr, Grid
 from ._common import check_readable, grid_from_arrays
 
 __all__ = ["MRST_TYPES", "read", "to_mrst", "write"]

@@ -16,7 +16,7 @@ import zipfile
 import numpy as np
 
 from ..errors import ReadError
-from ..grid import Grid
+from ..grid.core import Grid
 from ._common import GRID_ARRAYS, check_readable, grid_arrays, grid_from_arrays
 
 __all__ = ["read", "write"]

@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ReadError
-from ..grid import Grid
+from ..grid.core import Grid
 from ._common import check_readable
 from ._connections import connections
 

@@ -80,7 +80,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGeometryError, OptionError, ReadError, WriteError
-from ..grid import Grid
+from ..grid.core import Grid
 from ._common import check_readable
 from ._connections import connections
 

@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import PebigridError, ReadError, WriteError
-from ..grid import Grid
+from ..grid.core import Grid
 from ._common import check_readable, grid_from_arrays
 
 __all__ = ["cell_quality_fields", "polygon_nodes_2d", "polyhedron_face_stream", "read",
@@ -326,7 +326,7 @@ def cell_quality_fields(grid: Grid) -> dict[str, NDArray]:
     >>> sorted(q), float(q["max_orthogonality_angle"].max()), float(q["centroid_offset"].max())
     (['centroid_offset', 'max_bisector_offset', 'max_orthogonality_angle', 'num_faces'], 0.0, 0.0)
     """
-    from ..quality import face_bisector_offsets, face_orthogonality_angles
+    from ..checks.metrics import face_bisector_offsets, face_orthogonality_angles
 
     nc = grid.num_cells
     geo = grid.geometry

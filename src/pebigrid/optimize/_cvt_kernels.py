@@ -2,7 +2,7 @@
 
 Each cell starts as the convex hull of the domain, in coordinates relative to its own
 site, and is clipped by the perpendicular bisectors of the sites found ring by ring in a
-uniform bucket grid (the half-plane clip :func:`pebigrid.voronoi._kernels._clip2` of
+uniform bucket grid (the half-plane clip :func:`pebigrid.voronoi._kernels.clip_cell_2d` of
 :func:`pebigrid.clipped_pebi_2d`; the same certificate: a ring whose nearest point lies
 farther than twice the cell's radius cannot cut it).  Instead of labels, flags and shared
 vertices, the kernel returns the cell's exact integrals about its site ``s``
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, _clip2
+from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_cell_2d
 
 __all__ = ["STATUS_OK", "STATUS_OVERFLOW", "cell_moments"]
 
@@ -172,7 +172,7 @@ def _clip_cell(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, to
         if nv + 2 > cap:
             return 0, 0, STATUS_OVERFLOW
         j = near[t]
-        m = _clip2(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
         if m > 0:
             nv = m
             cur = 1 - cur
@@ -197,7 +197,7 @@ def _clip_cell(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, to
                         continue
                     if nv + 2 > cap:
                         return 0, 0, STATUS_OVERFLOW
-                    m = _clip2(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
+                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
                     if m > 0:
                         nv = m
                         cur = 1 - cur
@@ -229,7 +229,7 @@ def _clip_cell(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, to
                         continue
                     if nv + 2 > cap:
                         return 0, 0, STATUS_OVERFLOW
-                    m = _clip2(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
+                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
                     if m > 0:
                         nv = m
                         cur = 1 - cur

@@ -65,7 +65,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
-from ..grid import Grid
+from ..grid.core import Grid
 from ._lbfgs import lbfgs_direction
 from ._options import check_cvt_options, cvt_report
 
@@ -110,7 +110,7 @@ class _Domain:
     convex hull, the edges off the hull and the tolerances of :func:`clipped_pebi_2d`."""
 
     def __init__(self, boundary):
-        from ..voronoi.clipped_2d import _Hull
+        from ..voronoi.clipped_2d import Hull
 
         bnd = as_boundary(boundary)
         self.bnd = bnd
@@ -122,7 +122,7 @@ class _Domain:
         tol = max(1e-12 * L, ulp_floor)
         self.tol_d = min(1e-13 * L, 0.01 * tol)
         self.tol_in = max(tol, 1e-13 * L)
-        self.hull = _Hull(bnd, self.c0)
+        self.hull = Hull(bnd, self.c0)
         on_hull = np.zeros(bnd.num_segments, bool)
         on_hull[self.hull.segment[self.hull.segment >= 0]] = True
         seg0 = bnd.seg_start - self.c0
@@ -174,17 +174,17 @@ def _check_inside(dom: _Domain, p: NDArray[np.float64], user: NDArray[np.float64
 
 def _check_distinct(dom: _Domain, p: NDArray[np.float64], names) -> None:
     """Raise if two points (local frame) are closer than the duplicate tolerance."""
-    from ..voronoi.clipped_2d import _Buckets
+    from ..voronoi.clipped_2d import Buckets
 
     if len(p) < 2:
         return
     r = _DUPLICATE_TOL * dom.L
-    b = _Buckets(p, dom.hull)
+    b = Buckets(p, dom.hull)
     if r < b.bs and not b.clustered:
         from ..voronoi import _kernels as VK
 
         order = b.order  # in bucket order the search reads memory in sequence
-        b = _Buckets(p[order], dom.hull)
+        b = Buckets(p[order], dom.hull)
         pairs = np.sort(order[VK.close_pairs(b.sx, b.sy, *b.args(), r)], axis=1)
     else:
         pairs = cKDTree(p).query_pairs(r, output_type="ndarray")
@@ -221,9 +221,9 @@ class _Integrals:
 
 def _kernel_args(dom: _Domain, pts: NDArray[np.float64]):
     """Bucket the sites (local frame); return the sites in bucket order and the order."""
-    from ..voronoi.clipped_2d import _Buckets
+    from ..voronoi.clipped_2d import Buckets
 
-    b = _Buckets(pts, dom.hull)
+    b = Buckets(pts, dom.hull)
     order = b.order
     sx = np.ascontiguousarray(pts[order, 0])
     sy = np.ascontiguousarray(pts[order, 1])
@@ -850,12 +850,12 @@ def cpg_2d(sites: ArrayLike | int, boundary, *, fixed_points: ArrayLike | None =
     >>> all(b <= a for a, b in zip(e, e[1:]))
     True
     """
-    return _cpg(sites, boundary, fixed_points=fixed_points, density=density,
+    return optimize_sites_2d(sites, boundary, fixed_points=fixed_points, density=density,
                 max_iter=max_iter, tol=tol, method=method,
                 forbidden_circles=forbidden_circles, callback=callback, seed=seed)
 
 
-def _cpg(sites, boundary, *, fixed_points=None, density=None, max_iter=300, tol=1e-6,
+def optimize_sites_2d(sites, boundary, *, fixed_points=None, density=None, max_iter=300, tol=1e-6,
          method="lbfgs", forbidden_circles=None, callback=None, seed=None,
          sites_only=False, active_fixed=None):
     """:func:`cpg_2d`; with ``sites_only`` it returns ``(free sites, info)`` instead of

@@ -29,12 +29,12 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_points
 from ..geometry.polyhedra import ConvexPolyhedron, as_convex_polyhedron
-from ..grid import Grid, read_only
+from ..grid.core import Grid, read_only
 from ..voronoi.mirrored_3d import (
-    _Diagram,
-    _grid,
-    _mirrored_diagram,
-    _sites_inside,
+    Diagram,
+    diagram_grid,
+    mirrored_diagram,
+    sites_inside,
 )
 from ._lbfgs import lbfgs_direction
 from ._options import check_cvt_options, cvt_report
@@ -58,7 +58,7 @@ class _Integrals:
     m1: NDArray[np.float64]       # (n, 3): ∫ rho (x - s)
     j: NDArray[np.float64]        # (n,): ∫ rho |x - s|^2
     volume: NDArray[np.float64]   # (n,)
-    diagram: _Diagram
+    diagram: Diagram
 
     @property
     def energy(self) -> float:
@@ -100,7 +100,7 @@ class _Problem:
         """Energy integrals of the sites ``pts`` (local frame)."""
         from . import _cvt_3d_kernels as K
 
-        diag = _mirrored_diagram(pts, self.dom, self.r_snap, self.tol_out)
+        diag = mirrored_diagram(pts, self.dom, self.r_snap, self.tol_out)
         n = len(pts)
         cptr, cfaces, csign = K.cell_face_csr(diag.face_a, diag.face_b, n)
         nodes = np.ascontiguousarray(diag.nodes)
@@ -170,8 +170,8 @@ def _prepare_sites(prob: _Problem, sites, fixed_points):
         raise InvalidGeometryError("no sites: give sites and/or fixed_points")
     fixed = fixed_user - dom.centre
     free = free_user - dom.centre
-    _sites_inside(dom, fixed_user, fixed, _DUPLICATE_TOL * L, "fixed point")
-    _sites_inside(dom, free_user, free, _DUPLICATE_TOL * L, "site")
+    sites_inside(dom, fixed_user, fixed, _DUPLICATE_TOL * L, "fixed point")
+    sites_inside(dom, free_user, free, _DUPLICATE_TOL * L, "site")
     allp = np.vstack([fixed, free])
     if len(allp) > 1:
         from scipy.spatial import cKDTree
@@ -190,8 +190,9 @@ def _prepare_sites(prob: _Problem, sites, fixed_points):
 
 
 def cvt_energy_3d(sites: ArrayLike, boundary, *, density: Density | None = None
-                  ) -> tuple[float, NDArray[np.float64]]:
-    """CVT energy of 3D sites in a convex polyhedron, and its gradient.
+                  ) -> tuple[float, NDArray[np.float64], dict]:
+    """CVT energy of 3D sites in a convex polyhedron, its gradient and the cells' moments
+    (the same three values as :func:`~pebigrid.cvt_energy_2d`).
 
     Parameters
     ----------
@@ -209,6 +210,10 @@ def cvt_energy_3d(sites: ArrayLike, boundary, *, density: Density | None = None
         ``sum_i ∫_{V_i} rho |x - s_i|^2 dx``.
     gradient : (n, 3) ndarray of float [rho · m^4]
         ``2 m_i (s_i - c_i)``.
+    info : dict
+        ``mass`` (n,) [rho · m^3], ``volume`` (n,) [m^3], ``centroids`` (n, 3) [m] (mass
+        centroids ``c_i``) and ``cell_energy`` (n,) [rho · m^5], rows in the order of
+        ``sites``.  (Before 0.2 only ``energy, gradient`` were returned.)
 
     Raises
     ------
@@ -218,9 +223,9 @@ def cvt_energy_3d(sites: ArrayLike, boundary, *, density: Density | None = None
     Examples
     --------
     >>> cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
-    >>> E, g = cvt_energy_3d([[0.5, 0.5, 0.5]], cube)   # ∫ |x - c|^2 over the unit cube
-    >>> round(E, 12), float(abs(g).max()) < 1e-15
-    (0.25, True)
+    >>> E, g, info = cvt_energy_3d([[0.5, 0.5, 0.5]], cube)   # ∫ |x - c|^2, unit cube
+    >>> round(E, 12), float(abs(g).max()) < 1e-15, round(float(info["volume"][0]), 12)
+    (0.25, True, 1.0)
     """
     prob = _Problem(boundary, density)
     _, _, _, pts = _prepare_sites(prob, sites, None)
@@ -228,7 +233,10 @@ def cvt_energy_3d(sites: ArrayLike, boundary, *, density: Density | None = None
         r = prob.integrate(pts)
     except InternalError as exc:
         raise InvalidGeometryError(f"cvt_energy_3d: {exc}") from None
-    return r.energy, -2.0 * r.m1
+    s = np.asarray(sites, dtype=float)
+    info = dict(mass=r.mass, volume=r.volume, centroids=s + r.m1 / r.mass[:, None],
+                cell_energy=r.j)
+    return r.energy, -2.0 * r.m1, info
 
 
 def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
@@ -441,4 +449,4 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
     base = dict(duplicate_tol=_DUPLICATE_TOL, snap_tol=_SNAP_TOL, length_scale=dom.diameter,
                 num_sites_input=ntot, num_duplicate_sites=0, boundary_planes=dom.planes(),
                 domain_volume=dom.volume, cvt=info)
-    return _grid(r.diagram, dom, sites_user, site_index, base)
+    return diagram_grid(r.diagram, dom, sites_user, site_index, base)

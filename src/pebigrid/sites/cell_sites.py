@@ -7,13 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deprecation import renamed
 from ..errors import OptionError
 
-__all__ = ["CellSites", "line_sites_2d"]
+__all__ = ["LineSites2D", "line_sites_2d"]
 
 
 @dataclass(frozen=True, eq=False)
-class CellSites:
+class LineSites2D:
     """Sites generated for cell constraints (see :func:`line_sites_2d`).
 
     Attributes
@@ -38,13 +39,14 @@ class CellSites:
     protection_spacing: NDArray[np.float64]
 
 
-def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
-                  interpolate=False, size_function=None) -> CellSites:
+@renamed(paths="cell_constraints", interpolate="interpolate_cc", size_function="cc_rho")
+def line_sites_2d(cell_constraints, cell_size, *, prot_layer: bool = False, prot_d=None,
+                  interpolate_cc=False, cc_rho=None) -> LineSites2D:
     """Sites spaced ``cell_size`` along each path, whose cells then trace it.
 
     Parameters
     ----------
-    paths : sequence of (k, 2) array_like of float [m]
+    cell_constraints : sequence of (k, 2) array_like of float [m]
         Cell constraints (well paths); a single point is a vertical well.
     cell_size : float [m]
         Target distance between consecutive sites.
@@ -54,16 +56,16 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
     prot_d : float [m] or callable, optional
         Protection offset (default ``cell_size``); a callable ``prot_d(xy)`` is evaluated
         at the sites.
-    interpolate : bool or sequence of bool, default False
+    interpolate_cc : bool or sequence of bool, default False
         Per path: place sites by arc length along the whole path (corners are cut)
         instead of subdividing each segment separately (which keeps a site at every
         corner).
-    size_function : callable, optional
+    cc_rho : callable, optional
         ``size_function(xy) -> factor`` multiplying ``cell_size`` along the paths.
 
     Returns
     -------
-    CellSites
+    LineSites2D
 
     See Also
     --------
@@ -74,15 +76,15 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
     h0 = float(cell_size)
     if not (np.isfinite(h0) and h0 > 0):
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
-    paths = as_polylines(paths, "cell_constraints", allow_points=True)
-    interp = np.broadcast_to(np.asarray(interpolate, dtype=bool), (len(paths),))
+    cell_constraints = as_polylines(cell_constraints, "cell_constraints", allow_points=True)
+    interp = np.broadcast_to(np.asarray(interpolate_cc, dtype=bool), (len(cell_constraints),))
     sites, spacing, owner, normals = [], [], [], []
-    for c, path in enumerate(paths):
+    for c, path in enumerate(cell_constraints):
         path = np.asarray(path, dtype=float).reshape(-1, 2)
         if len(path) == 1:
             sites.append(path)
-            h = h0 * (float(np.asarray(size_function(path)).ravel()[0])
-                      if size_function else 1.0)
+            h = h0 * (float(np.asarray(cc_rho(path)).ravel()[0])
+                      if cc_rho else 1.0)
             spacing.append([h])
             owner.append([c])
             normals.append(np.full((1, 2), np.nan))
@@ -91,10 +93,10 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
         sl = np.linalg.norm(seg, axis=1)
         cum = np.concatenate([[0], np.cumsum(sl)])
         if interp[c]:
-            s = _equidistribute(path, cum, 0.0, cum[-1], h0, size_function)
+            s = _equidistribute(path, cum, 0.0, cum[-1], h0, cc_rho)
         else:
             s = np.concatenate([_equidistribute(path, cum, cum[k], cum[k + 1], h0,
-                                                size_function)[:-1]
+                                                cc_rho)[:-1]
                                 for k in range(len(seg))] + [[cum[-1]]])
         k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
         t = (s - cum[k]) / sl[k]
@@ -131,7 +133,7 @@ def line_sites_2d(paths, cell_size, *, prot_layer: bool = False, prot_d=None,
         ok = np.isfinite(nrm).all(axis=1)
         prot = np.vstack([S[ok] + dist[ok, None] * nrm[ok], S[ok] - dist[ok, None] * nrm[ok]])
         prot_sp = np.concatenate([dist[ok], dist[ok]])
-    return CellSites(S, sp, own, prot, prot_sp)
+    return LineSites2D(S, sp, own, prot, prot_sp)
 
 
 def _equidistribute(path, cum, s0, s1, h0, size_function):
@@ -148,3 +150,7 @@ def _equidistribute(path, cum, s0, s1, h0, size_function):
     w = np.concatenate([[0], np.cumsum(np.diff(s) * 0.5 * (1 / h[1:] + 1 / h[:-1]))])
     m = max(1, int(np.round(w[-1])))
     return np.interp(np.arange(m + 1) * w[-1] / m, w, s)
+
+
+#: the name before 0.2 (kept as an alias)
+CellSites = LineSites2D

@@ -16,18 +16,19 @@ Data flow of :func:`line_sites_3d`
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._deprecation import renamed
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 
-__all__ = ["CellSites3D", "line_sites_3d", "line_conflict_removal_3d"]
+__all__ = ["LineSites3D", "line_sites_3d", "line_conflict_removal_3d"]
 
 #: Points of two paths closer than this (relative to the diagonal of the paths' bounding
 #: box, or the cell size if larger) are the same point: a junction.
@@ -35,7 +36,7 @@ _JUNCTION_TOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
-class CellSites3D:
+class LineSites3D:
     """Sites generated for 3D cell constraints (see :func:`line_sites_3d`).
 
     Attributes
@@ -239,22 +240,23 @@ def _subdivide(a: NDArray, b: NDArray, f, h0: float, k: int) -> NDArray[np.float
     return a + tt[:, None] * (b - a)
 
 
-def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
-                  size_function: Callable | Sequence[Callable | None] | None = None,
+@renamed(paths="cell_constraints", size_function="cc_rho")
+def line_sites_3d(cell_constraints: Sequence[ArrayLike], cell_size: float, *,
+                  cc_rho: Callable | Sequence[Callable | None] | None = None,
                   junction_tol: float = _JUNCTION_TOL, prot_layer: bool = False,
-                  prot_d: float | None = None) -> CellSites3D:
+                  prot_d: float | None = None) -> LineSites3D:
     """Sites spaced by the local cell size along 3D well paths, whose cells trace them.
 
     Parameters
     ----------
-    paths : sequence of (k, 3) array_like of float [m]
+    cell_constraints : sequence of (k, 3) array_like of float [m]
         The well paths, each a polyline (or a single point ``(3,)``).  A multilateral
         well is given as several polylines: a branch starts (or ends) on a vertex or a
         segment of another path, and that branching point becomes one site shared by
         both.  Paths that cross are split at the crossing point, also one shared site.
     cell_size : float [m]
         Target distance between consecutive sites.
-    size_function : callable or sequence of callables, optional
+    cc_rho : callable or sequence of callables, optional
         ``size_function(xyz) -> (m,) factor`` multiplying ``cell_size`` along the paths
         (one callable for all paths, or one per path, ``None`` for uniform).  MRST passes
         absolute sizes; here, as in :func:`pebigrid.line_sites_2d`, a factor.
@@ -276,7 +278,7 @@ def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
 
     Returns
     -------
-    CellSites3D
+    LineSites3D
         Sites (corners of the paths and junctions included, the sites of every segment
         equally spaced), their conflict radii, owning paths, and per path its sites in
         order.  Interior corner sites closer than half the local size to a neighbouring
@@ -318,12 +320,12 @@ def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
             from None
     if not (np.isfinite(h0) and h0 > 0):
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
-    plist = _as_paths(paths)
+    plist = _as_paths(cell_constraints)
     n = len(plist)
-    fs = _size_functions(size_function, n)
+    fs = _size_functions(cc_rho, n)
     if n == 0:
         z = np.zeros(0, np.int64)
-        return CellSites3D(np.zeros((0, 3)), np.zeros(0), z, (), z)
+        return LineSites3D(np.zeros((0, 3)), np.zeros(0), z, (), z)
     allv = np.vstack(plist)
     scale = max(float(np.linalg.norm(np.ptp(allv, axis=0))), h0)
     jt = float(junction_tol)
@@ -399,7 +401,7 @@ def line_sites_3d(paths: Sequence[ArrayLike], cell_size: float, *,
         prot, prot_sp, prot_of = _protection(sites, spacing, path_sites, prot_d)
     for a in (sites, spacing, site_owner, junctions, prot, prot_sp, prot_of, *path_sites):
         a.flags.writeable = False
-    return CellSites3D(sites, spacing, site_owner, tuple(path_sites), junctions, prot,
+    return LineSites3D(sites, spacing, site_owner, tuple(path_sites), junctions, prot,
                        prot_sp, prot_of)
 
 
@@ -489,9 +491,9 @@ def line_conflict_removal_3d(points: ArrayLike, well_sites: ArrayLike,
     points : (n, 3) array_like of float [m]
         Background sites.
     well_sites : (m, 3) array_like of float [m]
-        Sphere centres (:attr:`CellSites3D.sites`).
+        Sphere centres (:attr:`LineSites3D.sites`).
     radii : float or (m,) array_like of float [m]
-        Sphere radii (:attr:`CellSites3D.spacing`), non-negative.
+        Sphere radii (:attr:`LineSites3D.spacing`), non-negative.
 
     Returns
     -------
@@ -511,10 +513,10 @@ def line_conflict_removal_3d(points: ArrayLike, well_sites: ArrayLike,
     from ..geometry.polygons import as_points
 
     pts = as_points(points, "points", dim=3)
-    return pts[~_conflict_mask_3d(pts, as_points(well_sites, "well_sites", dim=3), radii)]
+    return pts[~conflict_mask_3d(pts, as_points(well_sites, "well_sites", dim=3), radii)]
 
 
-def _conflict_mask_3d(pts: NDArray, cen: NDArray, radii) -> NDArray[np.bool_]:
+def conflict_mask_3d(pts: NDArray, cen: NDArray, radii) -> NDArray[np.bool_]:
     r = np.broadcast_to(np.asarray(radii, dtype=float), (len(cen),))
     if np.any(~np.isfinite(r)) or np.any(r < 0):
         raise InvalidGeometryError("radii must be finite and non-negative")
@@ -526,3 +528,7 @@ def _conflict_mask_3d(pts: NDArray, cen: NDArray, radii) -> NDArray[np.bool_]:
         if lst:
             out[lst] = True
     return out
+
+
+#: the name before 0.2 (kept as an alias)
+CellSites3D = LineSites3D

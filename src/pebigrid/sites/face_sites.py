@@ -27,11 +27,12 @@ import shapely
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from .._deprecation import renamed
 from ..errors import ConstraintConflictError, OptionError
 from ..geometry.graph import lowest_in_component
 from .spread import circle_sites, spread_near_cocircular
 
-__all__ = ["FaceSites", "surface_sites_2d", "EdgeNetwork", "edge_network"]
+__all__ = ["SurfaceSites2D", "surface_sites_2d", "EdgeNetwork", "edge_network"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,7 +170,7 @@ def edge_network(pieces, constraint, *, interpolate, boundary=None, tol,
 
 
 @dataclass(frozen=True, eq=False)
-class FaceSites:
+class SurfaceSites2D:
     """Sites generated for face constraints (see :func:`surface_sites_2d`).
 
     Attributes
@@ -388,30 +389,31 @@ def _angles(v):
     return np.arctan2(v[..., 1], v[..., 0])
 
 
-def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
-                     interpolate=False, size_function=None, boundary=None,
-                     feature_factor: float = 0.9, grading: float = 0.3,
+@renamed(lines="face_constraints", interpolate="interpolate_fc", size_function="fc_rho", grading="gradation")
+def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
+                     interpolate_fc=False, fc_rho=None, boundary=None,
+                     feature_factor: float = 0.9, gradation: float = 0.3,
                      max_refinements: int = 16, spread: bool = True,
-                     pieces=None) -> FaceSites:
+                     pieces=None) -> SurfaceSites2D:
     """Sites whose PEBI faces trace the face constraints ``lines`` exactly.
 
     Parameters
     ----------
-    lines : sequence of (k, 2) array_like of float [m]
+    face_constraints : sequence of (k, 2) array_like of float [m]
         Face constraints (faults, fractures), in the user's numbering.
     cell_size : float [m]
         Target length of the 1D cells along the constraints.
     circle_factor : float, default 0.6
         Circle radius over 1D cell length, strictly inside (0.5, 1): smaller puts the
         sites closer to the constraint.
-    interpolate : bool or sequence of bool, default False
+    interpolate_fc : bool or sequence of bool, default False
         Per constraint: place vertices along the curve by arc length (corners are cut,
         suited to curves made of many short segments) instead of keeping every corner.
         This is the equilibrium of MRST's force-balance smoothing along the curve with
-        the size function, solved directly.  The traced chords (``FaceSites.traced``)
+        the size function, solved directly.  The traced chords (``SurfaceSites2D.traced``)
         stay within 10% of the requested local cell size of the input curve: where they
         would not (sharp bends), the size is refined there.
-    size_function : callable, optional
+    fc_rho : callable, optional
         ``size_function(xy) -> factor`` multiplying ``cell_size`` (MRST ``distFun``/
         ``FCRho``), vectorised over ``(n, 2)`` points.
     boundary : (k, 2) array_like or shapely.Polygon, optional
@@ -419,7 +421,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     feature_factor : float, default 0.9
         1D cells are at most this fraction of the distance to the nearest other
         constraint or the boundary (the local feature size).
-    grading : float, default 0.3
+    gradation : float, default 0.3
         Largest growth of the 1D cell size per unit length along a constraint.
     max_refinements : int, default 16
         Rounds of local halving of the size where a site falls in a foreign circle.
@@ -431,7 +433,7 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
 
     Returns
     -------
-    FaceSites
+    SurfaceSites2D
 
     Raises
     ------
@@ -455,13 +457,13 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     h0 = float(cell_size)
     if not (np.isfinite(h0) and h0 > 0):
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
-    lines = as_polylines(lines, "face_constraints")
-    nlines = len(lines)
-    interp = np.broadcast_to(np.asarray(interpolate, dtype=bool), (nlines,)).copy() \
+    face_constraints = as_polylines(face_constraints, "face_constraints")
+    nlines = len(face_constraints)
+    interp = np.broadcast_to(np.asarray(interpolate_fc, dtype=bool), (nlines,)).copy() \
         if nlines else np.zeros(0, bool)
     bnd = as_boundary(boundary) if boundary is not None else None
     if pieces is None:
-        split = split_at_intersections_2d(lines, (), boundary=boundary)
+        split = split_at_intersections_2d(face_constraints, (), boundary=boundary)
         pieces = (split.pieces, split.source)
     piece_lines, piece_source = pieces
     allpts = np.vstack([np.vstack(piece_lines)] +
@@ -470,17 +472,17 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
     tol = 1e-10 * scale + 16 * np.finfo(float).eps * float(np.abs(allpts).max())
     net = edge_network(piece_lines, piece_source, interpolate=interp, boundary=bnd, tol=tol)
 
-    if size_function is None:
+    if fc_rho is None:
         def base(x):
             return np.full(len(x), h0)
     else:
         def base(x):
-            v = np.asarray(size_function(x), dtype=float).reshape(-1)
+            v = np.asarray(fc_rho(x), dtype=float).reshape(-1)
             if v.shape[0] != len(x) or not np.all(np.isfinite(v) & (v > 0)):
                 raise OptionError(
                     "size_function must return one finite positive value per point")
             return h0 * v
-    field_ = _SizeField(base, grading)
+    field_ = _SizeField(base, gradation)
     cf = circle_factor
     alpha_u = float(np.arccos(1.0 / (2.0 * cf)))
 
@@ -507,14 +509,14 @@ def surface_sites_2d(lines, cell_size, *, circle_factor: float = 0.6,
         near_count = np.zeros(len(net.nodes), np.int64)
         no_merge = np.full(len(net.nodes), not merging)
         if not merging:
-            field_ = _SizeField(base, grading)
+            field_ = _SizeField(base, gradation)
         # (merged wedges get a few rounds only: what they cannot settle quickly the
         # plain arrangement does, with the whole budget)
         budget = min(max_refinements, 6) if merging else max_refinements
         for attempt in range(budget + 1):
             try:
                 fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                            grading, bnd, tol, nlines, step, fine_cache=fine_cache,
+                            gradation, bnd, tol, nlines, step, fine_cache=fine_cache,
                             no_merge=no_merge)
             except _Retry as r:
                 field_.add(r.where[None], 0.5 * field_(r.where[None]))
@@ -568,7 +570,7 @@ def _spread(fs, num_nodes, cf, bnd, tol, base):
                                              tol=tol, pairs=fs.pairs)
     if changed == 0:
         return fs
-    out = FaceSites(X2, fs.pairs, V, R2, S, fs.segment_constraint, fs.tips,
+    out = SurfaceSites2D(X2, fs.pairs, V, R2, S, fs.segment_constraint, fs.tips,
                     fs.site_constraint, sc, fs.traced, fs.refinements)
     if _conflicts(out, bnd, tol) is not None:  # pragma: no cover - safety net
         return fs
@@ -576,7 +578,7 @@ def _spread(fs, num_nodes, cf, bnd, tol, base):
 
 
 def _with_refinements(fs, k):
-    return FaceSites(fs.sites, fs.pairs, fs.vertices, fs.radii, fs.segments,
+    return SurfaceSites2D(fs.sites, fs.pairs, fs.vertices, fs.radii, fs.segments,
                      fs.segment_constraint, fs.tips, fs.site_constraint, fs.site_circles,
                      fs.traced, k)
 
@@ -817,7 +819,7 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
     for c in range(nlines):
         sel = SC == c
         traced.append(np.stack([V[S[sel, 0]], V[S[sel, 1]]], axis=1))
-    fs = FaceSites(allsites, pairs, V, R, S, SC, tip_rows, site_con, site_circ, traced, 0)
+    fs = SurfaceSites2D(allsites, pairs, V, R, S, SC, tip_rows, site_con, site_circ, traced, 0)
     if not ok.all():
         object.__setattr__(fs, "_bad_pairs", np.flatnonzero(~ok))
     if dev_pts:
@@ -1157,7 +1159,7 @@ class _Retry(Exception):
         self.where = where
 
 
-def _conflicts(fs: FaceSites, bnd, tol):
+def _conflicts(fs: SurfaceSites2D, bnd, tol):
     """Points needing refinement, with the local size there; None when conformal."""
     bad_pts = []
     bad_h = []
@@ -1257,3 +1259,7 @@ def _conflicts(fs: FaceSites, bnd, tol):
     if not bad_pts:
         return None
     return np.array(bad_pts), np.array(bad_h)
+
+
+#: the name before 0.2 (kept as an alias)
+FaceSites = SurfaceSites2D

@@ -42,6 +42,8 @@ Data flow of :func:`surface_sites_3d`
 
 from __future__ import annotations
 
+import functools
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -49,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, cKDTree
 
+from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 
 __all__ = ["SurfaceSites3D", "surface_sites_3d", "surface_conflict_removal_3d",
@@ -504,29 +507,53 @@ def _mirrors(X, lo, hi, reach):
     return np.vstack(out), np.concatenate(src)
 
 
-def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
-                     size_function: Callable | None = None,
+def _size_function_in_metres(func):
+    """The old ``size_function=`` of :func:`surface_sites_3d` (sizes in metres), passed on
+    as ``fc_rho`` (factors of ``cell_size``), with a warning."""
+
+    @functools.wraps(func)
+    def wrapper(*args, size_function=None, **kwargs):
+        if size_function is not None:
+            if "fc_rho" in kwargs:
+                raise OptionError("surface_sites_3d: give fc_rho= only (size_function= is its "
+                                  "old name, in metres)")
+            warnings.warn("surface_sites_3d(size_function=...) in metres is deprecated: give "
+                          "fc_rho=, a factor of cell_size", DeprecationWarning, stacklevel=3)
+            h = float(args[1] if len(args) > 1 else kwargs["cell_size"])
+            kwargs["fc_rho"] = lambda x: np.asarray(size_function(x), dtype=float) / h
+        return func(*args, **kwargs)
+
+    wrapper.__renamed__ = {"size_function": "fc_rho"}
+    return wrapper
+
+
+@renamed(surfaces="face_constraints", domain="bbox")
+@_size_function_in_metres
+def surface_sites_3d(face_constraints: Sequence, cell_size: float, *,
+                     fc_rho: Callable | None = None,
                      offset_factor: float = 0.3,
-                     domain: tuple | None = None) -> SurfaceSites3D:
+                     bbox: tuple | None = None) -> SurfaceSites3D:
     """Mirror sites whose Voronoi faces are the triangles of the given surfaces.
 
     Parameters
     ----------
-    surfaces : sequence
+    face_constraints : sequence
         Each a planar polygon ``(k, 3)`` array_like of float [m], triangulated here with
         triangles of side ``cell_size``, or a triangulated surface ``(points (m, 3),
         triangles (t, 3))`` used as given (MRST's input; it is not refined, so its
         triangles set the fault cell size).
     cell_size : float [m]
         Triangle size for planar polygons.
-    size_function : callable, optional
-        ``f(xyz) -> size [m]``; a polygon is triangulated with the smallest value at its
-        vertices (uniform triangles per polygon).
+    fc_rho : callable, optional
+        ``f(xyz) -> factor`` of ``cell_size`` (MRST's ``FCRho``); a polygon is triangulated
+        with ``cell_size`` times the smallest value at its vertices (uniform triangles per
+        polygon).  (Before 0.2 this was ``size_function``, in metres; that keyword still
+        works, with a warning.)
     offset_factor : float, default 0.3
         Target distance of the pair sites from their triangle, relative to the local edge
         length (it sets the sphere radii; MRST takes radii ``R`` directly).  Reduced locally
         where the empty-sphere condition needs it.
-    domain : ((3,), (3,)) array_like, optional
+    bbox : ((3,), (3,)) array_like, optional
         ``(lower, upper)`` corners of the box: polygons are clipped to it, triangles with a
         vertex outside it dropped (a surface that ends outside the box therefore stops up
         to one triangle short of the box), sites kept strictly inside, rim edges on the
@@ -554,13 +581,13 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     Examples
     --------
     >>> F = surface_sites_3d([[[0.5, 0, 0], [0.5, 1, 0], [0.5, 1, 1], [0.5, 0, 1]]], 0.25,
-    ...                      domain=([0, 0, 0], [1, 1, 1]))
+    ...                      bbox=([0, 0, 0], [1, 1, 1]))
     >>> F.pairs.shape[0] == F.triangles.shape[0], bool(np.allclose(
     ...     F.sites[F.pairs[:, 0], 0] + F.sites[F.pairs[:, 1], 0], 1.0))
     (True, True)
     """
     try:
-        ns = len(surfaces)
+        ns = len(face_constraints)
     except TypeError:
         raise InvalidGeometryError("face_constraints must be a sequence of surfaces") from None
     h = float(cell_size)
@@ -570,22 +597,22 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     if not (np.isfinite(of) and 0 < of < 2):
         raise OptionError(f"offset_factor must lie in (0, 2), got {offset_factor!r}")
     lo = hi = None
-    if domain is not None:
-        lo, hi = (np.asarray(x, dtype=float).ravel() for x in domain)
+    if bbox is not None:
+        lo, hi = (np.asarray(x, dtype=float).ravel() for x in bbox)
     Ps, Ts, box_edges, tsurf, kinds = [], [], [], [], []
     nv = 0
     for k in range(ns):
-        s = _as_surface(surfaces[k], k)
+        s = _as_surface(face_constraints[k], k)
         kinds.append(s[0])
         if s[0] == "polygon":
             hk = h
-            if size_function is not None:
-                v = np.asarray(size_function(s[1]), dtype=float).ravel()
+            if fc_rho is not None:
+                v = np.asarray(fc_rho(s[1]), dtype=float).ravel()
                 if v.size == 0 or not np.all(np.isfinite(v) & (v > 0)):
                     raise OptionError(
-                        f"size_function must return positive sizes (face_constraints[{k}])")
-                hk = float(v.min())
-            P, T, onb = triangulate_polygon_3d(s[1], hk, domain=domain)
+                        f"fc_rho must return positive factors (face_constraints[{k}])")
+                hk = h * float(v.min())
+            P, T, onb = triangulate_polygon_3d(s[1], hk, domain=bbox)
         else:
             P, T = s[1], s[2]
             _, dbl, _, ell = _triangle_data(P, T)
@@ -595,7 +622,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
                     f"face_constraints[{k}]: triangle {int(bad[0])} has zero area "
                     f"(vertices {T[bad[0]].tolist()})")
             onb = np.zeros((0, 2), np.int64)
-            if domain is not None:
+            if bbox is not None:
                 tol = 1e-9 * float(np.linalg.norm(hi - lo))
                 P, T = _clip_mesh(P, T, lo, hi, tol)
         if not len(T):
@@ -641,7 +668,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
             onset = set(map(tuple, np.sort(onb, axis=1).tolist()))
             keep = np.array([tuple(e) not in onset for e in np.sort(redges, axis=1).tolist()])
             redges, rowner, ropp = redges[keep], rowner[keep], ropp[keep]
-        if domain is not None and len(redges):
+        if bbox is not None and len(redges):
             # a triangulated surface's rim edges on a box plane need no tip either
             tolb = 1e-9 * float(np.linalg.norm(hi - lo))
             a, b = P[redges[:, 0]], P[redges[:, 1]]
@@ -653,7 +680,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     nt = len(T)
     excl_pair = np.column_stack([T, np.full(nt, -1)])
     excl_tip = np.column_stack([redges, np.full((len(redges), 2), -1)])
-    Lbox = float(np.linalg.norm(hi - lo)) if domain is not None else float(
+    Lbox = float(np.linalg.norm(hi - lo)) if bbox is not None else float(
         np.linalg.norm(np.ptp(P, axis=0)))
     cross: set = set()      # pairs of surfaces whose sites and spheres conflicted
     box_trouble = None      # (surface, site, triangle normal) kept from the box planes
@@ -679,7 +706,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
         excl = np.vstack([excl_pair, excl_pair])
         hit = _inside_spheres(P, R, X, excl)
         bad_box = np.zeros(len(X), bool)
-        if domain is not None:
+        if bbox is not None:
             marg = _BOX_MARGIN * ell[tri_of]
             bad_box = np.any((X < lo + marg[:, None]) | (X > hi - marg[:, None]), axis=1)
             Y, src = _mirrors(X, lo, hi, float(R.max()))
@@ -689,7 +716,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
             mirror_hit[src[m]] = hit[src[m]] < 0
             hit[src[m]] = np.where(hit[src[m]] >= 0, hit[src[m]], mh[m])
         bad = np.flatnonzero((hit >= 0) | bad_box)
-        if domain is not None:
+        if bbox is not None:
             near_box = np.flatnonzero(bad_box | mirror_hit)
             box_trouble = None if not near_box.size else (
                 int(tsurf[tri_of[near_box[0]]]), X[near_box[0]], un[tri_of[near_box[0]]])
@@ -708,7 +735,7 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
                     f"face_constraints[{a}] and face_constraints[{b}] intersect or come "
                     f"closer than their triangle size: intersecting surfaces are not "
                     f"supported yet")
-            if domain is not None and mirror_hit[s]:
+            if bbox is not None and mirror_hit[s]:
                 what = ("its mirror image across a box plane lies inside a vertex sphere "
                         "(the surface meets the box at a sharp angle; use smaller "
                         "triangles there)")
@@ -738,11 +765,11 @@ def surface_sites_3d(surfaces: Sequence, cell_size: float, *,
     tips = _tip_sites(P, R, redges, ropp) if len(redges) else np.zeros((0, 3))
     keep = np.ones(len(tips), bool)
     if len(tips):
-        if domain is not None:
+        if bbox is not None:
             marg = _BOX_MARGIN * ell[rowner]
             keep &= np.all((tips > lo + marg[:, None]) & (tips < hi - marg[:, None]), axis=1)
         keep &= _inside_spheres(P, R, tips, excl_tip) < 0
-        if domain is not None and keep.any():
+        if bbox is not None and keep.any():
             Y, src = _mirrors(tips, lo, hi, float(R.max()))
             mh = _inside_spheres(P, R, Y, np.full((len(Y), 1), -1))
             keep[src[mh >= 0]] = False
@@ -806,8 +833,8 @@ def surface_conflict_removal_3d(points: ArrayLike, centres: ArrayLike,
     [[1.0, 0.0, 0.0]]
     """
     from ..geometry.polygons import as_points
-    from .cell_sites_3d import _conflict_mask_3d
+    from .cell_sites_3d import conflict_mask_3d
 
     pts = as_points(points, "points", dim=3)
     cen = as_points(centres, "centres", dim=3)
-    return pts[~_conflict_mask_3d(pts, cen, radii)]
+    return pts[~conflict_mask_3d(pts, cen, radii)]

@@ -50,7 +50,7 @@ def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
         if certify and d2 > 4.0 * r2 + 4.0 * tol_flag * (np.sqrt(r2) + tol_flag):
             status = STATUS_OK
             break
-        m = _clip2(X, Y, Lb, cur, nv, dx, dy, j, tol_d)
+        m = clip_cell_2d(X, Y, Lb, cur, nv, dx, dy, j, tol_d)
         if m > 0:
             nv = m
             cur = 1 - cur
@@ -275,7 +275,7 @@ def bucket_sites(sx, sy, x0, y0, inv_bs, nbx, nby):
 
 
 @njit(cache=True, inline="always")
-def _clip2(X, Y, Lb, src, nv, dx, dy, j, tol_d):
+def clip_cell_2d(X, Y, Lb, src, nv, dx, dy, j, tol_d):
     """Clip polygon ``X[src], Y[src], Lb[src]`` (first ``nv`` vertices) by the
     half-plane ``x.d <= |d|^2 / 2`` of neighbour ``j``; the result goes to row ``1 - src``.
 
@@ -411,7 +411,7 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
             out_status[c] = STATUS_OVERFLOW
             return
         j = near[t]
-        m = _clip2(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
         if m > 0:
             nv = m
             cur = 1 - cur
@@ -448,7 +448,7 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                     if nv + 2 > cap:
                         out_status[c] = STATUS_OVERFLOW
                         return
-                    m = _clip2(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+                    m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
                     if m > 0:
                         nv = m
                         cur = 1 - cur

@@ -36,14 +36,14 @@ from scipy.spatial import cKDTree
 from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
-from ..grid import Csr, Grid, read_only
+from ..grid.core import Csr, Grid, read_only
 
 __all__ = ["clipped_pebi_2d"]
 
 _MAXOUT = 16  # vertices stored per cell in the main pass (more: recomputed)
 
 
-class _Hull:
+class Hull:
     """The convex hull of the domain in the local frame, and its edges' boundary segments."""
 
     def __init__(self, boundary, c0):
@@ -67,7 +67,7 @@ class _Hull:
         self.num = m
 
 
-def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np.ndarray:
+def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: Hull, n: int) -> np.ndarray:
     """Coordinates (local frame) of vertices named by sorted triples of labels.
 
     A label below ``n`` is a site, ``n + h`` the hull edge ``h``.  Three sites give their
@@ -112,7 +112,7 @@ def _vertex_coords(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np
     return out
 
 
-def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: _Hull, n: int) -> np.ndarray:
+def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: Hull, n: int) -> np.ndarray:
     """Sine of the smallest angle between the lines that meet at each vertex (named by
     its sorted triple): the conditioning of its position."""
     def normal(i, lab):
@@ -163,7 +163,7 @@ def _run_kernel(cells, pts, nbr_ptr, nbr_idx, hull, n, tol_d, tol_flag, certify,
     return out_nv, out_lab, out_flag, out_status, out_r2
 
 
-class _Buckets:
+class Buckets:
     """A uniform grid of buckets over the hull's bounding box, about two sites a bucket."""
 
     def __init__(self, pts, hull):
@@ -479,12 +479,12 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
             f"none of the {len(xy)} sites lies inside the boundary polygon "
             f"(bounding box {bnd.bounds})")
     pts = xy[kept] - c0
-    hull = _Hull(bnd, c0)
+    hull = Hull(bnd, c0)
     # Work in bucket order (spatially coherent memory access); cells are put back in the
     # order of the input at the end.
-    buckets = _Buckets(pts, hull)
+    buckets = Buckets(pts, hull)
     kept, pts = kept[buckets.order], pts[buckets.order]
-    buckets = _Buckets(pts, hull)
+    buckets = Buckets(pts, hull)
     # 2. Near-duplicates: keep the first (lowest input index) of every cluster.
     num_duplicates = 0
     if duplicate_tol > 0 and pts.shape[0] > 1:
@@ -503,7 +503,7 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
             first = np.flatnonzero(kept == low[comp])
             num_duplicates = len(pts) - first.size
             kept, pts = kept[first], pts[first]
-            buckets = _Buckets(pts, hull)
+            buckets = Buckets(pts, hull)
     n = len(pts)
 
     # 3. Clip every cell exactly (certified).

@@ -64,7 +64,7 @@ from ..errors import InternalError, InvalidGeometryError, NearDegenerateSitesErr
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
 from ..geometry.polyhedra import as_convex_polyhedron
-from ..grid import Csr, Grid, read_only
+from ..grid.core import Csr, Grid, read_only
 
 __all__ = ["clipped_pebi_3d"]
 
@@ -336,14 +336,14 @@ _RESERVE = (32, 18, 96)
 
 
 @dataclass
-class _Buckets:
+class Buckets:
     start: NDArray[np.int64]
     ids: NDArray[np.int64]
     grid: NDArray[np.float64]     # x0, y0, z0, h
     dims: NDArray[np.int64]
 
 
-def _buckets(pts) -> _Buckets:
+def _buckets(pts) -> Buckets:
     """A grid of cubic buckets over the sites (about ``_PER_BUCKET`` sites each)."""
     from . import _kernels_clip3d as K
 
@@ -363,10 +363,10 @@ def _buckets(pts) -> _Buckets:
     start, ids = K.bucket_sites(*(np.ascontiguousarray(pts[:, k]) for k in range(3)),
                                 float(lo[0]), float(lo[1]), float(lo[2]), h,
                                 int(dims[0]), int(dims[1]), int(dims[2]))
-    return _Buckets(start, ids, np.array([lo[0], lo[1], lo[2], h]), dims)
+    return Buckets(start, ids, np.array([lo[0], lo[1], lo[2], h]), dims)
 
 
-def _clip_all(dom, pts, n, bk: _Buckets, item_site, item_pptr, item_planes, item_sign, eps,
+def _clip_all(dom, pts, n, bk: Buckets, item_site, item_pptr, item_planes, item_sign, eps,
               max_candidates=0):
     """Clip every item, certified by the security radius; returns the records (as
     :func:`_concat`) of all items and the items left unfinished because they had more

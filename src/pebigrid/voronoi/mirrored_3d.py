@@ -43,7 +43,7 @@ from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_points
 from ..geometry.polyhedra import ConvexPolyhedron, as_convex_polyhedron
-from ..grid import Csr, Grid, read_only
+from ..grid.core import Csr, Grid, read_only
 
 __all__ = ["mirrored_pebi_3d", "voronoi_to_grid_3d"]
 
@@ -65,7 +65,7 @@ _CLAMP = 1e-6
 
 
 @dataclass
-class _Diagram:
+class Diagram:
     """Voronoi faces of the sites ``0 .. n-1`` (local frame).
 
     ``face_b >= n`` is the mirror ``face_b - n``, across plane ``mirror_plane[face_b - n]``
@@ -318,8 +318,8 @@ def _refine_at_mirrors(centres: NDArray[np.float64], quality: NDArray[np.float64
     centres[rows[ok]] += dx[ok]
 
 
-def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: float,
-                      tol_out: float) -> _Diagram:
+def mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: float,
+                      tol_out: float) -> Diagram:
     """Voronoi faces of the sites ``pts`` (local frame) clipped to ``dom`` by mirroring."""
     from . import _kernels_3d as K
 
@@ -406,7 +406,7 @@ def _mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: f
     coords = _cluster_centres(simp[tets], P, node_of, centres)
     # merged nodes: back onto every plane one of their tetrahedra is on
     _snap_to_planes(coords, node_of[on_rows], on_planes, dom)
-    return _Diagram(n=n, nodes=coords[used], face_a=fa, face_b=fb, face_ptr=fptr,
+    return Diagram(n=n, nodes=coords[used], face_a=fa, face_b=fb, face_ptr=fptr,
                     face_nodes=new[fnodes], mirror_site=mi, mirror_plane=mp, passes=passes)
 
 
@@ -423,7 +423,7 @@ def _cell_faces(face_a, face_b, n):
     return Csr(np.concatenate([[0], np.cumsum(counts)]), faces[order])
 
 
-def _grid(diag: _Diagram, dom: ConvexPolyhedron, sites_user, site_index, info) -> Grid:
+def diagram_grid(diag: Diagram, dom: ConvexPolyhedron, sites_user, site_index, info) -> Grid:
     n = diag.n
     fa, fb = diag.face_a, diag.face_b
     inner = fb < n
@@ -455,7 +455,7 @@ def _check_tol(name: str, val: float) -> float:
     return val
 
 
-def _sites_inside(dom: ConvexPolyhedron, xyz: NDArray[np.float64], pts: NDArray[np.float64],
+def sites_inside(dom: ConvexPolyhedron, xyz: NDArray[np.float64], pts: NDArray[np.float64],
                   margin: float, what: str = "site") -> None:
     """Raise unless every point lies inside the domain, farther than ``margin`` from its
     boundary."""
@@ -563,14 +563,14 @@ def mirrored_pebi_3d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         raise InvalidGeometryError("no sites given")
     L = dom.diameter
     pts = xyz - dom.centre
-    _sites_inside(dom, xyz, pts, duplicate_tol * L)
+    sites_inside(dom, xyz, pts, duplicate_tol * L)
     kept = _merge_duplicates(pts, duplicate_tol * L)
     # below 64 ulp of the coordinates two nodes cannot be told apart in map coordinates
     ulp = 64.0 * np.finfo(float).eps * float(np.abs(dom.vertices).max())
     r_snap = max(snap_tol * L, ulp)
     tol_out = max(1e-10 * L, 4 * ulp)
     try:
-        diag = _mirrored_diagram(pts[kept], dom, r_snap, tol_out)
+        diag = mirrored_diagram(pts[kept], dom, r_snap, tol_out)
     except InternalError as exc:
         raise InvalidGeometryError(f"mirrored_pebi_3d: {exc}") from None
     info = dict(duplicate_tol=duplicate_tol, snap_tol=snap_tol, length_scale=L,
@@ -578,7 +578,7 @@ def mirrored_pebi_3d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
                 boundary_planes=dom.planes(), domain_volume=dom.volume)
     sites_user = xyz[kept]
     read_only(sites_user, kept)
-    return _grid(diag, dom, sites_user, kept, info)
+    return diagram_grid(diag, dom, sites_user, kept, info)
 
 
 # --------------------------------------------------------------------------- scipy Voronoi

@@ -29,7 +29,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_points
-from ..grid import Csr, Grid, read_only
+from ..grid.core import Csr, Grid, read_only
 
 __all__ = ["pebi", "triangle_grid"]
 

@@ -29,10 +29,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import PebigridError
+from ..errors import PebigridError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .grid import Grid
+    from ..grid.core import Grid
 
 __all__ = ["demo_grid", "list_examples", "load_example"]
 
@@ -199,7 +199,7 @@ def demo_grid(name: str = "branets", num_sites: int = 3000, seed: int | None = 0
             or num_sites < 1:
         raise PebigridError(f"num_sites must be a positive integer, got {num_sites!r}")
     boundary = load_example(name)["boundary"]
-    from .voronoi.clipped_2d import clipped_pebi_2d
+    from ..voronoi.clipped_2d import clipped_pebi_2d
 
     lo = boundary.min(axis=0)
     hi = boundary.max(axis=0)

@@ -28,8 +28,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import ConstraintConflictError, InvalidGeometryError, OptionError
-from .grid import Grid
+from .._deprecation import renamed
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
+from ..geometry.polyhedra import box_domain
+from ..grid.core import Grid
 
 __all__ = ["composite_pebi_grid_3d"]
 
@@ -42,22 +44,6 @@ _ON_BOUNDARY = 1e-3
 #: s/2, inradius d/2) lie about 0.76 s from its site (s = d), so background sites beyond
 #: twice that cannot touch it (a heuristic for staggered rings; the tests check it).
 _PROT_CLEAR = 1.6
-
-
-def _box(domain_size, origin):
-    try:
-        size = np.asarray(domain_size, dtype=float).ravel()
-        o = np.asarray(origin, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise InvalidGeometryError(
-            f"domain_size must be (width, height, depth), got {domain_size!r}") from None
-    if size.shape != (3,) or not np.all(np.isfinite(size) & (size > 0)):
-        raise InvalidGeometryError(
-            f"domain_size must be (width, height, depth) with positive entries, got "
-            f"{domain_size!r}")
-    if o.shape != (3,) or not np.all(np.isfinite(o)):
-        raise InvalidGeometryError(f"origin must be three finite numbers, got {origin!r}")
-    return o, size
 
 
 def _cell_size_3d(cell_size, size):
@@ -85,13 +71,14 @@ def _lattice_3d(origin, size, h):
     return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]), n
 
 
+@renamed(cc_size_function="cc_rho", fc_offset="offset_factor")
 def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike, *,
                            face_constraints: Sequence = (),
                            cell_constraints: Sequence[ArrayLike] = (),
                            cc_factor: float = 1.0,
-                           cc_size_function: Callable | Sequence | None = None,
+                           cc_rho: Callable | Sequence | None = None,
                            prot_layer: bool = False, prot_d: float | None = None,
-                           fc_factor: float = 1.0, fc_offset: float = 0.3,
+                           fc_factor: float = 1.0, offset_factor: float = 0.3,
                            origin: ArrayLike = (0.0, 0.0, 0.0)) -> Grid:
     """3D PEBI grid of a box with a Cartesian background whose cells trace well paths.
 
@@ -119,7 +106,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     cc_factor : float, default 1.0
         Distance between well sites relative to the smallest background cell size
         (MRST ``CCFactor``; the chapter's multilateral example uses 0.5).
-    cc_size_function : callable or sequence of callables, optional
+    cc_rho : callable or sequence of callables, optional
         ``f(xyz) -> factor`` further scaling the well-site spacing along the paths (one for
         all paths or one per path), see :func:`pebigrid.line_sites_3d`.
     prot_layer : bool, default False
@@ -134,7 +121,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     fc_factor : float, default 1.0
         Triangle size on planar fault polygons relative to the smallest background cell
         size (MRST ``FCFactor``).
-    fc_offset : float, default 0.3
+    offset_factor : float, default 0.3
         Distance of the fault sites from their triangle relative to its edge length (sets
         the vertex spheres, :func:`pebigrid.surface_sites_3d`'s ``offset_factor``).
     origin : (3,) float [m], default (0, 0, 0)
@@ -191,9 +178,9 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     >>> round(float(G.geometry.cell_volumes.sum()), 12)
     1.0
     """
-    from .sites.cell_sites_3d import _conflict_mask_3d, line_sites_3d
-    from .voronoi.clipped_3d import box_pebi_3d
-    from .voronoi.mirrored_3d import mirrored_pebi_3d
+    from ..sites.cell_sites_3d import conflict_mask_3d, line_sites_3d
+    from ..voronoi.clipped_3d import box_pebi_3d
+    from ..voronoi.mirrored_3d import mirrored_pebi_3d
 
     if face_constraints is None:
         face_constraints = ()
@@ -201,7 +188,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         nfc = len(face_constraints)
     except TypeError:
         raise InvalidGeometryError("face_constraints must be a sequence of surfaces") from None
-    o, size = _box(domain_size, origin)
+    o, size = box_domain(domain_size, origin)
     h = _cell_size_3d(cell_size, size)
     fcf = float(fc_factor)
     if not (np.isfinite(fcf) and fcf > 0):
@@ -213,18 +200,18 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         cell_constraints = ()
     bg, shape = _lattice_3d(o, size, h)
     hw = cc * float((size / shape).min())
-    ws = line_sites_3d(cell_constraints, hw, size_function=cc_size_function,
+    ws = line_sites_3d(cell_constraints, hw, cc_rho=cc_rho,
                        prot_layer=bool(prot_layer), prot_d=prot_d)
     npaths = len(ws.path_sites)
     lo, hi = o, o + size
     fs = None
     if nfc:
-        from .sites.face_sites_3d import surface_sites_3d
+        from ..sites.face_sites_3d import surface_sites_3d
 
         # in a frame with the box corner at the origin: no digits lost in map coordinates
         local = [_shift_surface(sf, o, k) for k, sf in enumerate(face_constraints)]
         fs = surface_sites_3d(local, fcf * float((size / shape).min()),
-                              offset_factor=fc_offset, domain=(np.zeros(3), size))
+                              offset_factor=offset_factor, bbox=(np.zeros(3), size))
     L = float(np.linalg.norm(size))
     tol = 1e-9 * L + 64 * np.finfo(float).eps * float(np.abs(np.r_[lo, hi]).max())
     if ws.num_sites:
@@ -247,10 +234,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         if prot_layer:
             r = _PROT_CLEAR * np.maximum(ws.spacing, ws.protection_spacing.max(initial=0.0)
                                          if prot_d is not None else ws.spacing)
-            removed = _conflict_mask_3d(bg, ws.sites, r)
-            removed |= _conflict_mask_3d(bg, ws.protection, 0.75 * ws.protection_spacing)
+            removed = conflict_mask_3d(bg, ws.sites, r)
+            removed |= conflict_mask_3d(bg, ws.protection, 0.75 * ws.protection_spacing)
         else:
-            removed = _conflict_mask_3d(bg, ws.sites, ws.spacing)
+            removed = conflict_mask_3d(bg, ws.sites, ws.spacing)
     else:
         use = np.zeros(0, bool)
         removed = np.zeros(len(bg), bool)
@@ -258,16 +245,16 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     if fs is not None:
         # the surface first: well sites inside a fault sphere go, background sites too
         fr = fs.radii
-        in_f = _conflict_mask_3d(ws.sites - o, fs.points, fr * (1 - 1e-6))
+        in_f = conflict_mask_3d(ws.sites - o, fs.points, fr * (1 - 1e-6))
         nwell_removed = int((use & in_f).sum())
         use = use & ~in_f
-        removed |= _conflict_mask_3d(bg - o, fs.points, fr)
+        removed |= conflict_mask_3d(bg - o, fs.points, fr)
     prot = ws.protection
     if len(prot):
         pgap = np.minimum(prot - lo, hi - prot).min(axis=1)
         prot = prot[pgap > _ON_BOUNDARY * ws.protection_spacing + tol]
         if fs is not None and len(prot):
-            prot = prot[~_conflict_mask_3d(prot - o, fs.points, fs.radii)]
+            prot = prot[~conflict_mask_3d(prot - o, fs.points, fs.radii)]
     wsite = np.flatnonzero(use)
     bg_kept = bg[~removed]
     nf = fs.num_sites if fs is not None else 0
@@ -344,7 +331,7 @@ def _shift_surface(sf, o, k):
 def _label_fault_faces(g: Grid, fs, cells, o, L):
     """``face_constraint`` from the pair sites; every pair must share a face lying on
     its triangle's plane (raises otherwise)."""
-    from .errors import ConstraintConflictError
+    from ..errors import ConstraintConflictError
 
     nt = len(fs.triangles)
     ca = cells[fs.pairs[:, 0]]

@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import PebigridError
-from .grid import Grid
+from .._deprecation import renamed
+from ..errors import OptionError, PebigridError
+from ..grid.core import Grid
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -24,8 +25,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plot_grid", "save_grid_png"]
 
 
+@renamed(G="grid")
 def plot_grid(
-    G: Grid,
+    grid: Grid,
     ax: Axes | None = None,
     *,
     cell_values: ArrayLike | None = None,
@@ -39,12 +41,16 @@ def plot_grid(
     colorbar: bool = True,
     title: str | None = None,
 ) -> Axes:
-    """Draw a 2D grid: cells, faces, face constraints and cell constraints.
+    """Draw a grid: cells, faces, face constraints and cell constraints.
+
+    A 3D grid is drawn by :func:`~pebigrid.plot_grid_3d` (its faults, wells and outline,
+    with ``edge_color``, ``well_color``, ``linewidth`` and ``title`` passed on; the
+    options that only mean something in 2D must keep their defaults).
 
     Parameters
     ----------
-    G : Grid
-        A 2D grid.
+    grid : Grid
+        A 2D or 3D grid.
     ax : matplotlib.axes.Axes, optional
         Where to draw; by default a new pyplot figure (use :func:`save_grid_png`, or pass an
         Axes of a ``matplotlib.figure.Figure``, to stay clear of pyplot).
@@ -76,8 +82,9 @@ def plot_grid(
 
     Raises
     ------
-    NotImplementedError
-        For 3D grids (pictures of 3D grids are planned).
+    OptionError
+        For a 3D grid with a 2D-only option (``cell_values``, ``show_sites``,
+        ``face_color``, ``constraint_color``, ``cmap``, ``colorbar``).
     PebigridError
         If ``cell_values`` does not have one value per cell.
 
@@ -94,12 +101,25 @@ def plot_grid(
     >>> [c.get_label() for c in ax.collections]
     ['cells', 'faces', 'face_constraints']
     """
-    if not isinstance(G, Grid):
-        raise TypeError(f"plot_grid expects a pebigrid.Grid, got {type(G).__name__}")
-    if G.dim != 2:
-        raise NotImplementedError(
-            f"plot_grid draws 2D grids only, got a {G.dim}D grid; pictures of 3D grids are "
-            f"not implemented yet (write a .vtu with pebigrid.write and open it in ParaView)")
+    if not isinstance(grid, Grid):
+        raise TypeError(f"plot_grid expects a pebigrid.Grid, got {type(grid).__name__}")
+    if grid.dim == 3:
+        only_2d = dict(cell_values=cell_values is not None, show_sites=show_sites,
+                       face_color=face_color != "white",
+                       constraint_color=constraint_color != "crimson",
+                       cmap=cmap is not None, colorbar=colorbar is not True)
+        given = [k for k, v in only_2d.items() if v]
+        if given:
+            raise OptionError(f"plot_grid: {', '.join(given)} draw 2D grids only; for this "
+                              "3D grid see pebigrid.plot_grid_3d")
+        from .plot_3d import plot_grid_3d
+
+        kw = dict(well_color=well_color, title=title)
+        if edge_color != "0.35":
+            kw["edge_color"] = edge_color
+        if linewidth != 0.6:
+            kw["linewidth"] = linewidth
+        return plot_grid_3d(grid, ax, **kw)
     from matplotlib.collections import LineCollection, PolyCollection
 
     if ax is None:
@@ -110,16 +130,16 @@ def plot_grid(
     values = None
     if cell_values is not None:
         values = np.asarray(cell_values, dtype=np.float64).ravel()
-        if values.size != G.num_cells:
-            raise PebigridError(f"cell_values must have one value per cell ({G.num_cells}), "
+        if values.size != grid.num_cells:
+            raise PebigridError(f"cell_values must have one value per cell ({grid.num_cells}), "
                                 f"got {values.size}")
 
-    cn = G.cell_nodes
-    polygons = np.split(G.nodes[cn.indices], cn.indptr[1:-1])
-    wells = G.cell_constraint >= 0
+    cn = grid.cell_nodes
+    polygons = np.split(grid.nodes[cn.indices], cn.indptr[1:-1])
+    wells = grid.cell_constraint >= 0
     cells = PolyCollection(polygons, edgecolors="none", label="cells", zorder=1)
     if values is None:
-        colors = np.tile(np.asarray(_rgba(face_color)), (G.num_cells, 1))
+        colors = np.tile(np.asarray(_rgba(face_color)), (grid.num_cells, 1))
         colors[wells] = _rgba(well_color)
         cells.set_facecolor(colors)
     else:
@@ -128,8 +148,8 @@ def plot_grid(
             cells.set_cmap(cmap)
     ax.add_collection(cells)
 
-    segments = G.nodes[G.face_nodes.indices.reshape(-1, 2)]
-    on_constraint = G.face_constraint >= 0
+    segments = grid.nodes[grid.face_nodes.indices.reshape(-1, 2)]
+    on_constraint = grid.face_constraint >= 0
     ax.add_collection(LineCollection(segments[~on_constraint], colors=edge_color,
                                      linewidths=linewidth, label="faces", zorder=2))
     ax.add_collection(LineCollection(segments[on_constraint], colors=constraint_color,
@@ -141,14 +161,14 @@ def plot_grid(
                                          linewidths=2 * linewidth, label="cell_constraints",
                                          zorder=3))
     if show_sites:
-        ok = np.isfinite(G.sites).all(axis=1)
-        ax.scatter(G.sites[ok, 0], G.sites[ok, 1], s=4, c=edge_color, label="sites",
+        ok = np.isfinite(grid.sites).all(axis=1)
+        ax.scatter(grid.sites[ok, 0], grid.sites[ok, 1], s=4, c=edge_color, label="sites",
                    zorder=5)
     if values is not None and colorbar:
         ax.figure.colorbar(cells, ax=ax)
 
-    lo = G.nodes.min(axis=0) if G.num_nodes else np.zeros(2)
-    hi = G.nodes.max(axis=0) if G.num_nodes else np.ones(2)
+    lo = grid.nodes.min(axis=0) if grid.num_nodes else np.zeros(2)
+    hi = grid.nodes.max(axis=0) if grid.num_nodes else np.ones(2)
     pad = 0.02 * np.maximum(hi - lo, np.finfo(float).tiny)
     ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
     ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
@@ -164,26 +184,37 @@ def _rgba(color: Any) -> tuple[float, float, float, float]:
     return to_rgba(color)
 
 
-def save_grid_png(G: Grid, path: str | os.PathLike, *, dpi: float = 150,
+@renamed(G="grid")
+def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
                   figsize: tuple[float, float] = (8.0, 6.0), **kw: Any) -> None:
-    """Draw a 2D grid with :func:`plot_grid` and save it as a PNG, headless.
+    """Draw a grid with :func:`plot_grid` and save it as a PNG, headless (a 3D grid with
+    :func:`~pebigrid.save_grid_3d_png`, ``title`` passed on).
 
     Uses the Agg canvas on a ``matplotlib.figure.Figure`` of its own, so it works without a
     display and leaves pyplot's state (current figure, backend) untouched.
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
     path : str or os.PathLike
     dpi : float
     figsize : (2,) tuple of float [inches]
     **kw
         Passed to :func:`plot_grid`.
     """
+    if isinstance(grid, Grid) and grid.dim == 3:
+        from .plot_3d import save_grid_3d_png
+
+        extra = sorted(set(kw) - {"title"})
+        if extra:
+            raise OptionError(f"save_grid_png: {', '.join(extra)} draw 2D grids only; for "
+                              "this 3D grid see pebigrid.save_grid_3d_png")
+        save_grid_3d_png(grid, path, title=kw.get("title"))
+        return
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
-    plot_grid(G, fig.add_subplot(), **kw)
+    plot_grid(grid, fig.add_subplot(), **kw)
     fig.savefig(os.fspath(path), dpi=dpi, format="png")

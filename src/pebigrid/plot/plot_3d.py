@@ -17,8 +17,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import PebigridError
-from .grid import Grid
+from .._deprecation import renamed
+from ..errors import PebigridError
+from ..grid.core import Grid
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -84,8 +85,9 @@ def _surface_of(G: Grid, inside: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return ins[:, 0] != ins[:, 1]
 
 
+@renamed(G="grid")
 def plot_grid_3d(
-    G: Grid,
+    grid: Grid,
     ax: Axes | None = None,
     *,
     faces: str | ArrayLike | None = "constraints",
@@ -105,7 +107,7 @@ def plot_grid_3d(
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         A 3D grid.
     ax : mpl_toolkits.mplot3d.axes3d.Axes3D, optional
         Where to draw; by default a new pyplot figure with a 3D Axes (pass
@@ -162,16 +164,16 @@ def plot_grid_3d(
     --------
     >>> from matplotlib.figure import Figure
     >>> from pebigrid.structured import cartesian_grid_3d
-    >>> G = cartesian_grid_3d((4, 4, 4), (1.0, 1.0, 1.0))
+    >>> grid = cartesian_grid_3d((4, 4, 4), (1.0, 1.0, 1.0))
     >>> ax = Figure().add_subplot(projection="3d")
-    >>> ax = plot_grid_3d(G, ax, cells=[0, 1], cutaway=([0.5, 0.5, 0.5], [1, 0, 0]))
+    >>> ax = plot_grid_3d(grid, ax, cells=[0, 1], cutaway=([0.5, 0.5, 0.5], [1, 0, 0]))
     >>> [c.get_label() for c in ax.collections]
     ['hull', 'cell_constraints']
     """
-    if not isinstance(G, Grid):
-        raise TypeError(f"plot_grid_3d expects a pebigrid.Grid, got {type(G).__name__}")
-    if G.dim != 3:
-        raise PebigridError(f"plot_grid_3d draws 3D grids, got a {G.dim}D grid; use "
+    if not isinstance(grid, Grid):
+        raise TypeError(f"plot_grid_3d expects a pebigrid.Grid, got {type(grid).__name__}")
+    if grid.dim != 3:
+        raise PebigridError(f"plot_grid_3d draws 3D grids, got a {grid.dim}D grid; use "
                             f"pebigrid.plot_grid")
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -182,13 +184,13 @@ def plot_grid_3d(
     if not hasattr(ax, "zaxis"):
         raise PebigridError("plot_grid_3d needs a 3D Axes: add_subplot(projection='3d')")
 
-    keep = _cut_mask(G, cutaway)
+    keep = _cut_mask(grid, cutaway)
     # draw in the order added (hull, faults, wells): matplotlib's per-collection depth
     # sort would put the translucent hull over the wells it surrounds
     ax.computed_zorder = False
 
-    fn = G.face_nodes
-    polygons = np.split(G.nodes[fn.indices], fn.indptr[1:-1]) if G.num_faces else []
+    fn = grid.face_nodes
+    polygons = np.split(grid.nodes[fn.indices], fn.indptr[1:-1]) if grid.num_faces else []
 
     def add(mask: NDArray[np.bool_], label: str, **style: Any) -> None:
         idx = np.flatnonzero(mask)
@@ -200,8 +202,8 @@ def plot_grid_3d(
         ax.add_collection3d(coll)
 
     if hull:
-        add(_surface_of(G, keep), "hull", facecolors=hull_color, alpha=hull_alpha)
-    fmask = _selection(faces, G.face_constraint, G.num_faces, "faces")
+        add(_surface_of(grid, keep), "hull", facecolors=hull_color, alpha=hull_alpha)
+    fmask = _selection(faces, grid.face_constraint, grid.num_faces, "faces")
     if fmask.any():
         colors = list(face_colors) if face_colors is not None else list(_DEFAULT_COLORS)
         if not colors:
@@ -209,21 +211,21 @@ def plot_grid_3d(
         from matplotlib.colors import to_rgba
 
         if isinstance(faces, str):
-            which = G.face_constraint[fmask] % len(colors)
+            which = grid.face_constraint[fmask] % len(colors)
         else:
             which = np.zeros(int(fmask.sum()), dtype=np.int64)
         rgba = np.array([to_rgba(c) for c in colors])[which]
         add(fmask, "face_constraints", facecolors=rgba)
-    cmask = _selection(cells, G.cell_constraint, G.num_cells, "cells")
+    cmask = _selection(cells, grid.cell_constraint, grid.num_cells, "cells")
     if cmask.any():
-        add(_surface_of(G, cmask), "cell_constraints", facecolors=well_color)
+        add(_surface_of(grid, cmask), "cell_constraints", facecolors=well_color)
 
-    lo = G.nodes.min(axis=0) if G.num_nodes else np.zeros(3)
-    hi = G.nodes.max(axis=0) if G.num_nodes else np.ones(3)
+    lo = grid.nodes.min(axis=0) if grid.num_nodes else np.zeros(3)
+    hi = grid.nodes.max(axis=0) if grid.num_nodes else np.ones(3)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-12 * max(float(np.ptp(G.nodes)), 1.0))))
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-12 * max(float(np.ptp(grid.nodes)), 1.0))))
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
@@ -234,8 +236,9 @@ def plot_grid_3d(
     return ax
 
 
+@renamed(G="grid")
 def save_grid_3d_png(
-    G: Grid,
+    grid: Grid,
     path: Any,
     *,
     faces: Any = "constraints",
@@ -249,7 +252,7 @@ def save_grid_3d_png(
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         A 3D grid.
     path : str or os.PathLike
         The PNG to write.
@@ -275,7 +278,7 @@ def save_grid_3d_png(
     import importlib.util
     import os
 
-    if G.dim != 3:
+    if grid.dim != 3:
         raise PebigridError("save_grid_3d_png draws 3D grids (use save_grid_png in 2D)")
     if backend not in ("auto", "pyvista", "matplotlib"):
         raise PebigridError(f"backend must be 'auto', 'pyvista' or 'matplotlib', got "
@@ -290,15 +293,15 @@ def save_grid_3d_png(
 
         fig = Figure(figsize=(8.0, 6.0), layout="constrained")
         FigureCanvasAgg(fig)
-        plot_grid_3d(G, fig.add_subplot(projection="3d"), faces=faces, cells=cells,
+        plot_grid_3d(grid, fig.add_subplot(projection="3d"), faces=faces, cells=cells,
                      cutaway=cutaway, title=title)
         fig.savefig(path, dpi=150, format="png")
         return "matplotlib"
 
     import pyvista as pv
 
-    keep = _cut_mask(G, cutaway)
-    fn = G.face_nodes
+    keep = _cut_mask(grid, cutaway)
+    fn = grid.face_nodes
     counts = np.diff(fn.indptr)
 
     def polydata(mask: NDArray[np.bool_]):
@@ -310,21 +313,21 @@ def save_grid_3d_png(
         nodes = fn.indices[starts + within]
         lengths = counts[idx]
         cell_arr = np.insert(nodes, np.cumsum(np.r_[0, lengths[:-1]]), lengths)
-        return pv.PolyData(G.nodes, faces=cell_arr.astype(np.int64))
+        return pv.PolyData(grid.nodes, faces=cell_arr.astype(np.int64))
 
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
-    surface = _surface_of(G, keep)
+    surface = _surface_of(grid, keep)
     if surface.any():
         plotter.add_mesh(polydata(surface), color="lightgrey", opacity=0.25,
                          show_edges=True, edge_color="grey")
-    fmask = _selection(faces, G.face_constraint, G.num_faces, "faces")
-    for c in np.unique(G.face_constraint[fmask]):
-        m = fmask & (G.face_constraint == c)
+    fmask = _selection(faces, grid.face_constraint, grid.num_faces, "faces")
+    for c in np.unique(grid.face_constraint[fmask]):
+        m = fmask & (grid.face_constraint == c)
         plotter.add_mesh(polydata(m), color=_DEFAULT_COLORS[int(c) % len(_DEFAULT_COLORS)]
                          if c >= 0 else _DEFAULT_COLORS[0], show_edges=True)
-    cmask = _selection(cells, G.cell_constraint, G.num_cells, "cells")
+    cmask = _selection(cells, grid.cell_constraint, grid.num_cells, "cells")
     if cmask.any():
-        plotter.add_mesh(polydata(_surface_of(G, cmask)), color="#1f77b4", show_edges=True)
+        plotter.add_mesh(polydata(_surface_of(grid, cmask)), color="#1f77b4", show_edges=True)
     if title:
         plotter.add_text(title, font_size=10)
     plotter.screenshot(path)

@@ -60,6 +60,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,10 +68,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import CaseFileError, PebigridError
+from ..errors import CaseFileError, PebigridError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .grid import Grid
+    from ..grid.core import Grid
 
 __all__ = ["Case", "CaseFileError", "Layers", "build_case", "case_to_toml", "example_case",
            "layer_case", "load_case", "parse_case"]
@@ -97,7 +98,7 @@ _NOT_GRID_OPTIONS = {
     "callback": "the command line shows progress itself",
     "origin": "set it as [domain] origin",
 }
-_CALLABLE_ONLY = ("fc_rho", "cc_rho", "cc_size_function")
+_CALLABLE_ONLY = ("fc_rho", "cc_rho", "size_function")
 # cpg_2d parameters that the builder sets itself
 _NOT_OPTIMIZE_OPTIONS = ("sites", "boundary", "fixed_points", "forbidden_circles",
                          "callback", "density")
@@ -157,7 +158,7 @@ class Case:
     folder : Path
         Relative paths of the case are relative to this folder.
     builder : {"pebi", "composite", "composite3d", "fracture3d"}
-        :func:`~pebigrid.build.pebi_grid_2d`, :func:`~pebigrid.build.composite_pebi_grid_2d`
+        :func:`~pebigrid.pebi_grid_2d`, :func:`~pebigrid.composite_pebi_grid_2d`
         or (3D) :func:`~pebigrid.build_3d.composite_pebi_grid_3d`.
     cell_size : float or (2,) / (3,) tuple of float [m]
     domain_size : (2,) or (3,) tuple of float [m] or None
@@ -693,16 +694,12 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
 
 def _builder_function(name: str) -> Callable[..., Grid]:
     if name == "fracture3d":
-        from . import hierarchy_3d
+        from .. import hierarchy
 
-        return getattr(hierarchy_3d, BUILDERS[name])
-    if name in BUILDERS_3D:
-        from . import build_3d
+        return getattr(hierarchy, BUILDERS[name])
+    from .. import builders
 
-        return getattr(build_3d, BUILDERS[name])
-    from . import build
-
-    return getattr(build, BUILDERS[name])
+    return getattr(builders, BUILDERS[name])
 
 
 # integer options whose builder default is None (chosen by another option)
@@ -754,11 +751,18 @@ def _grid_section(ctx: _Ctx, raw: Any) -> tuple[str, Any, dict[str, Any]]:
     params = {n: p for n, p in inspect.signature(func).parameters.items()
               if p.kind is p.KEYWORD_ONLY}
     known = sorted(n for n in params if n not in _NOT_GRID_OPTIONS)
+    renamed = getattr(func, "__renamed__", {})  # old option names (docs/conventions.md)
     options: dict[str, Any] = {}
     for k, v in grid.items():
         if k in ("builder", "cell_size"):
             continue
         key = f"grid.{k}"
+        if k in renamed and renamed[k] in params:
+            warnings.warn(f"{ctx.source}: {key} is deprecated, write grid.{renamed[k]}",
+                          DeprecationWarning, stacklevel=2)
+            if renamed[k] in grid:
+                raise ctx.fail(key, f"give {renamed[k]} only ({k} is its old name)")
+            k = renamed[k]
         if k in _NOT_GRID_OPTIONS and k in params:
             raise ctx.fail(key, f"not a [grid] option: {_NOT_GRID_OPTIONS[k]}")
         if k not in params:
@@ -778,7 +782,7 @@ def _optimize_section(ctx: _Ctx, raw: Any) -> dict[str, Any] | None:
         return None
     if method != "cvt":
         raise ctx.fail("optimize.method", f"expected \"cvt\" (or \"none\"), got {method!r}")
-    from .optimize.cvt import cpg_2d
+    from ..optimize.cvt import cpg_2d
 
     params = {n: p for n, p in inspect.signature(cpg_2d).parameters.items()
               if p.kind is p.KEYWORD_ONLY and n not in _NOT_OPTIMIZE_OPTIONS}
@@ -1111,9 +1115,9 @@ def layer_case(case: Case, grid_2d: Grid) -> Grid:
     spec = case.layers
     if spec is None:
         return grid_2d
-    from .edit_cells import compartments
-    from .geomodel import erode_layers, peaks, shift_depth
-    from .layered import make_layered_grid
+    from ..geomodel.layers import erode_layers, peaks, shift_depth
+    from ..grid.cells import compartments
+    from ..grid.layered import make_layered_grid
 
     ctx = _Ctx(case.source, case.folder)
     try:

@@ -25,8 +25,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InvalidGeometryError
-from .grid import Csr, Grid
+from .._deprecation import renamed
+from ..errors import InvalidGeometryError
+from ..grid.core import Csr, Grid
 
 __all__ = ["cartesian_grid_2d", "cartesian_grid_3d"]
 
@@ -71,7 +72,8 @@ def _outward_boundary(face_nodes: NDArray[np.int64], neighbors: NDArray[np.int64
     face_nodes[flip] = face_nodes[flip, ::-1]
 
 
-def cartesian_grid_2d(shape: Sequence[int], size: Sequence[float],
+@renamed(size="domain_size")
+def cartesian_grid_2d(shape: Sequence[int], domain_size: Sequence[float],
                       origin: Sequence[float] = (0.0, 0.0)) -> Grid:
     """Rectangular grid of ``nx`` by ``ny`` equal rectangles.
 
@@ -79,7 +81,7 @@ def cartesian_grid_2d(shape: Sequence[int], size: Sequence[float],
     ----------
     shape : (2,) sequence of int
         Number of cells ``(nx, ny)`` along x and y.
-    size : (2,) sequence of float [m]
+    domain_size : (2,) sequence of float [m]
         Physical size ``(lx, ly)`` of the whole domain (not of a cell), as MRST's
         ``cartGrid(celldim, physdim)``.
     origin : (2,) sequence of float [m], optional
@@ -113,7 +115,7 @@ def cartesian_grid_2d(shape: Sequence[int], size: Sequence[float],
     >>> g.cell_nodes.row(0).tolist()  # counter-clockwise
     [0, 1, 5, 4]
     """
-    (nx, ny), (lx, ly), (x0, y0) = _check_box(shape, size, origin, 2)
+    (nx, ny), (lx, ly), (x0, y0) = _check_box(shape, domain_size, origin, 2)
     x = _axis_coordinates(nx, lx, x0)
     y = _axis_coordinates(ny, ly, y0)
     xx, yy = np.meshgrid(x, y, indexing="xy")  # (ny + 1, nx + 1): x fastest when raveled
@@ -162,7 +164,8 @@ def cartesian_grid_2d(shape: Sequence[int], size: Sequence[float],
     )
 
 
-def cartesian_grid_3d(shape: Sequence[int], size: Sequence[float],
+@renamed(size="domain_size")
+def cartesian_grid_3d(shape: Sequence[int], domain_size: Sequence[float],
                       origin: Sequence[float] = (0.0, 0.0, 0.0)) -> Grid:
     """Box grid of ``nx`` by ``ny`` by ``nz`` equal hexahedra.
 
@@ -170,7 +173,7 @@ def cartesian_grid_3d(shape: Sequence[int], size: Sequence[float],
     ----------
     shape : (3,) sequence of int
         Number of cells ``(nx, ny, nz)`` along x, y and z.
-    size : (3,) sequence of float [m]
+    domain_size : (3,) sequence of float [m]
         Physical size ``(lx, ly, lz)`` of the whole domain.
     origin : (3,) sequence of float [m], optional
         Corner of the domain with the smallest coordinates.
@@ -207,7 +210,7 @@ def cartesian_grid_3d(shape: Sequence[int], size: Sequence[float],
     >>> g.face_nodes.row(0).tolist(), g.neighbors[0].tolist()  # boundary: normal -x, out
     ([9, 12, 3, 0], [0, -1])
     """
-    (nx, ny, nz), (lx, ly, lz), (x0, y0, z0) = _check_box(shape, size, origin, 3)
+    (nx, ny, nz), (lx, ly, lz), (x0, y0, z0) = _check_box(shape, domain_size, origin, 3)
     x = _axis_coordinates(nx, lx, x0)
     y = _axis_coordinates(ny, ly, y0)
     z = _axis_coordinates(nz, lz, z0)

@@ -7,8 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidGeometryError, InvalidGridError, OptionError
-from .grid import Csr, Grid
+from .._deprecation import renamed
+from ..errors import InvalidGeometryError, InvalidGridError, OptionError
+from .core import Csr, Grid
 
 __all__ = ["IndexMaps", "compartments", "remove_cells"]
 
@@ -88,19 +89,20 @@ def _gather_rows(csr: Csr, rows: NDArray, reverse: NDArray | None = None):
     return cnt, csr.indices[np.repeat(csr.indptr[rows], cnt) + pos]
 
 
-def remove_cells(G: Grid, mask: ArrayLike, *,
+@renamed(G="grid")
+def remove_cells(grid: Grid, mask: ArrayLike, *,
                  cut_segment: int | None = None) -> tuple[Grid, IndexMaps]:
     """Remove cells from a grid (MRST ``removeCells``), in 2D or 3D.
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
     mask : (num_cells,) array_like of bool, or array_like of int
         The cells to remove: a boolean mask (True = remove) or their indices.
     cut_segment : int, optional
         ``boundary_segment`` of the faces that were between a removed and a kept cell
         and are now on the boundary; default one more than the largest
-        ``G.boundary_segment`` (0 if the grid has none), recorded as
+        ``grid.boundary_segment`` (0 if the grid has none), recorded as
         ``G_new.info["cut_segment"]``.
 
     Returns
@@ -114,7 +116,7 @@ def remove_cells(G: Grid, mask: ArrayLike, *,
         follow their cells and faces: ``sites``, ``cell_constraint``, ``site_index``,
         ``cell_layer``, ``face_constraint`` (a fault face that becomes a boundary face keeps
         its label), ``boundary_segment`` (``cut_segment`` for the new boundary faces).
-        ``G.info`` arrays with one entry per cell, face or node are re-indexed
+        ``grid.info`` arrays with one entry per cell, face or node are re-indexed
         (``cell_2d``, ``face_interface`` of layered grids, ...), ``info["well_cells"]``
         lists only the kept cells (new indices); ``info["num_removed_cells"]`` counts
         the removed cells.  ``kind`` is kept.
@@ -141,16 +143,16 @@ def remove_cells(G: Grid, mask: ArrayLike, *,
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> G = example_grid_2d(4, 3)
-    >>> H, maps = remove_cells(G, [0, 5])
+    >>> grid = example_grid_2d(4, 3)
+    >>> H, maps = remove_cells(grid, [0, 5])
     >>> H.num_cells, maps.cell[:3].tolist(), int(maps.new_cell[5])
     (10, [1, 2, 3], -1)
     >>> int(H.info["cut_segment"]), int((H.boundary_segment == H.info["cut_segment"]).sum())
     (0, 6)
     """
-    if not isinstance(G, Grid):
-        raise InvalidGridError(f"remove_cells needs a Grid, got {type(G).__name__}")
-    nc, nf, nn = G.num_cells, G.num_faces, G.num_nodes
+    if not isinstance(grid, Grid):
+        raise InvalidGridError(f"remove_cells needs a Grid, got {type(grid).__name__}")
+    nc, nf, nn = grid.num_cells, grid.num_faces, grid.num_nodes
     remove = _removal_mask(mask, nc)
     keep = ~remove
     if not keep.any():
@@ -159,7 +161,7 @@ def remove_cells(G: Grid, mask: ArrayLike, *,
     new_cell = np.full(nc, -1, np.int64)
     new_cell[cell] = np.arange(cell.size)
 
-    nb = G.neighbors
+    nb = grid.neighbors
     nbn = np.where(nb >= 0, new_cell[np.maximum(nb, 0)], -1)
     keep_face = (nbn >= 0).any(axis=1)
     face = np.flatnonzero(keep_face)
@@ -171,27 +173,27 @@ def remove_cells(G: Grid, mask: ArrayLike, *,
     was_interior = (nb[face] >= 0).all(axis=1)
     cut = np.flatnonzero(was_interior & (nbk[:, 1] < 0))
 
-    fcnt, old_fn = _gather_rows(G.face_nodes, face, flip)
+    fcnt, old_fn = _gather_rows(grid.face_nodes, face, flip)
     node = np.unique(old_fn)
     new_node = np.full(nn, -1, np.int64)
     new_node[node] = np.arange(node.size)
-    ccnt, old_cf = _gather_rows(G.cell_faces, cell)
+    ccnt, old_cf = _gather_rows(grid.cell_faces, cell)
 
-    bseg = G.boundary_segment[face].copy()
+    bseg = grid.boundary_segment[face].copy()
     if cut_segment is None:
-        cut_segment = int(G.boundary_segment.max()) + 1 if nf and G.boundary_segment.max() >= 0 \
+        cut_segment = int(grid.boundary_segment.max()) + 1 if nf and grid.boundary_segment.max() >= 0 \
             else 0
     bseg[cut] = int(cut_segment)
 
     maps = IndexMaps(cell=cell, face=face, node=node, new_cell=new_cell, new_face=new_face,
                      new_node=new_node, face_flipped=flip, cut_faces=cut)
-    info = _reindex_info(G, maps)
+    info = _reindex_info(grid, maps)
     info.update(num_removed_cells=int(nc - cell.size), cut_segment=int(cut_segment))
-    G_new = Grid(nodes=G.nodes[node], face_nodes=Csr.from_counts(fcnt, new_node[old_fn]),
+    G_new = Grid(nodes=grid.nodes[node], face_nodes=Csr.from_counts(fcnt, new_node[old_fn]),
                  cell_faces=Csr.from_counts(ccnt, new_face[old_cf]), neighbors=nbk,
-                 sites=G.sites[cell], face_constraint=G.face_constraint[face],
-                 cell_constraint=G.cell_constraint[cell], boundary_segment=bseg,
-                 site_index=G.site_index[cell], cell_layer=G.cell_layer[cell], kind=G.kind,
+                 sites=grid.sites[cell], face_constraint=grid.face_constraint[face],
+                 cell_constraint=grid.cell_constraint[cell], boundary_segment=bseg,
+                 site_index=grid.site_index[cell], cell_layer=grid.cell_layer[cell], kind=grid.kind,
                  _info=info)
     return G_new, maps
 
@@ -225,7 +227,8 @@ def _reindex_info(G: Grid, maps: IndexMaps) -> dict:
     return out
 
 
-def compartments(G: Grid, *, constraints: ArrayLike | None = None) -> NDArray[np.int64]:
+@renamed(G="grid")
+def compartments(grid: Grid, *, constraints: ArrayLike | None = None) -> NDArray[np.int64]:
     """The compartments (regions) that the fault faces of a grid cut it into.
 
     Two cells are in the same compartment if a path of interior faces that lie on no face
@@ -234,11 +237,11 @@ def compartments(G: Grid, *, constraints: ArrayLike | None = None) -> NDArray[np
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         Usually an areal (2D) grid; works in 3D too.
     constraints : array_like of int, optional
-        Only the faces of these face constraints (indices in ``G.face_constraint``) cut;
-        default every face with ``G.face_constraint >= 0``.
+        Only the faces of these face constraints (indices in ``grid.face_constraint``) cut;
+        default every face with ``grid.face_constraint >= 0``.
 
     Returns
     -------
@@ -251,7 +254,7 @@ def compartments(G: Grid, *, constraints: ArrayLike | None = None) -> NDArray[np
     A fault cuts the grid only where it closes a region: it must run from the boundary
     (or another fault) to the boundary (or another fault).  The cells on the two sides of
     a fault that ends inside the domain stay connected around the fault tip, so such a
-    fault does not add a compartment (cells of a split cell, ``G.site_index``, that the
+    fault does not add a compartment (cells of a split cell, ``grid.site_index``, that the
     boundary itself separates are separate compartments, as they share no face).
 
     See Also
@@ -261,26 +264,26 @@ def compartments(G: Grid, *, constraints: ArrayLike | None = None) -> NDArray[np
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> G = example_grid_2d(4, 3)
-    >>> fc = np.full(G.num_faces, -1)
-    >>> x = G.geometry.face_centroids[:, 0]
+    >>> grid = example_grid_2d(4, 3)
+    >>> fc = np.full(grid.num_faces, -1)
+    >>> x = grid.geometry.face_centroids[:, 0]
     >>> fc[np.isclose(x, 2.0)] = 0          # a vertical fault at x = 2 through the box
     >>> from dataclasses import replace
-    >>> compartments(replace(G, face_constraint=fc)).tolist()
+    >>> compartments(replace(grid, face_constraint=fc)).tolist()
     [0, 0, 1, 1, 0, 0, 1, 1, 0, 0, 1, 1]
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    if not isinstance(G, Grid):
-        raise InvalidGridError(f"compartments needs a Grid, got {type(G).__name__}")
-    fc = G.face_constraint
+    if not isinstance(grid, Grid):
+        raise InvalidGridError(f"compartments needs a Grid, got {type(grid).__name__}")
+    fc = grid.face_constraint
     cutting = fc >= 0 if constraints is None else np.isin(
         fc, np.asarray(constraints, np.int64).ravel())
-    nb = G.neighbors
+    nb = grid.neighbors
     inner = (nb >= 0).all(axis=1) & ~cutting
     a, b = nb[inner].T
-    nc = G.num_cells
+    nc = grid.num_cells
     A = coo_matrix((np.ones(a.size, np.int8), (a, b)), shape=(nc, nc)).tocsr()
     _, labels = connected_components(A, directed=False)
     # renumber by each compartment's smallest cell

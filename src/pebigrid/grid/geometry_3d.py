@@ -168,8 +168,8 @@ def geometry_3d(g):
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> from pebigrid.layered import make_layered_grid
-    >>> from pebigrid.geometry.grid_geometry import fan_geometry_3d
+    >>> from pebigrid.grid.layered import make_layered_grid
+    >>> from pebigrid.grid.geometry import fan_geometry_3d
     >>> G = make_layered_grid(example_grid_2d(3, 2), [1.0, 2.0])
     >>> geo = geometry_3d(G)
     >>> ref = fan_geometry_3d(G)                            # the numpy reference
@@ -177,7 +177,7 @@ def geometry_3d(g):
     True
     """
     from .._threads import serial_below
-    from ..grid import Geometry
+    from .arrays import Geometry
 
     if g.dim != 3:
         raise ValueError("geometry_3d needs a 3D grid")

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InvalidGeometryError, OptionError
-from .grid import Csr, Grid
+from .._deprecation import renamed
+from ..errors import InvalidGeometryError, OptionError
+from .core import Csr, Grid
 
 __all__ = ["remove_short_edges"]
 
 
-def remove_short_edges(G: Grid, min_length: float) -> Grid:
+@renamed(G="grid")
+def remove_short_edges(grid: Grid, min_length: float) -> Grid:
     """Collapse 2D faces shorter than ``min_length`` into a node.
 
     Only faces that are neither on a face constraint nor on the boundary are collapsed,
@@ -20,7 +22,7 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         A 2D grid.
     min_length : float [m]
         Faces shorter than this are collapsed; must be positive.
@@ -28,7 +30,7 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
     Returns
     -------
     Grid
-        ``G.info["removed_faces"]`` counts the collapsed faces.  The result is generally
+        ``grid.info["removed_faces"]`` counts the collapsed faces.  The result is generally
         no longer an exact PEBI grid: moved nodes take faces off the perpendicular
         bisectors, which :func:`pebigrid.quality` reports (``max_bisector_offset``,
         ``tpfa_site_error``).
@@ -37,20 +39,20 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
     --------
     MRST ``removeShortEdges``.
     """
-    if G.dim != 2:
+    if grid.dim != 2:
         raise InvalidGeometryError("remove_short_edges works on 2D grids")
     L = float(min_length)
     if not (np.isfinite(L) and L > 0):
         raise OptionError(f"min_length must be positive, got {min_length!r}")
-    fn = G.face_nodes.indices.reshape(-1, 2)
-    length = G.geometry.face_areas
-    pinned_face = (G.face_constraint >= 0) | (G.neighbors < 0).any(axis=1)
-    pinned = np.zeros(G.num_nodes, bool)
+    fn = grid.face_nodes.indices.reshape(-1, 2)
+    length = grid.geometry.face_areas
+    pinned_face = (grid.face_constraint >= 0) | (grid.neighbors < 0).any(axis=1)
+    pinned = np.zeros(grid.num_nodes, bool)
     pinned[fn[pinned_face].ravel()] = True
     cand = np.flatnonzero((length < L) & ~pinned_face)
     cand = cand[~(pinned[fn[cand, 0]] & pinned[fn[cand, 1]])]
     # union-find over nodes, refusing to join two pinned groups
-    parent = np.arange(G.num_nodes)
+    parent = np.arange(grid.num_nodes)
     has_pin = pinned.copy()
 
     def find(a):
@@ -71,28 +73,28 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
             a, b = b, a
         parent[b] = a
         collapsed.append(f)
-    root = np.array([find(i) for i in range(G.num_nodes)])
+    root = np.array([find(i) for i in range(grid.num_nodes)])
     # positions: pinned node where there is one, else the mean of the group
-    xy = G.nodes.copy()
+    xy = grid.nodes.copy()
     groups = np.unique(root)
-    sums = np.zeros((G.num_nodes, 2))
-    np.add.at(sums, root, G.nodes)
-    cnt = np.bincount(root, minlength=G.num_nodes)
-    pin_pos = np.full(G.num_nodes, -1)
+    sums = np.zeros((grid.num_nodes, 2))
+    np.add.at(sums, root, grid.nodes)
+    cnt = np.bincount(root, minlength=grid.num_nodes)
+    pin_pos = np.full(grid.num_nodes, -1)
     pin_pos[root[pinned]] = np.flatnonzero(pinned)
     for r in groups:
         if cnt[r] > 1:
-            xy[r] = G.nodes[pin_pos[r]] if pin_pos[r] >= 0 else sums[r] / cnt[r]
+            xy[r] = grid.nodes[pin_pos[r]] if pin_pos[r] >= 0 else sums[r] / cnt[r]
     new_fn = root[fn]
     keep_face = new_fn[:, 0] != new_fn[:, 1]
     # compact nodes and faces
     used, inv = np.unique(new_fn[keep_face].ravel(), return_inverse=True)
-    face_new = np.full(G.num_faces, -1)
+    face_new = np.full(grid.num_faces, -1)
     face_new[keep_face] = np.arange(int(keep_face.sum()))
-    cf = G.cell_faces
+    cf = grid.cell_faces
     old = cf.indices
     keep_entry = keep_face[old]
-    counts = np.bincount(cf.row_of_entry[keep_entry], minlength=G.num_cells)
+    counts = np.bincount(cf.row_of_entry[keep_entry], minlength=grid.num_cells)
     if np.any(counts < 3):
         c = int(np.flatnonzero(counts < 3)[0])
         raise OptionError(
@@ -100,9 +102,9 @@ def remove_short_edges(G: Grid, min_length: float) -> Grid:
     out = Grid(nodes=xy[used], face_nodes=Csr(np.arange(int(keep_face.sum()) + 1) * 2,
                                                inv),
                cell_faces=Csr.from_counts(counts, face_new[old[keep_entry]]),
-               neighbors=G.neighbors[keep_face], sites=G.sites,
-               face_constraint=G.face_constraint[keep_face], cell_constraint=G.cell_constraint,
-               boundary_segment=G.boundary_segment[keep_face], site_index=G.site_index,
-               cell_layer=G.cell_layer, kind=G.kind,
-               _info=dict(G.info, removed_faces=int((~keep_face).sum()), min_length=L))
+               neighbors=grid.neighbors[keep_face], sites=grid.sites,
+               face_constraint=grid.face_constraint[keep_face], cell_constraint=grid.cell_constraint,
+               boundary_segment=grid.boundary_segment[keep_face], site_index=grid.site_index,
+               cell_layer=grid.cell_layer, kind=grid.kind,
+               _info=dict(grid.info, removed_faces=int((~keep_face).sum()), min_length=L))
     return out

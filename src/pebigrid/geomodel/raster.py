@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidGeometryError, OptionError
+from ..errors import InvalidGeometryError, OptionError
 
 __all__ = ["RasterSizeFunction", "channelised_field", "raster_contours",
            "raster_size_function"]

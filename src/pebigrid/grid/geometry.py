@@ -8,9 +8,14 @@ decomposition MRST's ``computeGeometry`` uses).  All loops are over whole CSR ar
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..grid import Geometry, Grid
+from .arrays import Geometry
+
+if TYPE_CHECKING:
+    from .core import Grid
 
 __all__ = ["compute_geometry", "fan_geometry_3d"]
 

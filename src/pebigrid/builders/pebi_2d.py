@@ -18,14 +18,20 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from .errors import ConstraintConflictError, InvalidGeometryError, OptionError
-from .geometry.polygons import as_boundary, rectangle
-from .grid import Grid
+from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
+from ..geometry.polygons import as_boundary, rectangle
+from ..grid.core import Grid
 
 __all__ = ["composite_pebi_grid_2d", "pebi_grid_2d"]
 
 
-def _domain(domain_size, boundary):
+def _domain(domain_size, boundary, origin=(0.0, 0.0)):
+    try:
+        o = np.asarray(origin, dtype=float).ravel()
+    except (TypeError, ValueError):
+        o = np.zeros(0)
+    if o.shape != (2,) or not np.all(np.isfinite(o)):
+        raise InvalidGeometryError(f"origin must be two finite numbers, got {origin!r}")
     if boundary is None:
         if domain_size is None:
             raise OptionError("give domain_size=(width, height) or boundary=polygon")
@@ -33,9 +39,12 @@ def _domain(domain_size, boundary):
         if size.shape != (2,) or not np.all(np.isfinite(size) & (size > 0)):
             raise InvalidGeometryError(
                 f"domain_size must be (width, height) with positive entries, got {domain_size!r}")
-        return as_boundary(rectangle(size[0], size[1]))
+        return as_boundary(rectangle(size[0], size[1], origin=(o[0], o[1])))
     if domain_size is not None:
         raise OptionError("give either domain_size or boundary, not both")
+    if np.any(o != 0):
+        raise OptionError("origin places the domain_size box; a boundary polygon is already "
+                          "in map coordinates")
     return as_boundary(boundary)
 
 
@@ -112,10 +121,10 @@ class _Constraints:
                  circle_factor, interpolate_fc, interpolate_cc, prot_layer, prot_d,
                  fc_size_function=None, cc_size_function=None, join_gaps=0.0,
                  gradation=None, corner_size=None):
-        from .geometry.gaps import join_gaps_2d
-        from .sites.cell_sites import line_sites_2d
-        from .sites.conflicts import conflict_mask
-        from .sites.face_sites import surface_sites_2d
+        from ..geometry.gaps import join_gaps_2d
+        from ..sites.cell_sites import line_sites_2d
+        from ..sites.conflicts import conflict_mask
+        from ..sites.face_sites import surface_sites_2d
 
         self.num_faces = len(face_constraints)
         self.num_cells = len(cell_constraints)
@@ -136,13 +145,13 @@ class _Constraints:
         cs = None
         if self.num_cells:
             cs = line_sites_2d(cell_constraints, h_cc, prot_layer=prot_layer, prot_d=prot_d,
-                               interpolate=interpolate_cc, size_function=cc_size_function)
+                               interpolate_cc=interpolate_cc, cc_rho=cc_size_function)
         if self.num_faces:
             fc_size = fc_size_function
             if cs is not None and gradation is not None:
                 # one size field: where a well (with its finer spacing) comes near a
                 # fault, the fault's 1D cells grade down to the well's size
-                from .sites.size_field import SizeField
+                from ..sites.size_field import SizeField
 
                 wells = SizeField(h_fc, gradation, np.vstack([cs.sites, cs.protection]),
                                   np.concatenate([cs.spacing, cs.protection_spacing]))
@@ -152,8 +161,8 @@ class _Constraints:
                         _user(x), dtype=float).reshape(-1)
                     return np.minimum(f, _wells(x) / h_fc)
             self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
-                                       interpolate=interpolate_fc, boundary=bnd.polygon,
-                                       size_function=fc_size)
+                                       interpolate_fc=interpolate_fc, boundary=bnd.polygon,
+                                       fc_rho=fc_size)
             if gradation is not None:
                 self.fs = self._graded_face_sites(face_constraints, h_fc, fc_size,
                                                   gradation, circle_factor, interpolate_fc,
@@ -198,7 +207,7 @@ class _Constraints:
         self.corner_sites = np.zeros((0, 2))
         if corner_size is not None:
             # convex cells at the reflex corners of the outline
-            from .sites.corner_sites import reflex_corner_sites
+            from ..sites.corner_sites import reflex_corner_sites
 
             avoid = [self.face_sites, self.cell_sites, self.prot_sites]
             radii = [np.zeros(len(a)) for a in avoid]
@@ -218,7 +227,7 @@ class _Constraints:
         spacing -- a fault passing a refined junction of others -- so that fault's 1D
         cells grade down too (one size field for all constraints); ``self.fs`` as it is
         otherwise, or if the second placement cannot conform."""
-        from .sites.size_field import SizeField
+        from ..sites.size_field import SizeField
 
         fs = self.fs
         own = fs.radii / circle_factor
@@ -233,8 +242,8 @@ class _Constraints:
             return np.minimum(f, _field(x) / h_fc)
         try:
             return surface_sites_2d(lines, h_fc, circle_factor=circle_factor,
-                                    interpolate=interpolate_fc, boundary=bnd.polygon,
-                                    size_function=graded)
+                                    interpolate_fc=interpolate_fc, boundary=bnd.polygon,
+                                    fc_rho=graded)
         except ConstraintConflictError:  # the first placement conforms: keep it
             return fs
 
@@ -269,7 +278,7 @@ class _Constraints:
     def refinements(self, field_, fraction=0.5):
         """Where the face constraints' 1D cells are below ``fraction`` of the requested
         size, one entry per cluster (its smallest 1D cell), with the likely reason."""
-        from .sites.size_field import SizeRefinement
+        from ..sites.size_field import SizeRefinement
 
         if self.fs is None:
             return []
@@ -325,7 +334,7 @@ class _Constraints:
 
     def keep_background(self, bg, h_bg):
         """Mask of the background sites :meth:`remove_background_conflicts` keeps."""
-        from .sites.conflicts import conflict_mask
+        from ..sites.conflicts import conflict_mask
 
         keep = np.ones(len(bg), bool)
         if self.fs is not None:
@@ -367,7 +376,7 @@ class _Constraints:
         kept out of the constraint circles; returns ``(bg, info)``."""
         if _check_optimize(optimize) is None:
             return bg, None
-        from .optimize.cvt import cpg_2d
+        from ..optimize.cvt import cpg_2d
 
         if len(bg) == 0:
             return bg, None
@@ -409,7 +418,7 @@ class _Constraints:
         look for short faces is then a grid of the other sites' neighbourhoods only.
         ``extra_info`` joins ``G.info``.
         """
-        from .voronoi.clipped_2d import clipped_pebi_2d
+        from ..voronoi.clipped_2d import clipped_pebi_2d
 
         nfix = len(self.fixed)
         intrinsic = _intrinsic_short_pairs(self.fixed, short)
@@ -539,7 +548,7 @@ class _Constraints:
     def _well_cells(self, g):
         """Ordered cells along every well path (the cells a well model perforates)."""
         try:
-            from .testing import path_cells_2d
+            from ..grid.paths import path_cells_2d
         except ImportError:  # pragma: no cover - fallback while the walker is missing
             path_cells_2d = None
         out = []
@@ -658,7 +667,7 @@ def _nodes_to_circle_centres(g, fs):
 def _without_faces(g, xy, fn, keep):
     """``g`` with nodes ``xy``, face nodes ``fn`` and only the faces ``keep`` (faces of
     length zero removed from their cells; unused nodes dropped)."""
-    from .grid import Csr
+    from ..grid.core import Csr
 
     new_face = np.cumsum(keep) - 1
     cf = g.cell_faces
@@ -681,7 +690,7 @@ def _without_faces(g, xy, fn, keep):
 def _intrinsic_short_pairs(fixed, short):
     """Keys ``a * n + b`` (``a < b``) of the constraint-site pairs whose Voronoi edge is
     shorter than ``short`` times their distance among the constraint sites alone."""
-    from .sites.spread import dual_edge_lengths
+    from ..sites.spread import dual_edge_lengths
 
     n = len(fixed)
     a, b, _, _, L = dual_edge_lengths(fixed)
@@ -722,7 +731,7 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4, _inde
     those within ``3 h``): further away the background is a lattice or a DistMesh
     equilibrium, and the grid-level rounds of :meth:`_Constraints.grid` see the rest.
     Returns ``(bg, number dropped)``."""
-    from .sites.spread import dual_edge_lengths
+    from ..sites.spread import dual_edge_lengths
 
     nfix = len(fixed)
     if nfix == 0 or len(bg) == 0:
@@ -780,8 +789,10 @@ def _probe_grid(sites, bnd, centres, radii):
     through the cell's site lies within one of the balls, so no other site can cut the
     cell) -- the cheap look at the neighbourhood of a few changed sites.  None when no
     site is near."""
-    from .voronoi.clipped_2d import clipped_pebi_2d
+    from ..voronoi.clipped_2d import clipped_pebi_2d
 
+    if len(centres) == 0:  # no constraint and an undisturbed lattice: nothing to look at
+        return None
     hits = cKDTree(sites).query_ball_point(centres, radii)
     sub = np.unique(np.concatenate([np.asarray(x, np.int64) for x in hits]))
     if len(sub) < 3:
@@ -891,7 +902,7 @@ def _sample_base(bnd, base, h, max_depth=12):
 def _size_field(cons, bnd, h, gradation, base=None):
     """The grid's size field: ``h`` (or the callable ``base``, sizes in m, at most
     ``h``), lowered around the constraint sites' own spacing, gradation-limited."""
-    from .sites.size_field import SizeField
+    from ..sites.size_field import SizeField
 
     pts, hs = cons.sources()
     if base is not None:
@@ -913,7 +924,7 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     the boundary; the optimisation sees those sites and the lattice within three cells
     of them.  Returns ``(sites, info, (on_lattice, size))``: the sites still on a
     regular lattice, and the size field at every site."""
-    from .sites.background import lattice_sites
+    from ..sites.background import lattice_sites
 
     bg = lattice_sites(bnd.polygon, field_, spacing, kind=kind, aspect=aspect,
                        origin=origin)
@@ -927,7 +938,7 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     info["num_optimised"] = int(free.sum())
     if not free.any():
         return bg.points, info, (bg.regular, bg.size)
-    from .optimize.cvt import _cpg
+    from ..optimize.cvt import optimize_sites_2d
 
     cen, rad = cons.forbidden_circles()
     # the free sites' cells, and so their steps, depend only on the sites within a couple
@@ -952,7 +963,7 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
         d, j = free_tree.query(fixed)
         own = np.concatenate([field_(cons.fixed), bg.size[held]])
         near = near[d <= 2.5 * np.maximum(own, free_size[j])]
-    moved, cvt = _cpg(bg.points[free], bnd.polygon,
+    moved, cvt = optimize_sites_2d(bg.points[free], bnd.polygon,
                       fixed_points=fixed if len(fixed) else None,
                       density=field_.density(), max_iter=max_iter, tol=1e-4,
                       forbidden_circles=(cen, rad) if len(cen) else None, callback=cb,
@@ -985,6 +996,7 @@ def _mlq_base(cons, h, levels, steps):
 
 
 def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
+                           origin=(0.0, 0.0),
                            face_constraints=(), cell_constraints=(), fc_factor: float = 1.0,
                            cc_factor: float = 1.0, circle_factor: float = 0.6,
                            interpolate_fc=False, interpolate_cc=False,
@@ -1006,9 +1018,12 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     cell_size : float or (dx, dy) [m]
         Background cell size.
     domain_size : (width, height) [m], optional
-        A box with its lower corner at the origin (as MRST); or give ``boundary``.
+        A box ``origin + [0, width] x [0, height]`` (MRST's ``pdims``, whose corner is at
+        the origin); or give ``boundary``.
     boundary : (k, 2) array_like or shapely.Polygon, optional
         Any simple polygon (MRST ``polyBdr``).
+    origin : (2,) array_like of float [m], default (0, 0)
+        Lower corner of the ``domain_size`` box (as in the 3D builders).
     face_constraints : sequence of (k, 2) array_like [m]
         Faults, fractures: the grid's faces trace them (``G.face_constraint``).
     cell_constraints : sequence of (k, 2) array_like [m]
@@ -1081,7 +1096,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     constraints (MRST keeps the Cartesian size up to them) and sub-resolution gaps are
     joined.
     """
-    bnd = _domain(domain_size, boundary)
+    bnd = _domain(domain_size, boundary, origin)
     h = _cell_size(cell_size, bnd, per_axis=True)
     fc = _check_factor("fc_factor", fc_factor)
     cc = _check_factor("cc_factor", cc_factor)
@@ -1137,7 +1152,7 @@ def _field_info(field_, cons):
 
 def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circle_factor,
                       interpolate_fc, interpolate_cc, prot_layer, prot_d, **kw):
-    from .geometry.polylines import as_polylines
+    from ..geometry.polylines import as_polylines
 
     faces = as_polylines(face_constraints, "face_constraints") if len(face_constraints) else []
     cells = as_polylines(cell_constraints, "cell_constraints", allow_points=True)         if len(cell_constraints) else []
@@ -1147,7 +1162,8 @@ def _make_constraints(bnd, face_constraints, cell_constraints, h_fc, h_cc, circl
     return cons
 
 
-def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints=(),
+def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0),
+                 face_constraints=(),
                  cell_constraints=(), fc_factor: float = 1.0, fc_rho=None,
                  fc_refinement: bool = False, fc_eps=None, cc_factor: float = 1.0,
                  cc_rho=None, cc_refinement: bool = False, cc_eps=None,
@@ -1251,9 +1267,9 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, face_constraints
     spacing (MRST refines it only with ``FCRefinement``/``CCRefinement``), smoothed
     towards centroids, and sub-resolution gaps are joined.
     """
-    from .optimize.distmesh import distmesh_2d, polygon_signed_distance
+    from ..optimize.distmesh import distmesh_2d, polygon_signed_distance
 
-    bnd = _domain(domain_size, boundary)
+    bnd = _domain(domain_size, boundary, origin)
     h = float(_cell_size(cell_size, bnd, per_axis=False)[0])
     fc = _check_factor("fc_factor", fc_factor)
     cc = _check_factor("cc_factor", cc_factor)

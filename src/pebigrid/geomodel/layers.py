@@ -16,9 +16,10 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .edit_cells import IndexMaps, remove_cells
-from .errors import InvalidGeometryError, InvalidGridError, OptionError
-from .grid import Grid
+from .._deprecation import renamed
+from ..errors import InvalidGeometryError, InvalidGridError, OptionError
+from ..grid.cells import IndexMaps, remove_cells
+from ..grid.core import Grid
 
 __all__ = ["erode_layers", "layered_lognormal_permeability", "lognormal_layers", "peaks",
            "sample_from_box", "shift_depth"]
@@ -53,13 +54,14 @@ def _face_edges(G: Grid) -> tuple[NDArray, NDArray, NDArray]:
     return a, a[nxt], fn.row_of_entry
 
 
-def shift_depth(G: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | ArrayLike, *,
+@renamed(G="grid")
+def shift_depth(grid: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | ArrayLike, *,
                 min_volume_fraction: float = 1e-9) -> Grid:
     """Move the nodes of a 3D grid in depth: ``z += f(x, y)`` (folding, 1.6.6).
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         A 3D grid, e.g. from :func:`pebigrid.make_layered_grid`.
     shift : callable ``f(x, y) -> dz`` or (num_nodes,) array_like of float [m]
         The depth shift of every node: a function of the map coordinates (vectorised
@@ -90,14 +92,14 @@ def shift_depth(G: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | ArrayL
     --------
     >>> from pebigrid.testing import example_grid_2d
     >>> from pebigrid.layered import make_layered_grid
-    >>> G = make_layered_grid(example_grid_2d(3, 2), 1.0, num_layers=2)
-    >>> H = shift_depth(G, lambda x, y: 0.1 * x + 0.2 * y)
-    >>> bool(np.allclose(H.geometry.cell_volumes, G.geometry.cell_volumes))
+    >>> grid = make_layered_grid(example_grid_2d(3, 2), 1.0, num_layers=2)
+    >>> H = shift_depth(grid, lambda x, y: 0.1 * x + 0.2 * y)
+    >>> bool(np.allclose(H.geometry.cell_volumes, grid.geometry.cell_volumes))
     True
     """
-    if not isinstance(G, Grid) or G.dim != 3:
+    if not isinstance(grid, Grid) or grid.dim != 3:
         raise InvalidGridError("shift_depth needs a 3D Grid")
-    x, y, z = G.nodes.T
+    x, y, z = grid.nodes.T
     if callable(shift):
         dz = np.asarray(shift(x.copy(), y.copy()), dtype=float)
         dz = np.broadcast_to(dz, x.shape) if dz.size in (1, x.size) else dz
@@ -112,14 +114,14 @@ def shift_depth(G: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | ArrayL
         raise InvalidGeometryError(
             f"the depth shift is not finite at {bad.size} nodes, first node {n} at "
             f"({x[n]:.6g}, {y[n]:.6g}): {dz[n]!r}")
-    nodes = G.nodes.copy()
+    nodes = grid.nodes.copy()
     nodes[:, 2] += dz
     # crossing surfaces: a vertical edge (same x, y) whose two nodes swap depth or meet
-    a, b, f = _face_edges(G)
-    scale = float(np.abs(G.nodes[:, :2]).max()) if G.num_nodes else 0.0
-    ext = float(np.ptp(G.nodes, axis=0).max()) if G.num_nodes else 0.0
+    a, b, f = _face_edges(grid)
+    scale = float(np.abs(grid.nodes[:, :2]).max()) if grid.num_nodes else 0.0
+    ext = float(np.ptp(grid.nodes, axis=0).max()) if grid.num_nodes else 0.0
     tiny = 1e-12 * ext + 100 * np.finfo(float).eps * scale
-    vert = np.flatnonzero(np.abs(G.nodes[a, :2] - G.nodes[b, :2]).max(axis=1) <= tiny)
+    vert = np.flatnonzero(np.abs(grid.nodes[a, :2] - grid.nodes[b, :2]).max(axis=1) <= tiny)
     if vert.size:
         old = z[b[vert]] - z[a[vert]]
         new = nodes[b[vert], 2] - nodes[a[vert], 2]
@@ -128,34 +130,34 @@ def shift_depth(G: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | ArrayL
         if crossed.size:
             e = vert[crossed[0]]
             face = int(f[e])
-            cell = int(G.neighbors[face][G.neighbors[face] >= 0][0])
+            cell = int(grid.neighbors[face][grid.neighbors[face] >= 0][0])
             na, nb_ = int(a[e]), int(b[e])
             raise InvalidGeometryError(
                 f"the depth shift makes surfaces cross in cell {cell}"
-                f"{_layer_text(G, cell)}: nodes {na} and {nb_} at "
+                f"{_layer_text(grid, cell)}: nodes {na} and {nb_} at "
                 f"({x[na]:.6g}, {y[na]:.6g}) move from depths {z[na]:.6g}, {z[nb_]:.6g} "
                 f"to {nodes[na, 2]:.6g}, {nodes[nb_, 2]:.6g} ({crossed.size} edges cross)")
     if callable(shift):
-        sdz = np.asarray(shift(G.sites[:, 0].copy(), G.sites[:, 1].copy()), dtype=float)
-        sdz = np.broadcast_to(sdz, (G.num_cells,))
+        sdz = np.asarray(shift(grid.sites[:, 0].copy(), grid.sites[:, 1].copy()), dtype=float)
+        sdz = np.broadcast_to(sdz, (grid.num_cells,))
         if not np.all(np.isfinite(sdz)):
             c = int(np.flatnonzero(~np.isfinite(sdz))[0])
             raise InvalidGeometryError(
                 f"the depth shift is not finite at the site of cell {c}: {sdz[c]!r}")
     else:
-        cn = G.cell_nodes
-        sdz = np.bincount(cn.row_of_entry, dz[cn.indices], minlength=G.num_cells) / \
+        cn = grid.cell_nodes
+        sdz = np.bincount(cn.row_of_entry, dz[cn.indices], minlength=grid.num_cells) / \
             np.maximum(cn.counts, 1)
-    sites = G.sites.copy()
+    sites = grid.sites.copy()
     sites[:, 2] += sdz
-    H = replace(G, nodes=nodes, sites=sites, _info=dict(G.info))
-    v0 = G.geometry.cell_volumes
+    H = replace(grid, nodes=nodes, sites=sites, _info=dict(grid.info))
+    v0 = grid.geometry.cell_volumes
     v1 = H.geometry.cell_volumes
     bad = np.flatnonzero(~(v1 > float(min_volume_fraction) * np.abs(v0)))
     if bad.size:
         c = int(bad[np.argmin(v1[bad] / np.abs(v0[bad]))])
         raise InvalidGeometryError(
-            f"the depth shift gives cell {c}{_layer_text(G, c)} the volume {v1[c]:.6g} "
+            f"the depth shift gives cell {c}{_layer_text(grid, c)} the volume {v1[c]:.6g} "
             f"(was {v0[c]:.6g}); {bad.size} cells collapse or invert")
     return H
 
@@ -182,15 +184,16 @@ def _per_compartment(value: ArrayLike, ncomp: int, what: str) -> NDArray[np.int6
     return v
 
 
-def erode_layers(G: Grid, compartment: ArrayLike, remove_top: ArrayLike,
+@renamed(G="grid")
+def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
                  remove_bottom: ArrayLike = 0) -> tuple[Grid, IndexMaps]:
     """Remove layers from the top and bottom of a layered grid, per compartment (1.6.6).
 
     Parameters
     ----------
-    G : Grid
-        A layered grid from :func:`pebigrid.make_layered_grid` (``G.cell_layer``,
-        ``G.info["cell_2d"]``), possibly already folded by :func:`shift_depth`.
+    grid : Grid
+        A layered grid from :func:`pebigrid.make_layered_grid` (``grid.cell_layer``,
+        ``grid.info["cell_2d"]``), possibly already folded by :func:`shift_depth`.
     compartment : (num_cells_2d,) array_like of int
         Compartment of every cell of the areal grid, e.g. :func:`pebigrid.compartments`.
     remove_top, remove_bottom : int or (num_compartments,) array_like of int
@@ -225,19 +228,19 @@ def erode_layers(G: Grid, compartment: ArrayLike, remove_top: ArrayLike,
     --------
     >>> from pebigrid.testing import example_grid_2d
     >>> from pebigrid.layered import make_layered_grid
-    >>> G = make_layered_grid(example_grid_2d(2, 1), 1.0, num_layers=4)
-    >>> H, maps = erode_layers(G, [0, 1], remove_top=[1, 0], remove_bottom=[0, 2])
+    >>> grid = make_layered_grid(example_grid_2d(2, 1), 1.0, num_layers=4)
+    >>> H, maps = erode_layers(grid, [0, 1], remove_top=[1, 0], remove_bottom=[0, 2])
     >>> H.cell_layer.tolist(), H.info["compartment"].tolist()
     ([0, 1, 1, 2, 3], [1, 0, 1, 0, 0])
     """
-    if not isinstance(G, Grid) or G.dim != 3 or "cell_2d" not in G.info \
-            or np.any(G.cell_layer < 0):
+    if not isinstance(grid, Grid) or grid.dim != 3 or "cell_2d" not in grid.info \
+            or np.any(grid.cell_layer < 0):
         raise InvalidGeometryError(
             "erode_layers needs a layered 3D grid (from make_layered_grid: cell_layer and "
             "info['cell_2d'])")
-    info = G.info
+    info = grid.info
     cell_2d = np.asarray(info["cell_2d"], np.int64)
-    nl = int(info.get("num_layers", int(G.cell_layer.max()) + 1))
+    nl = int(info.get("num_layers", int(grid.cell_layer.max()) + 1))
     comp = np.asarray(compartment)
     if comp.ndim != 1 or not np.issubdtype(comp.dtype, np.integer) \
             or comp.size <= int(cell_2d.max()) or (comp.size and comp.min() < 0):
@@ -255,9 +258,9 @@ def erode_layers(G: Grid, compartment: ArrayLike, remove_top: ArrayLike,
             f"compartment {k} would lose all its {nl} layers (remove_top={top[k]}, "
             f"remove_bottom={bottom[k]})")
     c3 = comp[cell_2d]
-    layer = G.cell_layer
+    layer = grid.cell_layer
     flag = (layer < top[c3]) | (layer >= nl - bottom[c3])
-    H, maps = remove_cells(G, flag)
+    H, maps = remove_cells(grid, flag)
     bseg = H.boundary_segment.copy()
     nsides = int(info.get("num_side_segments", 0))
     iface = H.info.get("face_interface")
@@ -348,7 +351,8 @@ def lognormal_layers(shape: tuple[int, int, int], layer_means: ArrayLike, *,
     return np.ascontiguousarray(np.moveaxis(K, 0, 2))
 
 
-def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float = 1.0, *,
+@renamed(G="grid")
+def layered_lognormal_permeability(grid: Grid, mean_log: ArrayLike, std_log: float = 1.0, *,
                                    seed: int | None = 0,
                                    correlation_length: float | None = None,
                                    resolution: int = 128) -> NDArray[np.float64]:
@@ -356,8 +360,8 @@ def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float 
 
     Parameters
     ----------
-    G : Grid
-        A grid with ``G.cell_layer`` (a layered grid, also after :func:`erode_layers` or
+    grid : Grid
+        A grid with ``grid.cell_layer`` (a layered grid, also after :func:`erode_layers` or
         :func:`shift_depth`); layers are taken from the labels, not from depths.
     mean_log : float or (num_layers,) array_like of float
         Mean of the natural logarithm of the value, per layer (``num_layers =
@@ -385,19 +389,19 @@ def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float 
     --------
     >>> from pebigrid.testing import example_grid_2d
     >>> from pebigrid.layered import make_layered_grid
-    >>> G = make_layered_grid(example_grid_2d(4, 3), 1.0, num_layers=2)
-    >>> k = layered_lognormal_permeability(G, [0.0, 5.0], 0.5, seed=3)
+    >>> grid = make_layered_grid(example_grid_2d(4, 3), 1.0, num_layers=2)
+    >>> k = layered_lognormal_permeability(grid, [0.0, 5.0], 0.5, seed=3)
     >>> k.shape, bool(np.all(k[12:] > k[:12].max()))
     ((24,), True)
     """
     from scipy.ndimage import map_coordinates
 
-    if not isinstance(G, Grid):
-        raise InvalidGridError(f"needs a Grid, got {type(G).__name__}")
-    layer = G.cell_layer
+    if not isinstance(grid, Grid):
+        raise InvalidGridError(f"needs a Grid, got {type(grid).__name__}")
+    layer = grid.cell_layer
     if np.any(layer < 0):
         raise InvalidGeometryError(
-            "layered_lognormal_permeability needs G.cell_layer (a layered grid); "
+            "layered_lognormal_permeability needs grid.cell_layer (a layered grid); "
             f"{int((layer < 0).sum())} cells have no layer")
     nl = int(layer.max()) + 1 if layer.size else 0
     mu = np.asarray(mean_log, dtype=float).ravel()
@@ -408,8 +412,8 @@ def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float 
             f"mean_log needs one finite value per layer ({nl}), got {mean_log!r}")
     if not (np.isfinite(std_log) and std_log >= 0):
         raise OptionError(f"std_log must be >= 0, got {std_log!r}")
-    lo = G.nodes[:, :2].min(axis=0)
-    ext = np.maximum(np.ptp(G.nodes[:, :2], axis=0), 1e-300)
+    lo = grid.nodes[:, :2].min(axis=0)
+    ext = np.maximum(np.ptp(grid.nodes[:, :2], axis=0), 1e-300)
     L = float(ext.max()) / 10 if correlation_length is None else float(correlation_length)
     if not (np.isfinite(L) and L > 0):
         raise OptionError(f"correlation_length must be positive, got "
@@ -417,23 +421,24 @@ def layered_lognormal_permeability(G: Grid, mean_log: ArrayLike, std_log: float 
     dx = min(float(ext.max()) / max(int(resolution), 2), L / 4)
     n = np.maximum(np.ceil(ext / dx).astype(int) + 1, 2)
     w = _standard_fields(_rng(seed), (nl, int(n[0]), int(n[1])), (L / dx, L / dx))
-    c = G.geometry.cell_centroids
+    c = grid.geometry.cell_centroids
     u = (c[:, :2] - lo) / dx
     vals = map_coordinates(w, [layer.astype(float), u[:, 0], u[:, 1]], order=1,
                            mode="nearest")
     return np.exp(mu[layer] + std_log * vals)
 
 
-def sample_from_box(G: Grid, values: ArrayLike, extent: ArrayLike | None = None, *,
+@renamed(G="grid")
+def sample_from_box(grid: Grid, values: ArrayLike, extent: ArrayLike | None = None, *,
                     cells: ArrayLike | None = None,
                     method: str = "nearest") -> NDArray[np.float64]:
     """Sample a Cartesian property array into the cells of a grid (MRST ``sampleFromBox``).
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
     values : (nx, ny) or (nx, ny, nz) array_like of float
-        The property on a Cartesian box of ``G.dim`` axes (axis 2 = depth, index 0 on
+        The property on a Cartesian box of ``grid.dim`` axes (axis 2 = depth, index 0 on
         top, as :func:`lognormal_layers`).
     extent : (dim, 2) array_like of float [m], optional
         ``[[x0, x1], [y0, y1][, [z0, z1]]]``, the box the array covers (a flat
@@ -455,38 +460,38 @@ def sample_from_box(G: Grid, values: ArrayLike, extent: ArrayLike | None = None,
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> G = example_grid_2d(4, 3)               # unit squares on [0, 4] x [0, 3]
+    >>> grid = example_grid_2d(4, 3)               # unit squares on [0, 4] x [0, 3]
     >>> v = np.arange(8.0).reshape(2, 4)        # 2 x 4 box cells
-    >>> sample_from_box(G, v, [[0, 4], [0, 3]])[:4].tolist()
+    >>> sample_from_box(grid, v, [[0, 4], [0, 3]])[:4].tolist()
     [0.0, 0.0, 4.0, 4.0]
     """
     from scipy.interpolate import RegularGridInterpolator
 
-    if not isinstance(G, Grid):
-        raise InvalidGridError(f"needs a Grid, got {type(G).__name__}")
+    if not isinstance(grid, Grid):
+        raise InvalidGridError(f"needs a Grid, got {type(grid).__name__}")
     v = np.asarray(values, dtype=float)
-    d = G.dim
+    d = grid.dim
     if v.ndim != d or min(v.shape) < 1:
         raise InvalidGeometryError(
             f"values must be a {d}D array for a {d}D grid, got shape {v.shape}")
     if cells is None:
-        sel = np.arange(G.num_cells)
+        sel = np.arange(grid.num_cells)
     else:
         sel = np.asarray(cells)
         sel = np.flatnonzero(sel) if sel.dtype == bool else sel.astype(np.int64).ravel()
-        if sel.size and (sel.min() < 0 or sel.max() >= G.num_cells):
-            raise InvalidGeometryError(f"cells must lie in [0, {G.num_cells})")
+        if sel.size and (sel.min() < 0 or sel.max() >= grid.num_cells):
+            raise InvalidGeometryError(f"cells must lie in [0, {grid.num_cells})")
     if extent is None:
-        cn = G.cell_nodes
+        cn = grid.cell_nodes
         rows = np.isin(cn.row_of_entry, sel)
-        pts = G.nodes[cn.indices[rows]] if sel.size else G.nodes
+        pts = grid.nodes[cn.indices[rows]] if sel.size else grid.nodes
         box = np.column_stack([pts.min(axis=0), pts.max(axis=0)])
     else:
         box = np.asarray(extent, dtype=float).reshape(d, 2)
     if not np.all(np.isfinite(box)) or np.any(box[:, 1] <= box[:, 0]):
         raise InvalidGeometryError(f"extent must be (lo, hi) with lo < hi per axis, got "
                                    f"{box.tolist()}")
-    c = G.geometry.cell_centroids[sel]
+    c = grid.geometry.cell_centroids[sel]
     n = np.array(v.shape)
     u = (c - box[:, 0]) / (box[:, 1] - box[:, 0]) * n
     if method == "nearest":

@@ -27,8 +27,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidGridError
-from .grid import Grid
+from .._deprecation import renamed
+from ..errors import InvalidGridError
+from ..grid.core import Grid
 
 __all__ = [
     "QualityReport",
@@ -64,7 +65,7 @@ def _row_sum(values: NDArray, rows: NDArray, num_rows: int) -> NDArray:
     return out
 
 
-def _cell_face_entries(g: Grid) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray]:
+def cell_face_entries(g: Grid) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray]:
     """Cell, face and orientation sign of every ``cell_faces`` entry.
 
     ``sign`` is +1 where the face normal points out of the cell, -1 where it points in.
@@ -76,7 +77,7 @@ def _cell_face_entries(g: Grid) -> tuple[NDArray[np.int64], NDArray[np.int64], N
     return cells, faces, sign
 
 
-def _next_in_row(indptr: NDArray[np.int64]) -> NDArray[np.int64]:
+def next_in_row(indptr: NDArray[np.int64]) -> NDArray[np.int64]:
     """For every CSR entry, the index of the next entry of its row (cyclically)."""
     nnz = int(indptr[-1])
     nxt = np.arange(1, nnz + 1, dtype=np.int64)
@@ -100,7 +101,7 @@ def _bbox_diameter(g: Grid) -> float:
     return float(np.linalg.norm(g.nodes.max(axis=0) - g.nodes.min(axis=0)))
 
 
-def _index_range_problem(g: Grid) -> tuple[str, str] | None:
+def index_range_problem(g: Grid) -> tuple[str, str] | None:
     """Name and describe the first out-of-range index (or 2D face without 2 nodes).
 
     Returns ``(check, message)``, or None if there is none.  Geometry cannot be computed
@@ -136,12 +137,13 @@ def _gradient(g: Grid, gradient: ArrayLike | None) -> NDArray[np.float64]:
 
 
 # --------------------------------------------------------------------------- metrics
-def cell_closure_errors(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def cell_closure_errors(grid: Grid) -> NDArray[np.float64]:
     """Relative closure error of every cell.
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
 
     Returns
     -------
@@ -157,24 +159,25 @@ def cell_closure_errors(g: Grid) -> NDArray[np.float64]:
     >>> float(cell_closure_errors(example_grid_2d()).max()) < 1e-14
     True
     """
-    geo = g.geometry
-    cells, faces, sign = _cell_face_entries(g)
+    geo = grid.geometry
+    cells, faces, sign = cell_face_entries(grid)
     area = geo.face_areas[faces]
     vec = np.nan_to_num(geo.face_normals[faces]) * (sign * area)[:, None]
-    total = np.bincount(cells, weights=area, minlength=g.num_cells)
-    residual = np.linalg.norm(_row_sum(vec, cells, g.num_cells), axis=1)
+    total = np.bincount(cells, weights=area, minlength=grid.num_cells)
+    residual = np.linalg.norm(_row_sum(vec, cells, grid.num_cells), axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         err = residual / total
     err[~(total > 0)] = np.inf
     return err
 
 
-def face_orthogonality_angles(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def face_orthogonality_angles(grid: Grid) -> NDArray[np.float64]:
     """Angle between the site-to-site vector and the normal of every face [rad].
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
         With finite ``sites``.
 
     Returns
@@ -191,10 +194,10 @@ def face_orthogonality_angles(g: Grid) -> NDArray[np.float64]:
     >>> float(np.nanmax(face_orthogonality_angles(example_grid_2d())))
     0.0
     """
-    out = np.full(g.num_faces, np.nan)
-    f = _interior_faces(g)
-    v = g.sites[g.neighbors[f, 1]] - g.sites[g.neighbors[f, 0]]
-    n = g.geometry.face_normals[f]
+    out = np.full(grid.num_faces, np.nan)
+    f = _interior_faces(grid)
+    v = grid.sites[grid.neighbors[f, 1]] - grid.sites[grid.neighbors[f, 0]]
+    n = grid.geometry.face_normals[f]
     along = np.einsum("ij,ij->i", v, n)
     across = np.linalg.norm(v - along[:, None] * n, axis=1)
     angle = np.arctan2(across, along)
@@ -203,12 +206,13 @@ def face_orthogonality_angles(g: Grid) -> NDArray[np.float64]:
     return out
 
 
-def face_bisector_offsets(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def face_bisector_offsets(grid: Grid) -> NDArray[np.float64]:
     """Distance of every face centroid from the bisector of its two sites, relative.
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
         With finite ``sites``.
 
     Returns
@@ -225,13 +229,13 @@ def face_bisector_offsets(g: Grid) -> NDArray[np.float64]:
     >>> float(np.nanmax(face_bisector_offsets(example_grid_2d())))
     0.0
     """
-    out = np.full(g.num_faces, np.nan)
-    f = _interior_faces(g)
-    s0 = g.sites[g.neighbors[f, 0]]
-    s1 = g.sites[g.neighbors[f, 1]]
+    out = np.full(grid.num_faces, np.nan)
+    f = _interior_faces(grid)
+    s0 = grid.sites[grid.neighbors[f, 0]]
+    s1 = grid.sites[grid.neighbors[f, 1]]
     v = s1 - s0
     d2 = np.einsum("ij,ij->i", v, v)
-    off = np.einsum("ij,ij->i", g.geometry.face_centroids[f] - 0.5 * (s0 + s1), v)
+    off = np.einsum("ij,ij->i", grid.geometry.face_centroids[f] - 0.5 * (s0 + s1), v)
     with np.errstate(invalid="ignore", divide="ignore"):
         rel = np.abs(off) / d2
     rel[~(d2 > 0)] = np.nan
@@ -239,12 +243,13 @@ def face_bisector_offsets(g: Grid) -> NDArray[np.float64]:
     return out
 
 
-def duplicate_nodes(g: Grid, *, rtol: float = DUPLICATE_NODE_RTOL) -> NDArray[np.int64]:
+@renamed(g="grid")
+def duplicate_nodes(grid: Grid, *, rtol: float = DUPLICATE_NODE_RTOL) -> NDArray[np.int64]:
     """Pairs of nodes closer than ``rtol`` times the bounding-box diameter.
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
     rtol : float, default 1e-12
         Distance tolerance relative to the diameter of the nodes' bounding box.
 
@@ -261,10 +266,10 @@ def duplicate_nodes(g: Grid, *, rtol: float = DUPLICATE_NODE_RTOL) -> NDArray[np
     """
     from scipy.spatial import cKDTree
 
-    if g.num_nodes < 2:
+    if grid.num_nodes < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    r = rtol * _bbox_diameter(g)
-    pairs = cKDTree(g.nodes).query_pairs(r=r, output_type="ndarray").astype(np.int64)
+    r = rtol * _bbox_diameter(grid)
+    pairs = cKDTree(grid.nodes).query_pairs(r=r, output_type="ndarray").astype(np.int64)
     pairs = np.sort(pairs.reshape(-1, 2), axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
@@ -275,7 +280,7 @@ def _winding_numbers(g: Grid, points: NDArray[np.float64]) -> NDArray[np.float64
     About 1 for a point inside its cell, 0 outside, 1/2 on the boundary (cells oriented
     outward; an inside-out cell gives -1).
     """
-    cells, faces, sign = _cell_face_entries(g)
+    cells, faces, sign = cell_face_entries(g)
     nodes = g.nodes
     if g.dim == 2:
         fn = g.face_nodes.indices.reshape(-1, 2)
@@ -290,7 +295,7 @@ def _winding_numbers(g: Grid, points: NDArray[np.float64]) -> NDArray[np.float64
     counts = fn.counts
     centre = _row_sum(nodes[fn.indices], fn.row_of_entry, fn.num_rows)
     centre /= np.maximum(counts, 1)[:, None]
-    nxt = _next_in_row(fn.indptr)
+    nxt = next_in_row(fn.indptr)
     # Fan triangles (x_i, x_{i+1}, face centre) of every (cell, face) entry.
     ntri = counts[faces]
     entry = np.repeat(np.arange(faces.size), ntri)
@@ -334,19 +339,21 @@ def _cell_node_table(g: Grid):
     return table
 
 
-def cell_diameters(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def cell_diameters(grid: Grid) -> NDArray[np.float64]:
     """Largest distance between two nodes of each cell [m]."""
-    table = _cell_node_table(g)
-    out = np.zeros(g.num_cells)
-    for lo in range(0, g.num_cells, _CHUNK_CELLS):
+    table = _cell_node_table(grid)
+    out = np.zeros(grid.num_cells)
+    for lo in range(0, grid.num_cells, _CHUNK_CELLS):
         t = table[lo:lo + _CHUNK_CELLS]
-        x = np.where((t >= 0)[..., None], g.nodes[np.maximum(t, 0)], np.nan)
+        x = np.where((t >= 0)[..., None], grid.nodes[np.maximum(t, 0)], np.nan)
         d = np.sqrt(np.nansum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1))
         out[lo:lo + _CHUNK_CELLS] = np.nanmax(d, axis=(1, 2))
     return out
 
 
-def cell_elongations(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def cell_elongations(grid: Grid) -> NDArray[np.float64]:
     """Elongation of every cell: ``diameter^dim / volume``, normalised so that a regular
     hexagon (2D) or a cube (3D) has 1.  Needles and slivers have large values; the
     smallest possible value is about 0.9 (a disc-like cell).
@@ -357,17 +364,18 @@ def cell_elongations(g: Grid) -> NDArray[np.float64]:
     >>> cell_elongations(example_grid_2d(2, 1)).round(3).tolist()   # unit squares
     [1.299, 1.299]
     """
-    vol = g.geometry.cell_volumes
+    vol = grid.geometry.cell_volumes
     with np.errstate(divide="ignore", invalid="ignore"):
-        e = cell_diameters(g) ** g.dim / vol / _REFERENCE_ELONGATION[g.dim]
+        e = cell_diameters(grid) ** grid.dim / vol / _REFERENCE_ELONGATION[grid.dim]
     return np.where(vol > 0, e, np.inf)
 
 
-def neighbour_volume_ratios(g: Grid) -> NDArray[np.float64]:
+@renamed(g="grid")
+def neighbour_volume_ratios(grid: Grid) -> NDArray[np.float64]:
     """For every face, the larger over the smaller volume of its two cells (1 on the
     boundary): a simulator's conditioning suffers where this jumps."""
-    vol = g.geometry.cell_volumes
-    nb = g.neighbors
+    vol = grid.geometry.cell_volumes
+    nb = grid.neighbors
     inner = (nb >= 0).all(axis=1)
     a = vol[np.maximum(nb[:, 0], 0)]
     b = vol[np.maximum(nb[:, 1], 0)]
@@ -376,22 +384,23 @@ def neighbour_volume_ratios(g: Grid) -> NDArray[np.float64]:
     return np.where(inner, r, 1.0)
 
 
-def nonconvex_cells(g: Grid, *, rtol: float = 1e-9) -> NDArray[np.bool_]:
+@renamed(g="grid")
+def nonconvex_cells(grid: Grid, *, rtol: float = 1e-9) -> NDArray[np.bool_]:
     """Cells that are not convex: some node of the cell lies outside the half-space of
     one of its faces (by more than ``rtol`` of the cell's diameter).  MRST's 2D
     ``computeGeometry`` and VTK's polyhedron volume are wrong on such cells."""
-    table = _cell_node_table(g)
-    cf = g.cell_faces
-    cells, faces, sign = _cell_face_entries(g)
-    geo = g.geometry
+    table = _cell_node_table(grid)
+    cf = grid.cell_faces
+    cells, faces, sign = cell_face_entries(grid)
+    geo = grid.geometry
     n_out = geo.face_normals[faces] * sign[:, None]       # outward unit normals
     c = geo.face_centroids[faces]
-    diam = cell_diameters(g)
-    bad = np.zeros(g.num_cells, bool)
+    diam = cell_diameters(grid)
+    bad = np.zeros(grid.num_cells, bool)
     for lo in range(0, cells.size, 4 * _CHUNK_CELLS):
         sl = slice(lo, lo + 4 * _CHUNK_CELLS)
         t = table[cells[sl]]
-        x = g.nodes[np.maximum(t, 0)]
+        x = grid.nodes[np.maximum(t, 0)]
         d = np.einsum("ekd,ed->ek", x - c[sl][:, None, :], n_out[sl])
         d = np.where(t >= 0, d, -np.inf)
         out = d.max(axis=1) > rtol * diam[cells[sl]]
@@ -400,7 +409,8 @@ def nonconvex_cells(g: Grid, *, rtol: float = 1e-9) -> NDArray[np.bool_]:
     return bad
 
 
-def sites_inside_cells(g: Grid) -> NDArray[np.bool_]:
+@renamed(g="grid")
+def sites_inside_cells(grid: Grid) -> NDArray[np.bool_]:
     """Whether each cell's site lies inside (or on the boundary of) the cell.
 
     On a clipped grid with a non-convex boundary a site can lie outside its own cell; this
@@ -408,7 +418,7 @@ def sites_inside_cells(g: Grid) -> NDArray[np.bool_]:
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
         With finite ``sites``.
 
     Returns
@@ -422,11 +432,11 @@ def sites_inside_cells(g: Grid) -> NDArray[np.bool_]:
     >>> bool(sites_inside_cells(example_grid_2d()).all())
     True
     """
-    return np.abs(_winding_numbers(g, g.sites)) > 0.25
+    return np.abs(_winding_numbers(grid, grid.sites)) > 0.25
 
 
 # --------------------------------------------------------------------------- TPFA
-def _tpfa_pressure(
+def tpfa_pressure(
     g: Grid, points: str, gradient: ArrayLike | None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """TPFA pressure and the exact linear field at the points, both shifted by a constant.
@@ -498,7 +508,7 @@ def _tpfa_pressure(
     return p, exact
 
 
-def _relative_max_error(p: NDArray[np.float64], exact: NDArray[np.float64]) -> float:
+def relative_max_error(p: NDArray[np.float64], exact: NDArray[np.float64]) -> float:
     if p.size == 0:
         return 0.0
     err = np.abs(p - exact)
@@ -511,8 +521,9 @@ def _relative_max_error(p: NDArray[np.float64], exact: NDArray[np.float64]) -> f
     return top / span if span > 0 else math.inf
 
 
+@renamed(g="grid")
 def tpfa_linear_pressure_error(
-    g: Grid,
+    grid: Grid,
     *,
     points: Literal["sites", "centroids"] = "sites",
     gradient: ArrayLike | None = None,
@@ -520,11 +531,11 @@ def tpfa_linear_pressure_error(
     """Relative max error of a TPFA solve of a linear pressure field.
 
     Solves ``-div(grad p) = 0`` with unit permeability by two-point flux between the cells'
-    points, with ``p = g . x`` fixed in every cell that has a boundary face.
+    points, with ``p = a . x`` fixed in every cell that has a boundary face.
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
     points : {"sites", "centroids"}, default "sites"
         ``"sites"``: transmissibility ``T_f = A_f / (n_f . (x_1 - x_0))`` between the sites,
         the signed projection of the site-to-site vector on the unit normal (exact on a PEBI
@@ -533,12 +544,12 @@ def tpfa_linear_pressure_error(
         |c_f - x_i|^2`` (``n_i`` the normal out of cell ``i``, ``c_f`` the face centroid,
         ``x_i`` the cell centroid), signed and combined harmonically.
     gradient : (dim,) array_like of float, optional
-        ``g``; default ``(1, 0.37)`` in 2D and ``(1, 0.37, 0.23)`` in 3D.
+        ``a``; default ``(1, 0.37)`` in 2D and ``(1, 0.37, 0.23)`` in 3D.
 
     Returns
     -------
     float [-]
-        ``max |p - g . x| / (max g . x - min g . x)`` over all cells; 0 if no cell is free
+        ``max |p - a . x| / (max a . x - min a . x)`` over all cells; 0 if no cell is free
         (every cell touches the boundary); ``inf`` if the system is singular or a
         transmissibility is infinite (two cells whose points coincide share a face).
 
@@ -562,8 +573,8 @@ def tpfa_linear_pressure_error(
     >>> tpfa_linear_pressure_error(example_grid_2d()) < 1e-12
     True
     """
-    p, exact = _tpfa_pressure(g, points, gradient)
-    return _relative_max_error(p, exact)
+    p, exact = tpfa_pressure(grid, points, gradient)
+    return relative_max_error(p, exact)
 
 
 # --------------------------------------------------------------------------- report
@@ -649,8 +660,9 @@ class QualityReport:
         return "\n".join(f"{k:<{w0}}  {v}" for k, v in rows)
 
 
+@renamed(g="grid")
 def quality(
-    g: Grid,
+    grid: Grid,
     *,
     domain_measure: float | None = None,
     pressure_gradient: ArrayLike | None = None,
@@ -660,7 +672,7 @@ def quality(
 
     Parameters
     ----------
-    g : Grid
+    grid : Grid
     domain_measure : float, optional
         Area (2D) or volume (3D) of the domain the grid should fill [m^2 or m^3]; gives
         ``relative_volume_error``.
@@ -704,7 +716,7 @@ def quality(
           ``max_neighbour_volume_ratio`` (:func:`neighbour_volume_ratios`) with the
           centroid of the worst face, ``num_nonconvex_cells`` (:func:`nonconvex_cells`),
           and ``min_cell_volume_relative``: the smallest cell over ``cell_size^dim``;
-        * ``pressure_gradient``: the ``g`` used.
+        * ``pressure_gradient``: the ``a`` used.
 
         Site-based fields are ``None`` when the grid has no finite sites; orthogonality and
         bisector fields are ``None`` when there is no interior face.
@@ -729,13 +741,13 @@ def quality(
     >>> q.as_dict()["face_area_ratio"], "| num_cells " in q.to_markdown()
     (1.0, True)
     """
-    problem = _index_range_problem(g)
+    problem = index_range_problem(grid)
     if problem is not None:
         raise InvalidGridError(": ".join(problem))
-    grad = _gradient(g, pressure_gradient)
-    geo = g.geometry
-    nb = g.neighbors
-    nc, nf = g.num_cells, g.num_faces
+    grad = _gradient(grid, pressure_gradient)
+    geo = grid.geometry
+    nb = grid.neighbors
+    nc, nf = grid.num_cells, grid.num_faces
     vol = geo.cell_volumes
     area = geo.face_areas
     boundary = (nb < 0).any(axis=1)
@@ -763,27 +775,27 @@ def quality(
         ratio = math.inf
     if area.size and nc:
         cv = np.where(nb >= 0, vol[np.maximum(nb, 0)], np.inf).min(axis=1)
-        rel_face = float(np.min(area / np.maximum(cv, 1e-300) ** ((g.dim - 1) / g.dim)))
+        rel_face = float(np.min(area / np.maximum(cv, 1e-300) ** ((grid.dim - 1) / grid.dim)))
     else:
         rel_face = math.nan
-    dup = duplicate_nodes(g)
-    site_counts = np.bincount(g.site_index - g.site_index.min()) if nc else np.zeros(0, int)
-    split = int((site_counts[g.site_index - g.site_index.min()] > 1).sum()) if nc else 0
+    dup = duplicate_nodes(grid)
+    site_counts = np.bincount(grid.site_index - grid.site_index.min()) if nc else np.zeros(0, int)
+    split = int((site_counts[grid.site_index - grid.site_index.min()] > 1).sum()) if nc else 0
 
-    has_sites = _has_sites(g)
-    interior = _interior_faces(g)
+    has_sites = _has_sites(grid)
+    interior = _interior_faces(grid)
     ortho = bisector = outside = site_err = None
     if has_sites:
-        outside = int((~sites_inside_cells(g)).sum())
-        site_err = tpfa_linear_pressure_error(g, points="sites", gradient=grad)
+        outside = int((~sites_inside_cells(grid)).sum())
+        site_err = tpfa_linear_pressure_error(grid, points="sites", gradient=grad)
         if interior.size:
-            ortho = float(np.max(face_orthogonality_angles(g)[interior]))
-            bisector = float(np.max(face_bisector_offsets(g)[interior]))
+            ortho = float(np.max(face_orthogonality_angles(grid)[interior]))
+            bisector = float(np.max(face_bisector_offsets(grid)[interior]))
 
-    elong = cell_elongations(g) if nc else np.zeros(0)
-    nb_ratio = neighbour_volume_ratios(g) if nf else np.zeros(0)
+    elong = cell_elongations(grid) if nc else np.zeros(0)
+    nb_ratio = neighbour_volume_ratios(grid) if nf else np.zeros(0)
     if cell_size is None:
-        cell_size = g.info.get("cell_size") if isinstance(g.info, dict) else None
+        cell_size = grid.info.get("cell_size") if isinstance(grid.info, dict) else None
     h = float(cell_size) if cell_size is not None else None
     worst_c = int(np.argmax(elong)) if elong.size else None
     worst_f = int(np.argmax(nb_ratio)) if nb_ratio.size else None
@@ -792,20 +804,20 @@ def quality(
         return tuple(float(v) for v in xy)
 
     return QualityReport(
-        dim=g.dim,
+        dim=grid.dim,
         num_cells=nc,
         num_faces=nf,
-        num_nodes=g.num_nodes,
+        num_nodes=grid.num_nodes,
         num_boundary_faces=int(boundary.sum()),
         num_interior_cells=int((~touches).sum()),
-        max_faces_per_cell=int(g.cell_faces.counts.max()) if nc else 0,
+        max_faces_per_cell=int(grid.cell_faces.counts.max()) if nc else 0,
         min_cell_volume=_min(vol),
         max_cell_volume=_max(vol),
         total_volume=total,
         num_nonpositive_volume_cells=int((~(vol > 0)).sum()),
         domain_measure=None if domain_measure is None else float(domain_measure),
         relative_volume_error=rel_vol,
-        max_closure_error=_max(cell_closure_errors(g)),
+        max_closure_error=_max(cell_closure_errors(grid)),
         min_face_area=min_area,
         max_face_area=max_area,
         face_area_ratio=ratio,
@@ -816,14 +828,14 @@ def quality(
         num_split_cells=split,
         num_sites_outside_cell=outside,
         tpfa_site_error=site_err,
-        tpfa_centroid_error=tpfa_linear_pressure_error(g, points="centroids", gradient=grad),
+        tpfa_centroid_error=tpfa_linear_pressure_error(grid, points="centroids", gradient=grad),
         max_elongation=_max(elong),
         worst_elongation_at=() if worst_c is None else _at(geo.cell_centroids[worst_c]),
         num_elongated_cells=int((elong > 5.0).sum()),
         max_neighbour_volume_ratio=_max(nb_ratio),
         worst_neighbour_ratio_at=() if worst_f is None else _at(geo.face_centroids[worst_f]),
-        num_nonconvex_cells=int(nonconvex_cells(g).sum()) if nc else 0,
+        num_nonconvex_cells=int(nonconvex_cells(grid).sum()) if nc else 0,
         cell_size=h,
-        min_cell_volume_relative=None if h is None or not nc else float(vol.min()) / h ** g.dim,
+        min_cell_volume_relative=None if h is None or not nc else float(vol.min()) / h ** grid.dim,
         pressure_gradient=tuple(float(v) for v in grad),
     )

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InvalidGridError, OptionError
-from .grid import Csr, Grid, read_only
+from .._deprecation import renamed
+from ..errors import InvalidGridError, OptionError
+from .core import Csr, Grid, read_only
 
 __all__ = ["areal_grid", "layer_surfaces", "make_layered_grid"]
 
@@ -183,12 +184,13 @@ def _layered_shape(G: Grid):
     return nl, nc, nf
 
 
-def areal_grid(G: Grid) -> Grid:
+@renamed(G="grid")
+def areal_grid(grid: Grid) -> Grid:
     """The 2D grid a complete layered grid was extruded from (depth shifts allowed).
 
     Parameters
     ----------
-    G : Grid
+    grid : Grid
         From :func:`make_layered_grid`, possibly with node depths shifted
         (:func:`pebigrid.shift_depth`); not with cells removed.
 
@@ -205,25 +207,26 @@ def areal_grid(G: Grid) -> Grid:
     >>> bool(np.array_equal(a.nodes, g.nodes)), a.num_faces == g.num_faces
     (True, True)
     """
-    nl, nc, nf = _layered_shape(G)
-    n2 = G.num_nodes // (nl + 1)
-    quads = G.face_nodes.indices[: 4 * nf].reshape(-1, 4)
-    cf = G.cell_faces
+    nl, nc, nf = _layered_shape(grid)
+    n2 = grid.num_nodes // (nl + 1)
+    quads = grid.face_nodes.indices[: 4 * nf].reshape(-1, 4)
+    cf = grid.cell_faces
     rows = cf.row_of_entry
     keep = (rows < nc) & (cf.indices < nf)
     counts = np.bincount(rows[keep], minlength=nc)
-    info = {k: v for k, v in G.info.items() if k not in ("cell_2d", "face_interface")}
-    return Grid(nodes=G.nodes[:n2, :2], face_nodes=Csr(np.arange(nf + 1) * 2,
+    info = {k: v for k, v in grid.info.items() if k not in ("cell_2d", "face_interface")}
+    return Grid(nodes=grid.nodes[:n2, :2], face_nodes=Csr(np.arange(nf + 1) * 2,
                                                         quads[:, :2].ravel()),
                 cell_faces=Csr(np.concatenate([[0], np.cumsum(counts)]), cf.indices[keep]),
-                neighbors=G.neighbors[:nf], sites=G.sites[:nc, :2],
-                face_constraint=G.face_constraint[:nf], cell_constraint=G.cell_constraint[:nc],
-                boundary_segment=G.boundary_segment[:nf],
-                site_index=G.site_index[:nc], kind=str(G.info.get("grid_2d_kind", "grid")),
+                neighbors=grid.neighbors[:nf], sites=grid.sites[:nc, :2],
+                face_constraint=grid.face_constraint[:nf], cell_constraint=grid.cell_constraint[:nc],
+                boundary_segment=grid.boundary_segment[:nf],
+                site_index=grid.site_index[:nc], kind=str(grid.info.get("grid_2d_kind", "grid")),
                 _info=info)
 
 
-def layer_surfaces(G: Grid):
+@renamed(G="grid")
+def layer_surfaces(grid: Grid):
     """Depths of the layer interfaces of a complete layered grid, per column.
 
     Returns
@@ -232,12 +235,12 @@ def layer_surfaces(G: Grid):
         Row ``j``: the mean depth of the nodes of interface ``j`` (0 = top) over each
         column's cell (depth grows downward, as in :func:`make_layered_grid`).
     """
-    nl, nc, nf = _layered_shape(G)
-    fp = G.face_nodes.indptr
+    nl, nc, nf = _layered_shape(grid)
+    fp = grid.face_nodes.indptr
     faces = nl * nf + np.arange((nl + 1) * nc)
     cnt = fp[faces + 1] - fp[faces]
-    idx = np.concatenate([G.face_nodes.indices[fp[f]:fp[f + 1]] for f in faces]) \
+    idx = np.concatenate([grid.face_nodes.indices[fp[f]:fp[f + 1]] for f in faces]) \
         if faces.size else np.zeros(0, np.int64)
     owner = np.repeat(np.arange(faces.size), cnt)
-    depth = np.bincount(owner, G.nodes[idx, 2], minlength=faces.size) / cnt
+    depth = np.bincount(owner, grid.nodes[idx, 2], minlength=faces.size) / cnt
     return depth.reshape(nl + 1, nc)
