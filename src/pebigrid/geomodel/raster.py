@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._options import non_negative, positive
 from ..errors import InvalidGeometryError, OptionError
 
 __all__ = ["RasterSizeFunction", "channelised_field", "raster_contours",
@@ -61,26 +62,6 @@ def _extent(extent) -> tuple[float, float, float, float]:
             f"extent must be four finite numbers (x0, x1, y0, y1) with x1 > x0 and "
             f"y1 > y0, got {extent!r}")
     return float(e[0]), float(e[1]), float(e[2]), float(e[3])
-
-
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise OptionError(f"{name} must be positive and finite, got {value!r}")
-    return v
-
-
-def _non_negative(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a number >= 0, got {value!r}") from None
-    if not (np.isfinite(v) and v >= 0):
-        raise OptionError(f"{name} must be finite and >= 0, got {value!r}")
-    return v
 
 
 def _smooth(v: NDArray, sigma: float) -> NDArray:
@@ -202,11 +183,11 @@ def raster_size_function(values: ArrayLike, extent: ArrayLike, *,
     """
     v = _raster(values)
     ext = _extent(extent)
-    h_min = _positive(h_min, "h_min")
-    h_max = _positive(h_max, "h_max")
+    h_min = positive("h_min", h_min)
+    h_max = positive("h_max", h_max)
     if h_max < h_min:
         raise OptionError(f"h_max must be >= h_min = {h_min:.6g}, got {h_max:.6g}")
-    sigma = _non_negative(smooth, "smooth")
+    sigma = non_negative("smooth", smooth)
     if isinstance(grow, bool) or not isinstance(grow, (int, np.integer)) or grow < 0:
         raise OptionError(f"grow must be an integer >= 0, got {grow!r}")
     if threshold is not None:
@@ -357,14 +338,13 @@ def raster_contours(values: ArrayLike, extent: ArrayLike, level: float, *,
         raise OptionError(f"level must be finite, got {level!r}")
     ny, nx = v.shape
     dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
-    min_len = 3 * max(dx, dy) if min_length is None else _non_negative(min_length,
-                                                                       "min_length")
-    tol = 0.5 * min(dx, dy) if simplify is None else _non_negative(simplify, "simplify")
-    turn = None if max_turn is None else _positive(max_turn, "max_turn")
+    min_len = 3 * max(dx, dy) if min_length is None else non_negative("min_length", min_length)
+    tol = 0.5 * min(dx, dy) if simplify is None else non_negative("simplify", simplify)
+    turn = None if max_turn is None else positive("max_turn", max_turn)
     if turn is not None and not turn < 180:
         raise OptionError(
             f"max_turn must be an angle in (0, 180) degrees, got {max_turn!r}")
-    v = np.pad(_smooth(v, _non_negative(smooth, "smooth")), 1, mode="edge")
+    v = np.pad(_smooth(v, non_negative("smooth", smooth)), 1, mode="edge")
     xs = np.concatenate([[x0], x0 + (np.arange(nx) + 0.5) * dx, [x1]])
     ys = np.concatenate([[y0], y0 + (np.arange(ny) + 0.5) * dy, [y1]])
     gen = contourpy.contour_generator(xs, ys, v, line_type="Separate")
@@ -510,9 +490,9 @@ def channelised_field(shape: tuple[int, int], *, seed: int = 0,
     f = float(fraction)
     if not 0 < f < 1:
         raise OptionError(f"fraction must lie in (0, 1), got {fraction!r}")
-    kc = _positive(k_channel, "k_channel")
-    kb = _positive(k_background, "k_background")
-    sd = _non_negative(std_log, "std_log")
+    kc = positive("k_channel", k_channel)
+    kb = positive("k_background", k_background)
+    sd = non_negative("std_log", std_log)
     rng = np.random.default_rng(seed)
     w = gaussian_filter(rng.standard_normal((ny, nx)), tuple(sig), mode="wrap")
     w = np.abs(w - w.mean())

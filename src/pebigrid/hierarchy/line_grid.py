@@ -10,7 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._deprecation import renamed
-from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
+from .._options import positive
+from ..errors import ConstraintConflictError, InvalidGeometryError
 from .intersections import _TOL, SurfaceIntersections3D
 
 
@@ -48,16 +49,6 @@ class LineGrid3D:
         """Unit vector from the first end point to the second."""
         d = self.nodes[-1] - self.nodes[0]
         return d / np.linalg.norm(d)
-
-
-def _positive(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise OptionError(f"{name} must be a positive number, got {value!r}")
-    return v
 
 
 def _line_params(length: float, at_a: bool, at_b: bool, gamma: float, ds: float,
@@ -136,8 +127,8 @@ def line_grid_3d(intersections: SurfaceIntersections3D, gamma: float,
     """
     if not isinstance(intersections, SurfaceIntersections3D):
         raise InvalidGeometryError("intersections must come from surface_intersections_3d")
-    g = _positive("gamma", gamma)
-    h = g if cell_size is None else _positive("ds", cell_size)
+    g = positive("gamma", gamma)
+    h = g if cell_size is None else positive("cell_size", cell_size)
     tol = _TOL * intersections.length_scale
     out = []
     for k in range(intersections.num_lines):

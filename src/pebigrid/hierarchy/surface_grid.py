@@ -13,10 +13,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from .._deprecation import renamed
+from .._options import positive
 from ..errors import ConstraintConflictError, InvalidGeometryError
 from ..grid.core import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, SurfaceIntersections3D
-from .line_grid import LineGrid3D, _positive
+from .line_grid import LineGrid3D
 
 
 @dataclass(frozen=True, eq=False)
@@ -380,8 +381,8 @@ def surface_grid_3d(surfaces: Sequence[ArrayLike], grids_1d: Sequence[LineGrid3D
         raise InvalidGeometryError(
             f"grids_1d has {len(grids_1d)} grids, intersections has "
             f"{intersections.num_lines} lines")
-    h = _positive("ds", cell_size)
-    g = _positive("gamma", gamma)
+    h = positive("cell_size", cell_size)
+    g = positive("gamma", gamma)
     tol = _TOL * intersections.length_scale
     st = [list(_one_surface_sites(k, intersections, grids_1d, h, g, seed)) for k in range(ns)]
     out = [_assemble_surface_grid(k, grids_1d, tol, g, *st[k]) for k in range(ns)]

@@ -11,11 +11,11 @@ from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from .._deprecation import renamed
+from .._options import positive
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..geometry.polyhedra import box_domain
 from ..grid.core import Grid
 from .intersections import _CLEAR, _STRICT, _TOL, _as_polygon
-from .line_grid import _positive
 from .surface_grid import (
     SurfaceGrid3D,
     _empty_pairs,
@@ -118,9 +118,9 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
     from ..voronoi.clipped_3d import box_pebi_3d
 
     o, size = box_domain(domain_size, origin)
-    h = _positive("ds", cell_size)
-    g = _positive("gamma", gamma)
-    g_min = g / 4 if min_gamma is None else _positive("min_gamma", min_gamma)
+    h = positive("cell_size", cell_size)
+    g = positive("gamma", gamma)
+    g_min = g / 4 if min_gamma is None else positive("min_gamma", min_gamma)
     if g_min > g:
         raise OptionError(f"min_gamma = {g_min!r} exceeds gamma = {g!r}")
     try:

@@ -66,6 +66,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._options import positive
 from ..errors import ConvergenceWarning, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..geometry.triangulation import MovingDelaunay as _Triangulation
@@ -152,16 +153,6 @@ class DistMeshResult:
 
 
 # --------------------------------------------------------------------------- validation
-
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise OptionError(f"{name} must be a positive finite number, got {v}")
-    return v
-
 
 def _as_bbox(bbox) -> tuple[float, float, float, float]:
     try:
@@ -378,9 +369,9 @@ def distmesh_2d(
     >>> bool(np.all(fd(res.points) <= 1e-3 * 0.2))
     True
     """
-    h0 = _positive(h0, "h0")
+    h0 = positive("h0", h0)
     x0, y0, x1, y1 = _as_bbox(bbox)
-    tol = _positive(tol, "tol")
+    tol = positive("tol", tol)
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) \
             or max_iter < 0:
         raise OptionError(f"max_iter must be a non-negative integer, got {max_iter!r}")
@@ -756,8 +747,8 @@ def distance_to_points_size(points: ArrayLike, h_near: float, h_far: float,
     pts = as_points(points, name="refinement points")
     if pts.shape[0] == 0:
         raise InvalidGeometryError("distance_to_points_size needs at least one point")
-    h_near = _positive(h_near, "h_near")
-    eps = _positive(eps, "eps")
+    h_near = positive("h_near", h_near)
+    eps = positive("eps", eps)
     try:
         h_far = float(h_far)
     except (TypeError, ValueError):
