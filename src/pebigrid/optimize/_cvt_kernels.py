@@ -2,9 +2,9 @@
 
 Each cell starts as the convex hull of the domain, in coordinates relative to its own
 site, and is clipped by the perpendicular bisectors of the sites found ring by ring in a
-uniform bucket grid (the half-plane clip :func:`pebigrid.voronoi._kernels.clip_cell_2d` of
-:func:`pebigrid.clipped_pebi_2d`; the same certificate: a ring whose nearest point lies
-farther than twice the cell's radius cannot cut it).  Instead of labels, flags and shared
+uniform bucket grid -- the same search as :func:`pebigrid.clipped_pebi_2d`'s
+(:func:`pebigrid.voronoi._kernels.clip_in_rings`: a ring whose nearest point lies farther
+than twice the cell's radius cannot cut it).  Instead of labels, flags and shared
 vertices, the kernel returns the cell's exact integrals about its site ``s``
 
 * ``area = ∫ dx``, ``m1 = ∫ (x - s) dx``, ``j = ∫ |x - s|^2 dx``
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_cell_2d
+from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_in_rings
 
 __all__ = ["STATUS_OK", "STATUS_OVERFLOW", "cell_moments"]
 
@@ -56,8 +56,9 @@ def cell_moments(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull
         nd = np.empty(cap)
         for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
             i = cells[c]
-            nv, cur, status = _clip_cell(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby,
-                                         hull_x, hull_y, tol_d, X, Y, Lb, near, nd)
+            nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs,
+                                                     nbx, nby, hull_x, hull_y, tol_d, 0.0,
+                                                     _NEAREST, X, Y, Lb, near, nd)
             out_nv[c] = nv
             if status != STATUS_OK or (width > 0 and nv > width):
                 out_status[c] = STATUS_OVERFLOW
@@ -115,129 +116,6 @@ def _near_segments(xi, yi, r, seg_x0, seg_y0, seg_x1, seg_y1):
         if dx * dx + dy * dy <= r * r:
             return True
     return False
-
-
-@njit(cache=True)
-def _clip_cell(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
-               X, Y, Lb, near, nd):
-    """Clip the cell of site ``i``; returns ``(nv, cur, status)``, the polygon being row
-    ``cur`` of ``X, Y`` (relative to the site)."""
-    n = sx.size
-    nh = hull_x.size
-    cap = X.shape[1]
-    xi = sx[i]
-    yi = sy[i]
-    bx = min(max(int((xi - x0) / bs), 0), nbx - 1)
-    by = min(max(int((yi - y0) / bs), 0), nby - 1)
-    if nh + 2 > cap:
-        return 0, 0, STATUS_OVERFLOW
-    for k in range(nh):
-        X[0, k] = hull_x[k] - xi
-        Y[0, k] = hull_y[k] - yi
-        Lb[0, k] = n + k
-    nv = nh
-    cur = 0
-    # Rings 0 and 1: the _NEAREST nearest first (they make the cell almost final), then
-    # the others that can still cut it (within twice its radius), in bucket order.
-    kmax = min(_NEAREST, cap)
-    cnt = 0
-    for yy in range(max(by - 1, 0), min(by + 2, nby)):
-        for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
-            b = yy * nbx + xx
-            for t in range(bptr[b], bptr[b + 1]):
-                j = border[t]
-                if j == i:
-                    continue
-                ddx = sx[j] - xi
-                ddy = sy[j] - yi
-                d2 = ddx * ddx + ddy * ddy
-                if cnt == kmax and (nd[cnt - 1] < d2 or (nd[cnt - 1] == d2 and
-                                                         near[cnt - 1] < j)):
-                    continue
-                p = cnt if cnt < kmax else kmax - 1
-                while p > 0 and (nd[p - 1] > d2 or (nd[p - 1] == d2 and near[p - 1] > j)):
-                    nd[p] = nd[p - 1]
-                    near[p] = near[p - 1]
-                    p -= 1
-                nd[p] = d2
-                near[p] = j
-                if cnt < kmax:
-                    cnt += 1
-    r2 = 0.0
-    for k in range(nv):
-        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
-    for t in range(cnt):
-        if nd[t] > 4.0 * r2:
-            break
-        if nv + 2 > cap:
-            return 0, 0, STATUS_OVERFLOW
-        j = near[t]
-        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
-        if m > 0:
-            nv = m
-            cur = 1 - cur
-            r2 = 0.0
-            for k in range(nv):
-                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-    if cnt == kmax:  # some sites of rings 0-1 were left out of the list
-        dk = nd[kmax - 1]
-        jk = near[kmax - 1]
-        for yy in range(max(by - 1, 0), min(by + 2, nby)):
-            for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
-                b = yy * nbx + xx
-                for t in range(bptr[b], bptr[b + 1]):
-                    j = border[t]
-                    if j == i:
-                        continue
-                    ddx = sx[j] - xi
-                    ddy = sy[j] - yi
-                    d2 = ddx * ddx + ddy * ddy
-                    # in the list: (d2, j) at most the last entry's, lexicographically
-                    if d2 < dk or (d2 == dk and j <= jk) or d2 > 4.0 * r2:
-                        continue
-                    if nv + 2 > cap:
-                        return 0, 0, STATUS_OVERFLOW
-                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
-                    if m > 0:
-                        nv = m
-                        cur = 1 - cur
-                        r2 = 0.0
-                        for k in range(nv):
-                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-    # Rings 2, 3, ... until the certificate holds.
-    r = 2
-    maxr = max(nbx, nby)
-    while True:
-        dl = xi - (x0 + (bx - r + 1) * bs) if bx - r >= 0 else np.inf
-        dr = (x0 + (bx + r) * bs) - xi if bx + r < nbx else np.inf
-        dd = yi - (y0 + (by - r + 1) * bs) if by - r >= 0 else np.inf
-        du = (y0 + (by + r) * bs) - yi if by + r < nby else np.inf
-        mind = min(min(dl, dr), min(dd, du))
-        if mind * mind > 4.0 * r2 or r > maxr:
-            break
-        for yy in range(max(by - r, 0), min(by + r + 1, nby)):
-            step = 1 if (yy == by - r or yy == by + r) else 2 * r
-            for xx in range(bx - r, bx + r + 1, step):
-                if xx < 0 or xx >= nbx:
-                    continue
-                b = yy * nbx + xx
-                for t in range(bptr[b], bptr[b + 1]):
-                    j = border[t]
-                    ddx = sx[j] - xi
-                    ddy = sy[j] - yi
-                    if ddx * ddx + ddy * ddy > 4.0 * r2:
-                        continue
-                    if nv + 2 > cap:
-                        return 0, 0, STATUS_OVERFLOW
-                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
-                    if m > 0:
-                        nv = m
-                        cur = 1 - cur
-                        r2 = 0.0
-                        for k in range(nv):
-                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-        r += 1
-    return nv, cur, STATUS_OK
 
 
 @njit(cache=True, parallel=True)

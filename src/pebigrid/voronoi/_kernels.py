@@ -358,6 +358,157 @@ def clip_cells_grid(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, h
     return 0
 
 
+@njit(cache=True, inline="always")
+def _slack(r2, tol_flag):
+    """How much farther than twice the cell's radius a site may lie and still be seen."""
+    return 4.0 * tol_flag * (np.sqrt(r2) + tol_flag) if tol_flag > 0.0 else 0.0
+
+
+@njit(cache=True)
+def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
+                  tol_flag, nearest, X, Y, Lb, near, nd):
+    """The Voronoi cell of site ``i``: the domain's convex hull clipped by the bisectors
+    of the sites found ring by ring in the uniform bucket grid -- the one neighbour search
+    of :func:`clip_cells_grid` (the grid's cells) and of
+    :func:`pebigrid.optimize._cvt_kernels.cell_moments` (the CVT's integrals).
+
+    Rings 0 and 1 first, the ``nearest`` nearest of their sites in order of distance (ties
+    by index), then the rest of them that can still cut the cell; then rings 2, 3, ...
+    until the certificate holds: the ring's nearest point lies farther than twice the
+    cell's radius ``R`` (plus ``slack = 4 tol_flag (R + tol_flag)``, so that sites within
+    the flagging tolerance of the cell are seen).  Sites farther than that cannot cut the
+    cell and are skipped.  The polygon is row ``cur`` of ``X, Y, Lb`` (coordinates
+    relative to the site; labels ``j < n`` sites, ``n + h`` hull edges); ``near``/``nd``
+    are scratch space of at least ``nearest`` entries.
+
+    Returns ``(nv, cur, status, r, R^2, slack)``, ``r`` the first ring not visited;
+    ``status`` is ``STATUS_OK``, ``STATUS_UNCERTIFIED`` or ``STATUS_OVERFLOW`` (more
+    than ``X.shape[1] - 2`` vertices: retry with more room)."""
+    n = sx.size
+    nh = hull_x.size
+    cap = X.shape[1]
+    xi = sx[i]
+    yi = sy[i]
+    bx = min(max(int((xi - x0) / bs), 0), nbx - 1)
+    by = min(max(int((yi - y0) / bs), 0), nby - 1)
+    if nh + 2 > cap:
+        return 0, 0, STATUS_OVERFLOW, 0, 0.0, 0.0
+    for k in range(nh):
+        X[0, k] = hull_x[k] - xi
+        Y[0, k] = hull_y[k] - yi
+        Lb[0, k] = n + k
+    nv = nh
+    cur = 0
+    # rings 0 and 1: the kmax nearest, sorted by insertion (a few dozen sites)
+    kmax = min(nearest, cap)
+    cnt = 0
+    for yy in range(max(by - 1, 0), min(by + 2, nby)):
+        for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+            b = yy * nbx + xx
+            for t in range(bptr[b], bptr[b + 1]):
+                j = border[t]
+                if j == i:
+                    continue
+                ddx = sx[j] - xi
+                ddy = sy[j] - yi
+                d2 = ddx * ddx + ddy * ddy
+                if cnt == kmax and (nd[cnt - 1] < d2 or (nd[cnt - 1] == d2 and
+                                                         near[cnt - 1] < j)):
+                    continue
+                p = cnt if cnt < kmax else kmax - 1
+                while p > 0 and (nd[p - 1] > d2 or (nd[p - 1] == d2 and near[p - 1] > j)):
+                    nd[p] = nd[p - 1]
+                    near[p] = near[p - 1]
+                    p -= 1
+                nd[p] = d2
+                near[p] = j
+                if cnt < kmax:
+                    cnt += 1
+    r2 = 0.0
+    for k in range(nv):
+        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
+    slack = _slack(r2, tol_flag)
+    for t in range(cnt):
+        if nd[t] > 4.0 * r2 + slack:
+            break
+        if nv + 2 > cap:
+            return nv, cur, STATUS_OVERFLOW, 0, r2, slack
+        j = near[t]
+        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
+        if m > 0:
+            nv = m
+            cur = 1 - cur
+            r2 = 0.0
+            for k in range(nv):
+                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+            slack = _slack(r2, tol_flag)
+    if cnt == kmax:  # some sites of rings 0-1 were left out of the list
+        dk = nd[kmax - 1]
+        jk = near[kmax - 1]
+        for yy in range(max(by - 1, 0), min(by + 2, nby)):
+            for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+                b = yy * nbx + xx
+                for t in range(bptr[b], bptr[b + 1]):
+                    j = border[t]
+                    if j == i:
+                        continue
+                    ddx = sx[j] - xi
+                    ddy = sy[j] - yi
+                    d2 = ddx * ddx + ddy * ddy
+                    # in the list: (d2, j) at most the last entry's, lexicographically
+                    if d2 < dk or (d2 == dk and j <= jk) or d2 > 4.0 * r2 + slack:
+                        continue
+                    if nv + 2 > cap:
+                        return nv, cur, STATUS_OVERFLOW, 0, r2, slack
+                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
+                    if m > 0:
+                        nv = m
+                        cur = 1 - cur
+                        r2 = 0.0
+                        for k in range(nv):
+                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+                        slack = _slack(r2, tol_flag)
+    # rings 2, 3, ... until the certificate holds
+    status = STATUS_UNCERTIFIED
+    r = 2
+    maxr = max(nbx, nby)
+    while True:
+        # distance from the site to the inner edge of ring r (sides beyond the grid hold
+        # no sites)
+        dl = xi - (x0 + (bx - r + 1) * bs) if bx - r >= 0 else np.inf
+        dr = (x0 + (bx + r) * bs) - xi if bx + r < nbx else np.inf
+        dd = yi - (y0 + (by - r + 1) * bs) if by - r >= 0 else np.inf
+        du = (y0 + (by + r) * bs) - yi if by + r < nby else np.inf
+        mind = min(min(dl, dr), min(dd, du))
+        if mind * mind > 4.0 * r2 + slack or r > maxr:
+            status = STATUS_OK  # certified, or every bucket visited
+            break
+        for yy in range(max(by - r, 0), min(by + r + 1, nby)):
+            step = 1 if (yy == by - r or yy == by + r) else 2 * r
+            for xx in range(bx - r, bx + r + 1, step):
+                if xx < 0 or xx >= nbx:
+                    continue
+                b = yy * nbx + xx
+                for t in range(bptr[b], bptr[b + 1]):
+                    j = border[t]
+                    ddx = sx[j] - xi
+                    ddy = sy[j] - yi
+                    if ddx * ddx + ddy * ddy > 4.0 * r2 + slack:
+                        continue
+                    if nv + 2 > cap:
+                        return nv, cur, STATUS_OVERFLOW, r, r2, slack
+                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
+                    if m > 0:
+                        nv = m
+                        cur = 1 - cur
+                        r2 = 0.0
+                        for k in range(nv):
+                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+                        slack = _slack(r2, tol_flag)
+        r += 1
+    return nv, cur, status, r, r2, slack
+
+
 @njit(cache=True)
 def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
                tol_flag, maxout, out_nv, out_lab, out_flag, out_status, X, Y, Lb, near, nd):
@@ -369,93 +520,12 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
     bx = min(max(int((xi - x0) / bs), 0), nbx - 1)
     by = min(max(int((yi - y0) / bs), 0), nby - 1)
     out_nv[c] = 0
-    if nh + 2 > cap:
+    nv, cur, status, r, r2, slack = clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx,
+                                                  nby, hull_x, hull_y, tol_d, tol_flag, cap,
+                                                  X, Y, Lb, near, nd)
+    if status == STATUS_OVERFLOW:
         out_status[c] = STATUS_OVERFLOW
         return
-    for k in range(nh):
-        X[0, k] = hull_x[k] - xi
-        Y[0, k] = hull_y[k] - yi
-        Lb[0, k] = n + k
-    nv = nh
-    cur = 0
-    # Rings 0 and 1, sorted nearest first (insertion sort: a few dozen sites).
-    cnt = 0
-    for yy in range(max(by - 1, 0), min(by + 2, nby)):
-        for xx in range(max(bx - 1, 0), min(bx + 2, nbx)):
-            b = yy * nbx + xx
-            for t in range(bptr[b], bptr[b + 1]):
-                j = border[t]
-                if j == i:
-                    continue
-                if cnt == cap:
-                    out_status[c] = STATUS_OVERFLOW
-                    return
-                ddx = sx[j] - xi
-                ddy = sy[j] - yi
-                d2 = ddx * ddx + ddy * ddy
-                p = cnt
-                while p > 0 and (nd[p - 1] > d2 or (nd[p - 1] == d2 and near[p - 1] > j)):
-                    nd[p] = nd[p - 1]
-                    near[p] = near[p - 1]
-                    p -= 1
-                nd[p] = d2
-                near[p] = j
-                cnt += 1
-    r2 = 0.0
-    for k in range(nv):
-        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
-    for t in range(cnt):
-        if nd[t] > 4.0 * r2:
-            break
-        if nv + 2 > cap:
-            out_status[c] = STATUS_OVERFLOW
-            return
-        j = near[t]
-        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
-        if m > 0:
-            nv = m
-            cur = 1 - cur
-            r2 = 0.0
-            for k in range(nv):
-                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-    status = STATUS_UNCERTIFIED
-    r = 2
-    maxr = max(nbx, nby)
-    slack = 0.0
-    while True:
-        # Distance from the site to the inner edge of ring r (sides beyond the grid hold
-        # no sites).
-        dl = xi - (x0 + (bx - r + 1) * bs) if bx - r >= 0 else np.inf
-        dr = (x0 + (bx + r) * bs) - xi if bx + r < nbx else np.inf
-        dd = yi - (y0 + (by - r + 1) * bs) if by - r >= 0 else np.inf
-        du = (y0 + (by + r) * bs) - yi if by + r < nby else np.inf
-        mind = min(min(dl, dr), min(dd, du))
-        slack = 4.0 * tol_flag * (np.sqrt(r2) + tol_flag)
-        if mind * mind > 4.0 * r2 + slack:
-            status = STATUS_OK
-            break
-        if r > maxr:
-            status = STATUS_OK  # every bucket visited
-            break
-        for yy in range(max(by - r, 0), min(by + r + 1, nby)):
-            step = 1 if (yy == by - r or yy == by + r) else 2 * r
-            for xx in range(bx - r, bx + r + 1, step):
-                if xx < 0 or xx >= nbx:
-                    continue
-                b = yy * nbx + xx
-                for t in range(bptr[b], bptr[b + 1]):
-                    j = border[t]
-                    if nv + 2 > cap:
-                        out_status[c] = STATUS_OVERFLOW
-                        return
-                    m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
-                    if m > 0:
-                        nv = m
-                        cur = 1 - cur
-                        r2 = 0.0
-                        for k in range(nv):
-                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-        r += 1
     out_nv[c] = nv
     if nv > maxout:
         out_status[c] = STATUS_OVERFLOW
