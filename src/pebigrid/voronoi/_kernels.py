@@ -364,6 +364,20 @@ def _slack(r2, tol_flag):
     return 4.0 * tol_flag * (np.sqrt(r2) + tol_flag) if tol_flag > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def _clip_by(X, Y, Lb, cur, nv, dx, dy, j, tol_d, r2, tol_flag):
+    """Clip the polygon in row ``cur`` by the bisector of the site at ``(dx, dy)``:
+    ``(nv, cur, R^2, slack)`` afterwards (unchanged when nothing is cut away)."""
+    m = clip_cell_2d(X, Y, Lb, cur, nv, dx, dy, j, tol_d)
+    if m <= 0:
+        return nv, cur, r2, _slack(r2, tol_flag)
+    cur = 1 - cur
+    r2 = 0.0
+    for k in range(m):
+        r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
+    return m, cur, r2, _slack(r2, tol_flag)
+
+
 @njit(cache=True)
 def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
                   tol_flag, nearest, X, Y, Lb, near, nd):
@@ -434,14 +448,8 @@ def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
         if nv + 2 > cap:
             return nv, cur, STATUS_OVERFLOW, 0, r2, slack
         j = near[t]
-        m = clip_cell_2d(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d)
-        if m > 0:
-            nv = m
-            cur = 1 - cur
-            r2 = 0.0
-            for k in range(nv):
-                r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-            slack = _slack(r2, tol_flag)
+        nv, cur, r2, slack = _clip_by(X, Y, Lb, cur, nv, sx[j] - xi, sy[j] - yi, j, tol_d, r2,
+                                         tol_flag)
     if cnt == kmax:  # some sites of rings 0-1 were left out of the list
         dk = nd[kmax - 1]
         jk = near[kmax - 1]
@@ -460,14 +468,8 @@ def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                         continue
                     if nv + 2 > cap:
                         return nv, cur, STATUS_OVERFLOW, 0, r2, slack
-                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
-                    if m > 0:
-                        nv = m
-                        cur = 1 - cur
-                        r2 = 0.0
-                        for k in range(nv):
-                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-                        slack = _slack(r2, tol_flag)
+                    nv, cur, r2, slack = _clip_by(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d, r2,
+                                                     tol_flag)
     # rings 2, 3, ... until the certificate holds
     status = STATUS_UNCERTIFIED
     r = 2
@@ -497,14 +499,8 @@ def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
                         continue
                     if nv + 2 > cap:
                         return nv, cur, STATUS_OVERFLOW, r, r2, slack
-                    m = clip_cell_2d(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d)
-                    if m > 0:
-                        nv = m
-                        cur = 1 - cur
-                        r2 = 0.0
-                        for k in range(nv):
-                            r2 = max(r2, X[cur, k] * X[cur, k] + Y[cur, k] * Y[cur, k])
-                        slack = _slack(r2, tol_flag)
+                    nv, cur, r2, slack = _clip_by(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d, r2,
+                                                     tol_flag)
         r += 1
     return nv, cur, status, r, r2, slack
 
