@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import pebigrid
 
@@ -47,3 +48,57 @@ def test_compiled_3d_geometry_matches_the_numpy_reference_on_every_3d_builder():
                      "cell_centroids"):
             x, y = getattr(a, name), getattr(b, name)
             assert np.abs(x - y).max() <= 1e-13 * np.abs(y).max(), (G.kind, name)
+
+
+# --------------------------------------------------------------------- cell and face data
+def _with_data():
+    from pebigrid.testing import example_grid_2d
+
+    G = example_grid_2d(3, 2)
+    return G.with_data(cell_data={"porosity": np.linspace(0.1, 0.3, G.num_cells),
+                                  "active": np.arange(G.num_cells) % 2 == 0,
+                                  "perm": np.ones((G.num_cells, 2)),
+                                  "sites": np.arange(G.num_cells)},
+                       face_data={"multiplier": np.arange(G.num_faces, dtype=float)})
+
+
+def test_cell_and_face_data_are_checked_and_read_only():
+    import pickle
+
+    G = _with_data()
+    assert set(G.cell_data) == {"porosity", "active", "perm", "sites"}
+    with pytest.raises(ValueError, match="read-only"):
+        G.cell_data["porosity"][0] = 1.0
+    with pytest.raises(TypeError):
+        G.cell_data["new"] = np.zeros(G.num_cells)
+    with pytest.raises(pebigrid.InvalidGridError, match=r"cell_data\['x'\] has 3 rows, expected 6"):
+        G.with_data(cell_data={"x": np.zeros(3)})
+    with pytest.raises(pebigrid.InvalidGridError, match="numbers or booleans"):
+        G.with_data(face_data={"name": np.array(["a"] * G.num_faces)})
+    H = pickle.loads(pickle.dumps(G))
+    assert np.array_equal(H.cell_data["perm"], G.cell_data["perm"])
+    assert G.info["porosity"] is G.cell_data["porosity"]      # as before 0.2
+
+
+@pytest.mark.parametrize("ext", ["npz", "vtu"])
+def test_cell_and_face_data_survive_the_files(tmp_path, ext):
+    G = _with_data()
+    pebigrid.write(G, tmp_path / f"g.{ext}")
+    H = pebigrid.read(tmp_path / f"g.{ext}")
+    for mine, theirs in ((G.cell_data, H.cell_data), (G.face_data, H.face_data)):
+        assert set(mine) == set(theirs)
+        for k, v in mine.items():
+            assert theirs[k].dtype == v.dtype and np.array_equal(theirs[k], v), k
+
+
+def test_edits_and_layers_carry_the_data():
+    G = _with_data()
+    L = pebigrid.make_layered_grid(G, [1.0, 2.0])
+    assert np.array_equal(L.cell_data["porosity"], np.tile(G.cell_data["porosity"], 2))
+    assert set(L.face_data) == {"face_interface"}
+    drop = np.zeros(L.num_cells, bool)
+    drop[[0, 7]] = True
+    R, maps = pebigrid.remove_cells(L, drop)
+    for k, v in L.cell_data.items():
+        assert np.array_equal(R.cell_data[k], v[maps.cell]), k
+    assert np.array_equal(R.face_data["face_interface"], L.face_data["face_interface"][maps.face])

@@ -193,7 +193,7 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
     ----------
     grid : Grid
         A layered grid from :func:`pebigrid.make_layered_grid` (``grid.cell_layer``,
-        ``grid.info["cell_2d"]``), possibly already folded by :func:`shift_depth`.
+        ``grid.cell_data["cell_2d"]``), possibly already folded by :func:`shift_depth`.
     compartment : (num_cells_2d,) array_like of int
         Compartment of every cell of the areal grid, e.g. :func:`pebigrid.compartments`.
     remove_top, remove_bottom : int or (num_compartments,) array_like of int
@@ -208,7 +208,7 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
         (``num_side_segments + 1``) boundary segment of :func:`~pebigrid.make_layered_grid`,
         so the new top surface is labelled as top; vertical faces exposed between
         compartments of different heights (steps across faults) get
-        ``info["cut_segment"]``.  ``info["compartment"]`` holds each cell's compartment.
+        ``info["cut_segment"]``.  ``cell_data["compartment"]`` holds each cell's compartment.
     maps : IndexMaps
 
     Raises
@@ -230,16 +230,16 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
     >>> from pebigrid.layered import make_layered_grid
     >>> grid = make_layered_grid(example_grid_2d(2, 1), 1.0, num_layers=4)
     >>> H, maps = erode_layers(grid, [0, 1], remove_top=[1, 0], remove_bottom=[0, 2])
-    >>> H.cell_layer.tolist(), H.info["compartment"].tolist()
+    >>> H.cell_layer.tolist(), H.cell_data["compartment"].tolist()
     ([0, 1, 1, 2, 3], [1, 0, 1, 0, 0])
     """
-    if not isinstance(grid, Grid) or grid.dim != 3 or "cell_2d" not in grid.info \
+    if not isinstance(grid, Grid) or grid.dim != 3 or "cell_2d" not in grid.cell_data \
             or np.any(grid.cell_layer < 0):
         raise InvalidGeometryError(
             "erode_layers needs a layered 3D grid (from make_layered_grid: cell_layer and "
-            "info['cell_2d'])")
+            "cell_data['cell_2d'])")
     info = grid.info
-    cell_2d = np.asarray(info["cell_2d"], np.int64)
+    cell_2d = np.asarray(grid.cell_data["cell_2d"], np.int64)
     nl = int(info.get("num_layers", int(grid.cell_layer.max()) + 1))
     comp = np.asarray(compartment)
     if comp.ndim != 1 or not np.issubdtype(comp.dtype, np.integer) \
@@ -263,14 +263,15 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
     H, maps = remove_cells(grid, flag)
     bseg = H.boundary_segment.copy()
     nsides = int(info.get("num_side_segments", 0))
-    iface = H.info.get("face_interface")
+    iface = H.face_data.get("face_interface")
     if iface is not None:
         cut = maps.cut_faces
         horiz = cut[iface[cut] >= 0]
         kept = H.neighbors[horiz, 0]
         bseg[horiz] = np.where(iface[horiz] == H.cell_layer[kept], nsides, nsides + 1)
-    new_info = dict(H.info, compartment=c3[maps.cell], eroded_top=top, eroded_bottom=bottom)
-    return replace(H, boundary_segment=bseg, _info=new_info), maps
+    new_info = dict(H._info, eroded_top=top, eroded_bottom=bottom)
+    return replace(H, boundary_segment=bseg, cell_data=dict(H.cell_data, compartment=c3[maps.cell]),
+                   _info=new_info), maps
 
 
 def _rng(seed):

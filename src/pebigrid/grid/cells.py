@@ -15,8 +15,6 @@ __all__ = ["IndexMaps", "compartments", "remove_cells"]
 
 #: ``G.info`` arrays known to hold one value per cell / per face (re-indexed by
 #: :func:`remove_cells` even where the counts of cells, faces and nodes coincide).
-_CELL_INFO = ("cell_2d", "compartment")
-_FACE_INFO = ("face_interface",)
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,8 +114,9 @@ def remove_cells(grid: Grid, mask: ArrayLike, *,
         follow their cells and faces: ``sites``, ``cell_constraint``, ``site_index``,
         ``cell_layer``, ``face_constraint`` (a fault face that becomes a boundary face keeps
         its label), ``boundary_segment`` (``cut_segment`` for the new boundary faces).
-        ``grid.info`` arrays with one entry per cell, face or node are re-indexed
-        (``cell_2d``, ``face_interface`` of layered grids, ...), ``info["well_cells"]``
+        ``cell_data`` and ``face_data`` are re-indexed (``cell_2d``, ``face_interface``
+        of layered grids, properties; face data is not re-signed where a face is
+        flipped), ``info["well_cells"]``
         lists only the kept cells (new indices); ``info["num_removed_cells"]`` counts
         the removed cells.  ``kind`` is kept.
     maps : IndexMaps
@@ -194,36 +193,22 @@ def remove_cells(grid: Grid, mask: ArrayLike, *,
                  sites=grid.sites[cell], face_constraint=grid.face_constraint[face],
                  cell_constraint=grid.cell_constraint[cell], boundary_segment=bseg,
                  site_index=grid.site_index[cell], cell_layer=grid.cell_layer[cell], kind=grid.kind,
-                 _info=info)
+                 cell_data={k: v[cell] for k, v in grid.cell_data.items()},
+                 face_data={k: v[face] for k, v in grid.face_data.items()}, _info=info)
     return G_new, maps
 
 
 def _reindex_info(G: Grid, maps: IndexMaps) -> dict:
-    """``G.info`` with its per-cell / per-face / per-node arrays re-indexed."""
-    sizes = {"cell": (G.num_cells, maps.cell), "face": (G.num_faces, maps.face),
-             "node": (G.num_nodes, maps.node)}
-    out = {}
-    for key, value in G.info.items():
-        if key == "well_cells" and isinstance(value, (list, tuple)):
-            mapped = []
-            for cells in value:
-                c = maps.new_cell[np.asarray(cells, np.int64)]
-                mapped.append(c[c >= 0])
-            out[key] = mapped
-            continue
-        if not isinstance(value, np.ndarray) or value.ndim == 0:
-            out[key] = value
-            continue
-        if key in _CELL_INFO:
-            kinds = ["cell"]
-        elif key in _FACE_INFO:
-            kinds = ["face"]
-        else:
-            kinds = [k for k, (n, _) in sizes.items() if value.shape[0] == n]
-        if len(kinds) == 1 and value.shape[0] == sizes[kinds[0]][0]:
-            out[key] = value[sizes[kinds[0]][1]]
-        else:
-            out[key] = value
+    """``G``'s builder facts for the grid with cells removed: the cells along each well
+    (``well_cells``) renumbered; per-cell and per-face arrays are in ``cell_data`` /
+    ``face_data``, re-indexed by the caller."""
+    out = dict(G._info)
+    if isinstance(out.get("well_cells"), (list, tuple)):
+        mapped = []
+        for cells in out["well_cells"]:
+            c = maps.new_cell[np.asarray(cells, np.int64)]
+            mapped.append(c[c >= 0])
+        out["well_cells"] = mapped
     return out
 
 

@@ -12,11 +12,13 @@ Conventions (as MRST, but 0-based):
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGridError
 from .arrays import Csr, Geometry, _frozen, read_only  # noqa: F401  (re-exported)
@@ -54,6 +56,12 @@ class Grid:
         Layer of each cell in layered (2.5D) grids, -1 otherwise.
     kind : str
         Name of the constructor that built the grid (stored as MRST's ``G.type``).
+    cell_data, face_data : mapping of str to array_like, optional
+        Further per-cell and per-face arrays (first axis ``num_cells`` / ``num_faces``):
+        the 2D cell under a layered cell (``cell_2d``), a cell's compartment, the layer
+        interface of a face (``face_interface``), a property.  Stored read-only; edits
+        (:func:`~pebigrid.remove_cells`) re-index them and the writers that can hold them
+        (``.npz``, ``.vtu``) write them.  Use :meth:`with_data` to add some.
     """
 
     nodes: NDArray[np.float64]
@@ -67,6 +75,8 @@ class Grid:
     site_index: NDArray[np.int64] | None = None
     cell_layer: NDArray[np.int64] | None = None
     kind: str = "grid"
+    cell_data: Mapping[str, NDArray] = field(default_factory=dict, repr=False)
+    face_data: Mapping[str, NDArray] = field(default_factory=dict, repr=False)
     _info: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -100,6 +110,20 @@ class Grid:
             if value.size != n:
                 raise InvalidGridError(f"{name} has {value.size} entries, expected {n}")
             object.__setattr__(self, name, value)
+        for name, n in (("cell_data", nc), ("face_data", nf)):
+            object.__setattr__(self, name, _checked_data(name, getattr(self, name), n))
+
+    def with_data(self, *, cell_data: Mapping[str, ArrayLike] | None = None,
+                  face_data: Mapping[str, ArrayLike] | None = None) -> Grid:
+        """A copy of the grid with these per-cell / per-face arrays added (or replaced).
+
+        >>> from pebigrid.testing import example_grid_2d
+        >>> G = example_grid_2d(2, 1).with_data(cell_data={"porosity": [0.2, 0.25]})
+        >>> G.cell_data["porosity"].tolist()
+        [0.2, 0.25]
+        """
+        return dataclasses.replace(self, cell_data={**self.cell_data, **(cell_data or {})},
+                                   face_data={**self.face_data, **(face_data or {})})
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -126,8 +150,11 @@ class Grid:
 
     @property
     def info(self) -> dict:
-        """Read-only facts the builder recorded (tolerances used, sites dropped, timings)."""
-        return dict(self._info)
+        """Facts the builder recorded (tolerances used, sites dropped, timings), a copy.
+
+        The per-cell and per-face arrays of :attr:`cell_data` and :attr:`face_data` are
+        listed here too, as they were before 0.2 (``G.info["cell_2d"]``)."""
+        return {**self.cell_data, **self.face_data, **self._info}
 
     # --------------------------------------------------------------- geometry
     @cached_property
@@ -158,6 +185,49 @@ class Grid:
     def __repr__(self) -> str:
         return (f"Grid(dim={self.dim}, num_cells={self.num_cells}, num_faces={self.num_faces}, "
                 f"num_nodes={self.num_nodes}, kind={self.kind!r})")
+
+
+class GridData(Mapping):
+    """A read-only mapping of names to read-only arrays (:attr:`Grid.cell_data`,
+    :attr:`Grid.face_data`); it pickles, unlike a mapping proxy."""
+
+    def __init__(self, arrays: dict[str, NDArray]) -> None:
+        self._arrays = dict(arrays)
+
+    def __getitem__(self, key: str) -> NDArray:
+        return self._arrays[key]
+
+    def __iter__(self):
+        return iter(self._arrays)
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+    def __repr__(self) -> str:
+        return "GridData({" + ", ".join(f"{k!r}: {v.dtype}{list(v.shape)}"
+                                        for k, v in self._arrays.items()) + "})"
+
+
+def _checked_data(name: str, data, n: int) -> Mapping[str, NDArray]:
+    """``data`` as a read-only mapping of read-only arrays whose first axis is ``n``."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise InvalidGridError(f"{name} must be a mapping of names to arrays, got "
+                               f"{type(data).__name__}")
+    out = {}
+    for key, value in data.items():
+        if not isinstance(key, str) or not key:
+            raise InvalidGridError(f"{name} keys must be non-empty strings, got {key!r}")
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf":
+            raise InvalidGridError(f"{name}[{key!r}] must hold numbers or booleans, got "
+                                   f"dtype {arr.dtype}")
+        if arr.ndim == 0 or arr.shape[0] != n:
+            raise InvalidGridError(f"{name}[{key!r}] has {arr.shape[0] if arr.ndim else 0} "
+                                   f"rows, expected {n}")
+        out[key] = _frozen(arr, arr.dtype)
+    return GridData(out)
 
 
 def _cell_nodes_2d(g: Grid) -> Csr:

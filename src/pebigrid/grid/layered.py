@@ -32,11 +32,12 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     -------
     Grid
         ``kind="layeredGrid"``.  Cell ``k * nc + c`` is 2D cell ``c`` in layer ``k``
-        (``G.cell_layer``; ``G.info["cell_2d"]`` holds ``c``).  Faces: first the vertical
+        (``G.cell_layer``; ``G.cell_data["cell_2d"]`` holds ``c``; the 2D grid's own
+        ``cell_data`` is repeated in every layer).  Faces: first the vertical
         faces, ``k * nf + f`` above 2D face ``f`` in layer ``k`` (they keep its
         ``face_constraint`` and ``boundary_segment``), then the horizontal faces,
         ``nl * nf + j * nc + c`` at interface ``j`` (0 = top surface, ``nl`` = bottom)
-        under or over 2D cell ``c``; ``G.info["face_interface"]`` gives ``j`` (-1 for
+        under or over 2D cell ``c``; ``G.face_data["face_interface"]`` gives ``j`` (-1 for
         vertical faces) and their ``boundary_segment`` is ``num_sides`` (top) or
         ``num_sides + 1`` (bottom), ``num_sides = G.info["num_side_segments"]`` being one
         more than the largest 2D boundary segment.  Cells keep ``cell_constraint``;
@@ -146,9 +147,8 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     zmid = 0.5 * (z[:-1] + z[1:])
     sites = np.column_stack([np.tile(g.sites, (nl, 1)), np.repeat(zmid, nc)])
     info = dict(num_layers=nl, layer_thickness=t.copy(), z_top=float(z_top),
-                cell_2d=cell2, face_interface=np.concatenate(
-                    [np.full(nv, -1), np.repeat(np.arange(nl + 1), nc)]),
                 num_side_segments=nsides, grid_2d_kind=g.kind)
+    face_interface = np.concatenate([np.full(nv, -1), np.repeat(np.arange(nl + 1), nc)])
     ccons = np.tile(g.cell_constraint, nl)
     sidx = np.tile(g.site_index, nl) + layer_c * (int(g.site_index.max()) + 1 if nc else 0)
     del vquad, hidx, vnb, hnb, vert, f2, lev
@@ -163,7 +163,10 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     return Grid(nodes=nodes, face_nodes=Csr(face_ptr, face_idx), cell_faces=Csr(ptr, idx),
                 neighbors=neighbors, sites=sites, face_constraint=fcons,
                 cell_constraint=ccons, boundary_segment=bseg, site_index=sidx,
-                cell_layer=layer_c, kind="layeredGrid", _info=info)
+                cell_layer=layer_c, kind="layeredGrid",
+                cell_data={**{k: np.tile(v, (nl,) + (1,) * (v.ndim - 1))
+                              for k, v in g.cell_data.items()}, "cell_2d": cell2},
+                face_data={"face_interface": face_interface}, _info=info)
 
 
 def _layered_shape(G: Grid):
@@ -171,13 +174,13 @@ def _layered_shape(G: Grid):
     :class:`InvalidGridError`."""
     info = G.info
     nl = info.get("num_layers")
-    if G.dim != 3 or nl is None or "cell_2d" not in info or "face_interface" not in info:
+    if G.dim != 3 or nl is None or "cell_2d" not in G.cell_data or "face_interface" not in G.face_data:
         raise InvalidGridError("not a layered grid (make it with make_layered_grid)")
     nl = int(nl)
     nc, rem = divmod(G.num_cells, nl)
     nv = G.num_faces - (nl + 1) * nc
     nf, rem2 = divmod(nv, nl) if nv >= 0 else (0, 1)
-    if rem or rem2 or not np.array_equal(G.info["cell_2d"], np.tile(np.arange(nc), nl)):
+    if rem or rem2 or not np.array_equal(G.cell_data["cell_2d"], np.tile(np.arange(nc), nl)):
         raise InvalidGridError(
             "the layered grid is not complete (cells were removed, e.g. by erosion): its "
             "areal grid and layer surfaces are not defined column by column")
@@ -214,7 +217,7 @@ def areal_grid(grid: Grid) -> Grid:
     rows = cf.row_of_entry
     keep = (rows < nc) & (cf.indices < nf)
     counts = np.bincount(rows[keep], minlength=nc)
-    info = {k: v for k, v in grid.info.items() if k not in ("cell_2d", "face_interface")}
+    info = dict(grid._info)
     return Grid(nodes=grid.nodes[:n2, :2], face_nodes=Csr(np.arange(nf + 1) * 2,
                                                         quads[:, :2].ravel()),
                 cell_faces=Csr(np.concatenate([[0], np.cumsum(counts)]), cf.indices[keep]),

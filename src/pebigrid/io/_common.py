@@ -81,7 +81,8 @@ def _check_range(name: str, values: NDArray, lo: int, hi: int, prefix: str) -> N
 
 
 def grid_from_arrays(arrays: Mapping[str, NDArray], kind: str, path: str | os.PathLike,
-                     info: str = "") -> Grid:
+                     info: str = "", *, cell_data: Mapping[str, NDArray] | None = None,
+                     face_data: Mapping[str, NDArray] | None = None) -> Grid:
     """Build a Grid from the arrays of :data:`GRID_ARRAYS` read from ``path``.
 
     Checks shapes, dtypes and index ranges, and turns every inconsistency into a
@@ -119,6 +120,8 @@ def grid_from_arrays(arrays: Mapping[str, NDArray], kind: str, path: str | os.Pa
             site_index=ints["site_index"],
             cell_layer=ints["cell_layer"],
             kind=str(kind),
+            cell_data=cell_data or {},
+            face_data=face_data or {},
         )
     except (PebigridError, ValueError, TypeError) as err:
         raise ReadError(f"{prefix}: inconsistent grid arrays ({err})") from err

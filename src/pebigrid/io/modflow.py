@@ -57,7 +57,7 @@ def _eroded_surfaces(G: Grid, areal: Grid):
     inactive; above and below a column's kept cells they get :data:`ERODED_THICKNESS`."""
     nl = int(G.info.get("num_layers", int(G.cell_layer.max()) + 1))
     nc = areal.num_cells
-    c2 = np.asarray(G.info["cell_2d"], np.int64)
+    c2 = np.asarray(G.cell_data["cell_2d"], np.int64)
     lay = G.cell_layer
     if c2.shape != (G.num_cells,) or np.any(lay < 0) or c2.max() >= nc:
         raise InvalidGridError("the layered grid's cell_2d / cell_layer do not match areal")
@@ -216,7 +216,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
             areal_2d = areal_grid(grid)
             depth = layer_surfaces(grid)
         except InvalidGridError as exc:
-            if areal is None or "cell_2d" not in grid.info:
+            if areal is None or "cell_2d" not in grid.cell_data:
                 raise InvalidGridError(
                     f"MODFLOW 6 DISV takes a 2D grid with top and botm, or a layered grid "
                     f"from make_layered_grid (pass areal= the 2D grid for one with removed "

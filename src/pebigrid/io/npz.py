@@ -4,8 +4,9 @@ The archive holds the arrays named in :data:`pebigrid.io._common.GRID_ARRAYS`
 (``nodes``, ``face_nodes_indptr``, ``face_nodes_indices``, ``cell_faces_indptr``,
 ``cell_faces_indices``, ``neighbors``, ``sites``, ``face_constraint``, ``cell_constraint``,
 ``boundary_segment``, ``site_index``, ``cell_layer``) with their Grid dtypes, plus ``kind``
-(a 0-d unicode array) and ``pebigrid_npz_version`` (a 0-d int64, currently 1).  It is
-written uncompressed and read without pickle.
+(a 0-d unicode array), ``pebigrid_npz_version`` (a 0-d int64, currently 1), and every
+array of ``cell_data`` / ``face_data`` as ``cell_data.<name>`` / ``face_data.<name>``
+with its own dtype.  It is written uncompressed and read without pickle.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def write(grid: Grid, path: str | os.PathLike) -> None:
     arrays = grid_arrays(grid)
     arrays["kind"] = np.array(grid.kind)
     arrays["pebigrid_npz_version"] = np.array(FORMAT_VERSION, dtype=np.int64)
+    for prefix, data in (("cell_data.", grid.cell_data), ("face_data.", grid.face_data)):
+        arrays.update({prefix + k: v for k, v in data.items()})
     with open(path, "wb") as f:
         np.savez(f, **arrays)
 
@@ -61,8 +64,11 @@ def read(path: str | os.PathLike) -> Grid:
                 raise ReadError(f"{prefix}: missing arrays {', '.join(missing)}")
             arrays = {name: data[name] for name in GRID_ARRAYS}
             kind = str(data["kind"])
+            extra = {p: {n[len(p):]: data[n] for n in data.files if n.startswith(p)}
+                     for p in ("cell_data.", "face_data.")}
     except ReadError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as err:
         raise ReadError(f"{prefix}: corrupt or truncated file ({err})") from err
-    return grid_from_arrays(arrays, kind, p, " as a pebigrid .npz archive")
+    return grid_from_arrays(arrays, kind, p, " as a pebigrid .npz archive",
+                            cell_data=extra["cell_data."], face_data=extra["face_data."])

@@ -10,15 +10,19 @@ What the file holds
 * ``CellData``: ``cell_volumes`` (Float64), ``sites`` (Float64, three components),
   ``cell_constraint``, ``site_index``, ``cell_layer`` (Int64, -1 where the grid has no
   layers), ``adjacent_face_constraint`` (Int64: the smallest face-constraint index among
-  the cell's faces, -1 for none, so fault-side cells can be coloured), and
-  ``compartment``, ``cell_2d`` (Int64) when ``G.info`` holds them (layered and eroded
-  grids); for viewing in ParaView.  With ``quality=True`` also the per-cell quality
+  the cell's faces, -1 for none, so fault-side cells can be coloured), and every array of
+  ``G.cell_data`` under its own name (``cell_2d`` of layered grids, ``compartment`` of
+  eroded ones, properties; ``cell_data.<name>`` where a name is one of the above);
+  for viewing in ParaView.  With ``quality=True`` also the per-cell quality
   fields of :func:`cell_quality_fields`.  :func:`read` ignores every cell array but
   ``sites``, ``cell_constraint``, ``site_index`` and ``cell_layer``.
 * ``FieldData``: everything else that determines the Grid exactly (``dim``,
   ``face_nodes_indptr``, ``face_nodes_indices``, ``cell_faces_indptr``,
   ``cell_faces_indices``, ``neighbors`` with two components, ``face_constraint``,
-  ``boundary_segment``, the ``kind`` string and ``pebigrid_vtu_version``).
+  ``boundary_segment``, the ``kind`` string and ``pebigrid_vtu_version``), the arrays of
+  ``G.face_data`` as ``face_data.<name>``, and ``pebigrid_data``, a JSON string naming
+  the kind, dtype and shape of every ``cell_data`` / ``face_data`` array, so that
+  :func:`read` restores them exactly.
 
 Arrays are written inline as uncompressed base64 binary, little-endian, with UInt64
 headers, so floats survive bit for bit.
@@ -34,6 +38,7 @@ survived.  It needs that field data: it restores grids this package wrote, not a
 from __future__ import annotations
 
 import base64
+import json
 import lzma
 import os
 import re
@@ -350,21 +355,42 @@ def cell_quality_fields(grid: Grid) -> dict[str, NDArray]:
             "max_orthogonality_angle": angle, "max_bisector_offset": bisector}
 
 
+#: CellData names the writer uses itself (a cell_data array of one of these names is
+#: stored as ``cell_data.<name>``)
+_OWN_CELL_ARRAYS = ("cell_volumes", "sites", "cell_constraint", "site_index", "cell_layer",
+                    "adjacent_face_constraint")
+
+
 def _label_fields(grid: Grid) -> dict[str, NDArray]:
-    """Cell labels beyond the Grid's own: fault-side cells, and ``info`` cell arrays."""
+    """Cell labels beyond the Grid's own: the cells beside a face constraint."""
     cf = grid.cell_faces
     fc = grid.face_constraint[cf.indices]
     big = np.iinfo(np.int64).max
     adj = np.full(grid.num_cells, big, dtype=np.int64)
     np.minimum.at(adj, cf.row_of_entry, np.where(fc >= 0, fc, big))
     adj[adj == big] = -1
-    out = {"adjacent_face_constraint": adj}
-    for key in ("compartment", "cell_2d"):
-        value = grid.info.get(key)
-        if isinstance(value, np.ndarray) and value.shape == (grid.num_cells,) \
-                and value.dtype.kind in "iu":
-            out[key] = value.astype(np.int64)
-    return out
+    return {"adjacent_face_constraint": adj}
+
+
+def _data_fields(grid: Grid) -> tuple[list[str], list[str]]:
+    """``grid.cell_data`` as CellData arrays (named as in the grid; booleans as UInt8)
+    and ``grid.face_data`` as FieldData arrays ``face_data.<name>``, with a FieldData
+    string ``pebigrid_data`` (JSON) naming each array's kind, dtype and shape."""
+    cells, fields, catalogue = [], [], {}
+    for kind, data in (("cell", grid.cell_data), ("face", grid.face_data)):
+        for key, value in data.items():
+            as_cell = kind == "cell" and key not in _OWN_CELL_ARRAYS
+            name = key if as_cell else f"{kind}_data.{key}"
+            stored = value.astype(np.uint8) if value.dtype == bool else value
+            comps = int(np.prod(value.shape[1:], dtype=np.int64)) if value.ndim > 1 else 1
+            arr = np.ascontiguousarray(stored).reshape(value.shape[0], comps)
+            (cells if as_cell else fields).append(
+                _data_array(name, arr, components=comps, tuples=not as_cell))
+            catalogue[name] = dict(kind=kind, key=key, dtype=value.dtype.str,
+                                   shape=list(value.shape[1:]))
+    if catalogue:
+        fields.append(_string_array("pebigrid_data", json.dumps(catalogue)))
+    return cells, fields
 
 
 def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None:
@@ -421,6 +447,8 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
     if quality:
         extra.update(cell_quality_fields(grid))
     cell_data += [_data_array(name, np.ascontiguousarray(v)) for name, v in extra.items()]
+    data_cells, data_fields = _data_fields(grid)
+    cell_data += data_cells
     field_data = [
         _data_array("pebigrid_vtu_version", np.array([FORMAT_VERSION], np.int64), tuples=True),
         _data_array("dim", np.array([grid.dim], np.int64), tuples=True),
@@ -432,6 +460,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
         _data_array("face_constraint", grid.face_constraint, tuples=True),
         _data_array("boundary_segment", grid.boundary_segment, tuples=True),
         _string_array("kind", grid.kind),
+        *data_fields,
     ]
     text = (
         '<?xml version="1.0"?>\n'
@@ -736,4 +765,15 @@ def _read(p: Path, prefix: str) -> Grid:
         "site_index": cells["site_index"],
         "cell_layer": cells["cell_layer"],
     }
-    return grid_from_arrays(arrays, kind_text, p, " as a pebigrid VTK XML file")
+    extra = {"cell": {}, "face": {}}
+    if "pebigrid_data" in field:
+        try:
+            catalogue = json.loads(str(field["pebigrid_data"][0]))
+            for name, c in catalogue.items():
+                source = cells if name in cells else field
+                value = np.asarray(source[name]).astype(np.dtype(c["dtype"]), copy=False)
+                extra[c["kind"]][c["key"]] = value.reshape(-1, *c["shape"])
+        except (ValueError, KeyError, TypeError) as err:
+            raise ReadError(f"{prefix}: corrupt pebigrid_data ({err})") from err
+    return grid_from_arrays(arrays, kind_text, p, " as a pebigrid VTK XML file",
+                            cell_data=extra["cell"], face_data=extra["face"])
