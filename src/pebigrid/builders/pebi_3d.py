@@ -178,7 +178,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     >>> round(float(G.geometry.cell_volumes.sum()), 12)
     1.0
     """
-    from ..sites.cell_sites_3d import conflict_mask_3d, line_sites_3d
+    from ..sites.cell_sites_3d import line_sites_3d
+    from ..sites.conflicts import conflict_mask
     from ..voronoi.clipped_3d import box_pebi_3d
     from ..voronoi.mirrored_3d import mirrored_pebi_3d
 
@@ -234,10 +235,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         if prot_layer:
             r = _PROT_CLEAR * np.maximum(ws.spacing, ws.protection_spacing.max(initial=0.0)
                                          if prot_d is not None else ws.spacing)
-            removed = conflict_mask_3d(bg, ws.sites, r)
-            removed |= conflict_mask_3d(bg, ws.protection, 0.75 * ws.protection_spacing)
+            removed = conflict_mask(bg, ws.sites, r)
+            removed |= conflict_mask(bg, ws.protection, 0.75 * ws.protection_spacing)
         else:
-            removed = conflict_mask_3d(bg, ws.sites, ws.spacing)
+            removed = conflict_mask(bg, ws.sites, ws.spacing)
     else:
         use = np.zeros(0, bool)
         removed = np.zeros(len(bg), bool)
@@ -245,16 +246,16 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     if fs is not None:
         # the surface first: well sites inside a fault sphere go, background sites too
         fr = fs.radii
-        in_f = conflict_mask_3d(ws.sites - o, fs.points, fr * (1 - 1e-6))
+        in_f = conflict_mask(ws.sites - o, fs.points, fr * (1 - 1e-6))
         nwell_removed = int((use & in_f).sum())
         use = use & ~in_f
-        removed |= conflict_mask_3d(bg - o, fs.points, fr)
+        removed |= conflict_mask(bg - o, fs.points, fr)
     prot = ws.protection
     if len(prot):
         pgap = np.minimum(prot - lo, hi - prot).min(axis=1)
         prot = prot[pgap > _ON_BOUNDARY * ws.protection_spacing + tol]
         if fs is not None and len(prot):
-            prot = prot[~conflict_mask_3d(prot - o, fs.points, fs.radii)]
+            prot = prot[~conflict_mask(prot - o, fs.points, fs.radii)]
     wsite = np.flatnonzero(use)
     bg_kept = bg[~removed]
     nf = fs.num_sites if fs is not None else 0

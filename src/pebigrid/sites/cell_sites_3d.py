@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 from .._deprecation import renamed
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
+from .conflicts import conflict_mask
 
 __all__ = ["LineSites3D", "line_sites_3d", "line_conflict_removal_3d"]
 
@@ -513,21 +514,8 @@ def line_conflict_removal_3d(points: ArrayLike, well_sites: ArrayLike,
     from ..geometry.polygons import as_points
 
     pts = as_points(points, "points", dim=3)
-    return pts[~conflict_mask_3d(pts, as_points(well_sites, "well_sites", dim=3), radii)]
+    return pts[~conflict_mask(pts, as_points(well_sites, "well_sites", dim=3), radii)]
 
-
-def conflict_mask_3d(pts: NDArray, cen: NDArray, radii) -> NDArray[np.bool_]:
-    r = np.broadcast_to(np.asarray(radii, dtype=float), (len(cen),))
-    if np.any(~np.isfinite(r)) or np.any(r < 0):
-        raise InvalidGeometryError("radii must be finite and non-negative")
-    out = np.zeros(len(pts), bool)
-    if len(pts) == 0 or len(cen) == 0:
-        return out
-    hits = cKDTree(pts).query_ball_point(cen, r * (1 + 1e-9))
-    for lst in hits:
-        if lst:
-            out[lst] = True
-    return out
 
 
 #: the name before 0.2 (kept as an alias)

@@ -13,12 +13,14 @@ __all__ = ["remove_conflict_points", "conflict_mask"]
 
 
 def conflict_mask(points: ArrayLike, centres: ArrayLike, radii: ArrayLike) -> NDArray[np.bool_]:
-    """True for every point inside (or on) any of the circles ``(centres, radii)``.
+    """True for every point inside (or on) any of the circles -- in 3D the spheres --
+    ``(centres, radii)``: the one conflict test of the 2D and 3D builders.
 
     Parameters
     ----------
-    points : (n, 2) array_like of float [m]
-    centres : (m, 2) array_like of float [m]
+    points : (n, 2) or (n, 3) array_like of float [m]
+    centres : (m, 2) or (m, 3) array_like of float [m]
+        In the points' dimension.
     radii : float or (m,) array_like of float [m]
         Non-negative.
 
@@ -31,21 +33,20 @@ def conflict_mask(points: ArrayLike, centres: ArrayLike, radii: ArrayLike) -> ND
     >>> conflict_mask([[0, 0], [2, 0]], [[0.1, 0]], 0.5).tolist()
     [True, False]
     """
-    pts = as_points(points, "points")
-    cen = as_points(centres, "centres")
+    dim = np.shape(points)[1] if np.ndim(points) == 2 else 2
+    pts = as_points(points, "points", dim=dim if dim in (2, 3) else 2)
+    cen = as_points(centres, "centres", dim=pts.shape[1])
     r = np.broadcast_to(np.asarray(radii, dtype=float), (len(cen),))
     if np.any(~np.isfinite(r)) or np.any(r < 0):
         raise InvalidGeometryError("radii must be finite and non-negative")
     out = np.zeros(len(pts), bool)
     if len(pts) == 0 or len(cen) == 0:
         return out
-    tree = cKDTree(pts)
-    # Group circles by radius scale so each query uses a tight ball.
-    rmax = float(r.max())
-    hits = tree.query_ball_point(cen, r * (1 + 1e-9), workers=-1) if rmax > 0 else []
-    for lst in hits:
-        if lst:
-            out[lst] = True
+    if float(r.max()) > 0:
+        hits = cKDTree(pts).query_ball_point(cen, r * (1 + 1e-9), workers=-1)
+        inside = [np.asarray(h, np.int64) for h in hits if h]
+        if inside:
+            out[np.concatenate(inside)] = True
     return out
 
 

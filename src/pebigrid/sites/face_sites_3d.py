@@ -833,8 +833,8 @@ def surface_conflict_removal_3d(points: ArrayLike, centres: ArrayLike,
     [[1.0, 0.0, 0.0]]
     """
     from ..geometry.polygons import as_points
-    from .cell_sites_3d import conflict_mask_3d
+    from .conflicts import conflict_mask
 
     pts = as_points(points, "points", dim=3)
     cen = as_points(centres, "centres", dim=3)
-    return pts[~conflict_mask_3d(pts, cen, radii)]
+    return pts[~conflict_mask(pts, cen, radii)]
