@@ -25,3 +25,62 @@ def lbfgs_direction(g, dinv, mem):
         b = rho * float(np.sum(y * r))
         r += (a - b) * s
     return -r
+
+
+def lbfgs_step(x, E, g, dinv, mem, *, project, evaluate, gradient, memory, max_backtrack,
+               armijo=1e-4, blocked=None, blocked_step=None):
+    """One projected L-BFGS iteration of the 2D and 3D centroidal optimisers.
+
+    The direction is :func:`lbfgs_direction` (the preconditioned gradient ``-dinv g``,
+    a Lloyd step, without memory or when the model points uphill); rows ``blocked`` (an
+    active set: sites whose Lloyd target is infeasible) take ``blocked_step`` instead and
+    are left out of the model.  A backtracking line search (safeguarded quadratic
+    interpolation, at most ``max_backtrack`` trials) of the projected points
+    ``project(x + alpha d, x)`` accepts the first with sufficient decrease (Armijo); if
+    none does, the memory is dropped and the Lloyd direction tried once more.
+
+    ``evaluate(x)`` returns the integrals (with ``.energy``) or None where the energy is
+    undefined (taken as infinite); ``gradient(r)`` the energy gradient of the free rows.
+    Returns ``(x_new, r_new)``, or None when no step lowers the energy; the pair
+    ``(s, y)`` of an accepted step joins ``mem`` (at most ``memory`` pairs).
+    """
+    ga = g
+    if blocked is not None and blocked.size:
+        ga = g.copy()
+        ga[blocked] = 0.0
+    for _attempt in range(2):
+        d = lbfgs_direction(ga, dinv, mem) if mem else -dinv * ga
+        if blocked is not None and blocked.size:
+            d[blocked] = blocked_step
+        gd = float(np.sum(g * d))
+        if not gd < 0 and mem:
+            mem.clear()
+            continue
+        alpha = 1.0
+        for _ in range(max_backtrack):
+            xt = project(x + alpha * d, x)
+            step = xt - x
+            if not np.any(step):
+                break
+            rt = evaluate(xt)
+            Et = rt.energy if rt is not None else np.inf
+            if Et <= E + armijo * min(float(np.sum(g * step)), 0.0):
+                s = step.copy()
+                y = gradient(rt) - g
+                if blocked is not None and blocked.size:
+                    s[blocked] = 0.0
+                    y[blocked] = 0.0
+                sy = float(np.sum(s * y))
+                if sy > 1e-12 * float(np.linalg.norm(s)) * float(np.linalg.norm(y)):
+                    mem.append((s, y, 1.0 / sy))
+                    if len(mem) > memory:
+                        mem.pop(0)
+                return xt, rt
+            den = 2.0 * (Et - E - gd * alpha)
+            a_new = -gd * alpha * alpha / den if np.isfinite(den) and den > 0 and gd < 0 \
+                else 0.5 * alpha
+            alpha = min(max(a_new, 0.1 * alpha), 0.5 * alpha)
+        if not mem:
+            return None
+        mem.clear()  # retry from the preconditioned gradient (a Lloyd step)
+    return None

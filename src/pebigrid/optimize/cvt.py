@@ -66,7 +66,7 @@ from scipy.spatial import cKDTree
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..grid.core import Grid
-from ._lbfgs import lbfgs_direction
+from ._lbfgs import lbfgs_step
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["CIRCLE_MARGIN", "cpg_2d", "cvt_energy_2d"]
@@ -695,55 +695,20 @@ def _lloyd_targets(x, r: _Integrals, nfix: int, feas: _Feasible):
 
 def _lbfgs_step(x, E, g, r: _Integrals, nfix: int, mem: list, feas: _Feasible, evaluate,
                 targets):
-    """One projected L-BFGS iteration; returns ``(x_new, integrals)`` or None when no step
-    length lowers the energy.  Updates the memory ``mem`` in place.
+    """One projected L-BFGS iteration (:func:`~pebigrid.optimize._lbfgs.lbfgs_step`);
+    returns ``(x_new, integrals)`` or None when no step length lowers the energy.
 
     Sites whose Lloyd target ``c_i`` is infeasible (in a forbidden circle, or outside a
     non-convex domain) form the active set: they take the projected Lloyd step
-    ``P(c_i) - s_i`` and are left out of the quasi-Newton model (their gradient and
-    curvature components are zeroed), as in projected Newton methods; the others take the
-    L-BFGS direction.
+    ``P(c_i) - s_i`` and are left out of the quasi-Newton model, as in projected Newton
+    methods; the others take the L-BFGS direction.
     """
-    m = r.mass[nfix:]
-    dinv = np.repeat(0.5 / m, 2).reshape(-1, 2)
+    dinv = np.repeat(0.5 / r.mass[nfix:], 2).reshape(-1, 2)
     _, pc, blocked = targets
-    ga = g.copy()
-    ga[blocked] = 0.0
-    lloyd_blocked = pc[blocked] - x[blocked]
-    for _attempt in range(2):
-        d = lbfgs_direction(ga, dinv, mem) if mem else -dinv * ga
-        if blocked.size:
-            d[blocked] = lloyd_blocked
-        gd = float(np.sum(g * d))
-        if not gd < 0 and mem:
-            mem.clear()
-            continue
-        alpha = 1.0
-        for _ in range(_MAX_BACKTRACK):
-            xt = feas(x + alpha * d, x)
-            step = xt - x
-            if not np.any(step):
-                break
-            rt = evaluate(xt)
-            Et = rt.energy
-            if Et <= E + _ARMIJO * min(float(np.sum(g * step)), 0.0):
-                s = step.copy()
-                y = -2.0 * rt.m1[nfix:] - g
-                s[blocked] = 0.0
-                y[blocked] = 0.0
-                sy = float(np.sum(s * y))
-                if sy > 1e-12 * float(np.linalg.norm(s)) * float(np.linalg.norm(y)):
-                    mem.append((s, y, 1.0 / sy))
-                    if len(mem) > _MEMORY:
-                        mem.pop(0)
-                return xt, rt
-            den = 2.0 * (Et - E - gd * alpha)
-            a_new = -gd * alpha * alpha / den if den > 0 and gd < 0 else 0.5 * alpha
-            alpha = min(max(a_new, 0.1 * alpha), 0.5 * alpha)
-        if not mem:
-            return None
-        mem.clear()  # retry from the preconditioned gradient (a Lloyd step)
-    return None
+    return lbfgs_step(x, E, g, dinv, mem, project=feas, evaluate=evaluate,
+                      gradient=lambda rt: -2.0 * rt.m1[nfix:], memory=_MEMORY,
+                      max_backtrack=_MAX_BACKTRACK, armijo=_ARMIJO, blocked=blocked,
+                      blocked_step=pc[blocked] - x[blocked])
 
 
 def cpg_2d(sites: ArrayLike | int, boundary, *, fixed_points: ArrayLike | None = None,

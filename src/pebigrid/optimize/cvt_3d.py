@@ -36,7 +36,7 @@ from ..voronoi.mirrored_3d import (
     mirrored_diagram,
     sites_inside,
 )
-from ._lbfgs import lbfgs_direction
+from ._lbfgs import lbfgs_step
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["cpg_3d", "cvt_energy_3d"]
@@ -384,46 +384,15 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
                 stop = "energy rose"
                 break
         else:
-            dinv = (0.5 / r.mass[nfix:])[:, None]
-            accepted = None
-            for _attempt in range(2):
-                d = lbfgs_direction(g, dinv, mem) if mem else -dinv * g
-                gd = float(np.sum(g * d))
-                if not gd < 0:
-                    mem.clear()
-                    d = -dinv * g
-                    gd = float(np.sum(g * d))
-                alpha = 1.0
-                for _ in range(_MAX_BACKTRACK):
-                    xt = _project(dom, x + alpha * d, margin, interior)
-                    step = xt - x
-                    if not np.any(step):
-                        break
-                    rt = trial(xt)
-                    Et = rt.energy if rt is not None else np.inf
-                    if Et <= E + _ARMIJO * min(float(np.sum(g * step)), 0.0) and Et < E:
-                        accepted = (xt, rt)
-                        break
-                    # safeguarded quadratic interpolation along the unprojected direction
-                    den = 2.0 * (Et - E - gd * alpha)
-                    a_new = -gd * alpha * alpha / den if np.isfinite(den) and den > 0 \
-                        else 0.5 * alpha
-                    alpha = min(max(a_new, 0.1 * alpha), 0.5 * alpha)
-                if accepted is not None or not mem:
-                    break
-                mem.clear()  # retry from the preconditioned gradient (a Lloyd step)
+            accepted = lbfgs_step(
+                x, E, g, (0.5 / r.mass[nfix:])[:, None], mem,
+                project=lambda xt, _x: _project(dom, xt, margin, interior), evaluate=trial,
+                gradient=lambda rt: -2.0 * rt.m1[nfix:], memory=_MEMORY,
+                max_backtrack=_MAX_BACKTRACK, armijo=_ARMIJO)
             if accepted is None:
                 stop = "line search failed"
                 break
             xt, rt = accepted
-            gt = -2.0 * rt.m1[nfix:]
-            s = xt - x
-            y = gt - g
-            sy = float(np.sum(s * y))
-            if sy > 1e-12 * float(np.sqrt(np.sum(s * s) * np.sum(y * y))):
-                mem.append((s, y, 1.0 / sy))
-                if len(mem) > _MEMORY:
-                    mem.pop(0)
         it += 1
         x, r = xt, rt
         E = r.energy
