@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -592,18 +593,72 @@ class _Segments:
 
 
 def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) -> SplitLines:
+    """:func:`split_at_intersections_2d` (``require_inside``: a constraint wholly outside
+    the boundary is an error), in eight steps: candidate pairs of segments, events
+    (contacts within ``tol`` and crossings), clusters of event points, the walk along
+    every constraint that cuts it into pieces, the clip to the domain, collinear
+    overlaps, the nodes, and the pieces of every constraint."""
     inp = _Input(face_lines, cell_lines, boundary, tol)
-    tol = inp.tol
     if inp.num == 0:
         return _empty(inp)
     S = _Segments(inp)
-    xy = S.xy
-    a_xy, b_xy = xy[S.va], xy[S.vb]
+    pairs = _candidate_pairs(inp, S)
+    ev = _events(inp, S, *pairs)
+    cl = _clusters(inp, S, ev)
+    P = _walk(inp, S, ev, cl)
+    if inp.bnd is not None and len(P.pieces):
+        P = P.select(_inside_domain(inp, P, require_inside))
+    P, ov = _overlaps(P)
+    return _assemble(inp, P, ov, cl)
 
-    # 1. Candidate pairs of segments within reach of each other.
+
+class _Pieces(NamedTuple):
+    """The pieces of the split and, per piece, its constraint (user numbering, faces
+    first), its two end nodes (cluster ids), whether each end is a cut, and its arc-length
+    span along the constraint."""
+
+    pieces: list
+    line: NDArray[np.int64]
+    nodes: NDArray[np.int64]
+    cut: NDArray[np.bool_]
+    span: NDArray[np.float64]
+
+    def select(self, sel: NDArray[np.int64]) -> _Pieces:
+        return _Pieces([self.pieces[k] for k in sel], self.line[sel], self.nodes[sel],
+                       self.cut[sel], self.span[sel])
+
+
+class _Events(NamedTuple):
+    """Points where a segment meets another: the segment, the parameter along it and the
+    point (a vertex, or a crossing numbered after the vertices), plus the crossings."""
+
+    seg: NDArray[np.int64]
+    u: NDArray[np.float64]
+    pt: NDArray[np.int64]
+    x_xy: NDArray[np.float64]
+    x_sin: NDArray[np.float64]
+
+
+class _Clusters(NamedTuple):
+    """Event points merged within ``tol``: all points (vertices, then crossings), their
+    cluster, each cluster's representative point, and which clusters cut constraints."""
+
+    pts: NDArray[np.float64]
+    cl: NDArray[np.int64]
+    rep: NDArray[np.int64]
+    n_event: NDArray[np.int64]
+    n_ends: NDArray[np.int64]
+    active: NDArray[np.bool_]
+
+
+def _candidate_pairs(inp: _Input, S: _Segments):
+    """1. Pairs ``i < j`` of segments within reach of each other (no pair of two boundary
+    edges), and whether they are consecutive on their line (sharing a vertex, or the
+    closing vertex of a closed line): that contact is no event."""
+    a_xy, b_xy = S.xy[S.va], S.xy[S.vb]
     geoms = np.where(S.va == S.vb, shapely.points(a_xy),
                      shapely.linestrings(np.stack([a_xy, b_xy], axis=1)))
-    reach = 2.0 * tol + 64.0 * _EPS * max(inp.scale, inp.diameter)
+    reach = 2.0 * inp.tol + 64.0 * _EPS * max(inp.scale, inp.diameter)
     i, j = shapely.STRtree(geoms).query(geoms, predicate="dwithin", distance=reach)
     keep = j > i
     i, j = i[keep], j[keep]
@@ -613,14 +668,17 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
     keep = gi >= 0
     same = keep & (gi == gj)
     nseg_line = np.diff(S.seg_off)
-    # Consecutive segments of a line share a vertex (a closed line's first and last one
-    # share the closing vertex); that contact is no event.
     after = same & (S.index[j] == S.index[i] + 1)
     closing = same & inp.closed[np.maximum(gi, 0)] & (S.index[i] == 0) \
         & (S.index[j] == nseg_line[np.maximum(gi, 0)] - 1)
-    i, j, after, closing = i[keep], j[keep], after[keep], closing[keep]
+    return i[keep], j[keep], after[keep], closing[keep]
 
-    # 2. Events: a vertex within tol of another segment, or a proper crossing.
+
+def _events(inp: _Input, S: _Segments, i, j, after, closing) -> _Events:
+    """2. Events: a vertex within tol of another segment, or a proper crossing.  A line
+    that touches itself is an error."""
+    tol, xy = inp.tol, S.xy
+    a_xy, b_xy = xy[S.va], xy[S.vb]
     p0, p1, q0, q1 = a_xy[i], b_xy[i], a_xy[j], b_xy[j]
     A0, A1 = _orient(q0, q1, p0), _orient(q0, q1, p1)
     B0, B1 = _orient(p0, p1, q0), _orient(p0, p1, q1)
@@ -642,11 +700,9 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
     ev_seg, ev_u, ev_pt = ev_seg[ev_on], ev_u[ev_on], ev_pt[ev_on]
 
     c = np.flatnonzero(cross)
-    ci, cj = i[c], j[c]
     x_xy, t, u, x_sin = _crossings(p0[c], p1[c], q0[c], q1[c], A0[c], A1[c], B0[c], B1[c])
-    nx = c.size
-    x_id = xy.shape[0] + np.arange(nx)
-    ev_seg = np.concatenate([ev_seg, ci, cj])
+    x_id = xy.shape[0] + np.arange(c.size)
+    ev_seg = np.concatenate([ev_seg, i[c], j[c]])
     ev_u = np.concatenate([ev_u, t, u])
     ev_pt = np.concatenate([ev_pt, x_id, x_id])
 
@@ -658,38 +714,47 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
             f"{inp.what(int(S.line[i[k]]))} comes within the tolerance {tol:.3g} of itself near "
             f"({pt[0]:.6g}, {pt[1]:.6g}) (segments {S.index[i[k]]} and {S.index[j[k]]}); a "
             f"constraint must be a simple polyline")
+    return _Events(ev_seg, ev_u, ev_pt, x_xy, x_sin)
 
-    # 3. Merge points within tol into clusters; pick each cluster's representative.
-    pts = np.vstack([xy, x_xy]) if nx else xy
+
+def _clusters(inp: _Input, S: _Segments, ev: _Events) -> _Clusters:
+    """3. Merge points within tol into clusters; pick each cluster's representative
+    (a constraint vertex before a boundary vertex before the best-conditioned crossing)."""
+    xy, nx = S.xy, ev.x_xy.shape[0]
+    pts = np.vstack([xy, ev.x_xy]) if nx else xy
     npts = pts.shape[0]
-    pairs = cKDTree(pts - inp.center).query_pairs(tol, output_type="ndarray") if npts > 1 \
-        else np.zeros((0, 2), np.int64)
+    pairs = cKDTree(pts - inp.center).query_pairs(inp.tol, output_type="ndarray") \
+        if npts > 1 else np.zeros((0, 2), np.int64)
     # An event whose nearest point is a segment's end vertex is within tol of that vertex:
     # make sure round-off cannot keep the two apart.
-    at0, at1 = ev_u == 0.0, ev_u == 1.0
-    ea = np.concatenate([pairs[:, 0], ev_pt[at0], ev_pt[at1]])
-    eb = np.concatenate([pairs[:, 1], S.va[ev_seg[at0]], S.vb[ev_seg[at1]]])
+    at0, at1 = ev.u == 0.0, ev.u == 1.0
+    ea = np.concatenate([pairs[:, 0], ev.pt[at0], ev.pt[at1]])
+    eb = np.concatenate([pairs[:, 1], S.va[ev.seg[at0]], S.vb[ev.seg[at1]]])
     cl = _components(npts, ea, eb)
     pclass = np.concatenate([np.zeros(S.nv_con, np.int64),
                              np.ones(xy.shape[0] - S.nv_con, np.int64),
                              np.full(nx, 2, np.int64)])
-    key2 = np.concatenate([np.zeros(xy.shape[0]), -x_sin])  # best-conditioned crossing first
+    key2 = np.concatenate([np.zeros(xy.shape[0]), -ev.x_sin])  # best-conditioned first
     order = np.lexsort((np.arange(npts), key2, pclass, cl))
     first = np.r_[True, cl[order][1:] != cl[order][:-1]]
     rep = np.empty(cl.max() + 1 if npts else 0, dtype=np.int64)
     rep[cl[order][first]] = order[first]
-    n_event = np.bincount(cl[ev_pt], minlength=rep.size)
+    n_event = np.bincount(cl[ev.pt], minlength=rep.size)
     ends = np.concatenate([S.vert_off[:-1], S.vert_off[1:] - 1])
     n_ends = np.bincount(cl[ends], minlength=rep.size)
-    active = (n_event > 0) | (n_ends > 0)
+    return _Clusters(pts, cl, rep, n_event, n_ends, (n_event > 0) | (n_ends > 0))
 
-    # 4. Walk each constraint: its vertices and the events on its segments, in order.
-    con_ev = S.line[ev_seg] >= 0
-    ev_seg, ev_u, ev_pt = ev_seg[con_ev], ev_u[con_ev], ev_pt[con_ev]
+
+def _walk(inp: _Input, S: _Segments, ev: _Events, C: _Clusters) -> _Pieces:
+    """4. Walk each constraint: its vertices and the events on its segments, in order,
+    cut at every active cluster."""
+    con_ev = S.line[ev.seg] >= 0
+    ev_seg, ev_u, ev_pt = ev.seg[con_ev], ev.u[con_ev], ev.pt[con_ev]
     ev_line = S.line[ev_seg]
     ev_order = np.lexsort((ev_u, S.index[ev_seg], ev_line))
     ev_seg, ev_u, ev_pt, ev_line = (a[ev_order] for a in (ev_seg, ev_u, ev_pt, ev_line))
     ev_ptr = np.searchsorted(ev_line, np.arange(inp.num + 1))
+    pts, cl, rep, active = C.pts, C.cl, C.rep, C.active
 
     pieces, p_line, p_nodes, p_cut, p_span = [], [], [], [], []
     for g in range(inp.num):
@@ -715,7 +780,7 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
         if inp.closed[g]:
             # The closing vertex is no end unless something else happens there.
             k0 = ccl[0]
-            if n_event[k0] == 0 and n_ends[k0] <= 2:
+            if C.n_event[k0] == 0 and C.n_ends[k0] <= 2:
                 act[[0, -1]] = False
         # Collapse consecutive entries of one active cluster.
         dup = np.r_[False, act[1:] & act[:-1] & (ccl[1:] == ccl[:-1])]
@@ -746,73 +811,76 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
             else:
                 p_cut.append((bool(k0 != 0), bool(k1 != last)))
             p_span.append((s[k0], s[k1]))
+    return _Pieces(pieces, np.array(p_line, dtype=np.int64),
+                   np.array(p_nodes, dtype=np.int64).reshape(-1, 2),
+                   np.array(p_cut, dtype=bool).reshape(-1, 2),
+                   np.array(p_span, dtype=np.float64).reshape(-1, 2))
 
-    p_line = np.array(p_line, dtype=np.int64)
-    p_nodes = np.array(p_nodes, dtype=np.int64).reshape(-1, 2)
-    p_cut = np.array(p_cut, dtype=bool).reshape(-1, 2)
-    p_span = np.array(p_span, dtype=np.float64).reshape(-1, 2)
 
-    # 5. Clip to the domain: keep pieces inside (points: inside or on the boundary).
-    if inp.bnd is not None and len(pieces):
-        inside, on_bnd = _classify(pieces, inp.bnd, tol)
-        has_inside = np.bincount(p_line[inside], minlength=inp.num) > 0
-        missing = np.flatnonzero(~has_inside)
-        if missing.size and require_inside:
-            g = int(missing[0])
-            along = on_bnd[p_line == g]
-            lo, hi = inp.lines[g].min(axis=0), inp.lines[g].max(axis=0)
-            x0, y0, x1, y1 = inp.bnd.bounds
-            where = "runs along the boundary only" if along.all() else \
-                "lies outside the domain and along its boundary" if along.any() else \
-                "lies outside the domain"
-            raise InvalidGeometryError(
-                f"{inp.what(g)} {where}: no part of it is inside the boundary polygon "
-                f"(the constraint spans x in [{lo[0]:.6g}, {hi[0]:.6g}], y in "
-                f"[{lo[1]:.6g}, {hi[1]:.6g}]; the boundary x in [{x0:.6g}, {x1:.6g}], "
-                f"y in [{y0:.6g}, {y1:.6g}])")
-        sel = np.flatnonzero(inside)
-        pieces = [pieces[k] for k in sel]
-        p_line, p_nodes, p_cut, p_span = p_line[sel], p_nodes[sel], p_cut[sel], p_span[sel]
+def _inside_domain(inp: _Input, P: _Pieces, require_inside: bool) -> NDArray[np.int64]:
+    """5. The pieces inside the domain (points: inside or on the boundary); with
+    ``require_inside``, a constraint with none is an error naming where it lies."""
+    inside, on_bnd = _classify(P.pieces, inp.bnd, inp.tol)
+    has_inside = np.bincount(P.line[inside], minlength=inp.num) > 0
+    missing = np.flatnonzero(~has_inside)
+    if missing.size and require_inside:
+        g = int(missing[0])
+        along = on_bnd[P.line == g]
+        lo, hi = inp.lines[g].min(axis=0), inp.lines[g].max(axis=0)
+        x0, y0, x1, y1 = inp.bnd.bounds
+        where = "runs along the boundary only" if along.all() else \
+            "lies outside the domain and along its boundary" if along.any() else \
+            "lies outside the domain"
+        raise InvalidGeometryError(
+            f"{inp.what(g)} {where}: no part of it is inside the boundary polygon "
+            f"(the constraint spans x in [{lo[0]:.6g}, {hi[0]:.6g}], y in "
+            f"[{lo[1]:.6g}, {hi[1]:.6g}]; the boundary x in [{x0:.6g}, {x1:.6g}], "
+            f"y in [{y0:.6g}, {y1:.6g}])")
+    return np.flatnonzero(inside)
 
-    # 6. Collinear overlaps: straight pieces (or points) with the same pair of nodes.
-    nverts = np.array([p.shape[0] for p in pieces], dtype=np.int64)
+
+def _overlaps(P: _Pieces):
+    """6. Collinear overlaps: straight pieces (or points) with the same pair of nodes are
+    one piece, shared by their constraints.  Returns the kept pieces and the overlaps
+    ``(piece, constraint, span, reversed)``."""
+    nverts = np.array([p.shape[0] for p in P.pieces], dtype=np.int64)
     straight = np.flatnonzero(nverts <= 2)
-    lo_n = np.minimum(p_nodes[straight, 0], p_nodes[straight, 1])
-    hi_n = np.maximum(p_nodes[straight, 0], p_nodes[straight, 1])
+    lo_n = np.minimum(P.nodes[straight, 0], P.nodes[straight, 1])
+    hi_n = np.maximum(P.nodes[straight, 0], P.nodes[straight, 1])
     o = np.lexsort((straight, hi_n, lo_n))
     st, lo_n, hi_n = straight[o], lo_n[o], hi_n[o]
     same_prev = np.zeros(st.size, dtype=bool)
     same_prev[1:] = (lo_n[1:] == lo_n[:-1]) & (hi_n[1:] == hi_n[:-1])
     owner = st[np.maximum.accumulate(np.where(~same_prev, np.arange(st.size), 0))]
     dup, dup_owner = st[same_prev], owner[same_prev]
-    keep = np.ones(len(pieces), dtype=bool)
+    keep = np.ones(len(P.pieces), dtype=bool)
     keep[dup] = False
     new_id = np.cumsum(keep) - 1
-    ov_piece = new_id[dup_owner]
-    ov_line = p_line[dup]
-    ov_span = p_span[dup]
-    ov_rev = (p_nodes[dup, 0] != p_nodes[dup_owner, 0]) & (nverts[dup] > 1)
-    sel = np.flatnonzero(keep)
-    pieces = [pieces[k] for k in sel]
-    p_line, p_nodes, p_cut, p_span = p_line[sel], p_nodes[sel], p_cut[sel], p_span[sel]
+    ov = (new_id[dup_owner], P.line[dup], P.span[dup],
+          (P.nodes[dup, 0] != P.nodes[dup_owner, 0]) & (nverts[dup] > 1))
+    return P.select(np.flatnonzero(keep)), ov
 
-    # 7. Nodes in order of first appearance.
-    flat = p_nodes.ravel()
+
+def _assemble(inp: _Input, P: _Pieces, ov, C: _Clusters) -> SplitLines:
+    """7. Nodes in order of first appearance; 8. the pieces of every constraint,
+    including shared ones; the read-only :class:`SplitLines`."""
+    ov_piece, ov_line, ov_span, ov_rev = ov
+    pieces, p_line, p_cut, p_span = P.pieces, P.line, P.cut, P.span
+    flat = P.nodes.ravel()
     uniq, first_pos, inv = np.unique(flat, return_index=True, return_inverse=True)
     rank = np.empty(uniq.size, dtype=np.int64)
     rank[np.argsort(first_pos, kind="stable")] = np.arange(uniq.size)
     piece_nodes = rank[inv.ravel()].reshape(-1, 2)
-    nodes = pts[rep[uniq[np.argsort(first_pos, kind="stable")]]]
+    nodes = C.pts[C.rep[uniq[np.argsort(first_pos, kind="stable")]]]
     point_piece = np.array([p.shape[0] == 1 for p in pieces], dtype=bool)
     ends = np.where(point_piece[:, None], [True, False], True)
     node_degree = np.bincount(piece_nodes[ends], minlength=nodes.shape[0]).astype(np.int64)
     if inp.bnd is not None and nodes.shape[0]:
         node_on_boundary = shapely.distance(inp.bnd.polygon.boundary,
-                                            shapely.points(nodes)) <= tol
+                                            shapely.points(nodes)) <= inp.tol
     else:
         node_on_boundary = np.zeros(nodes.shape[0], dtype=bool)
 
-    # 8. Pieces of every constraint, including shared ones.
     row = np.concatenate([p_line, ov_line])
     ent = np.concatenate([np.arange(len(pieces)), ov_piece])
     start = np.concatenate([p_span[:, 0], ov_span[:, 0]])
@@ -834,7 +902,7 @@ def split_lines(face_lines, cell_lines, boundary, tol, *, require_inside: bool) 
         arr.flags.writeable = False
     return SplitLines(pieces=pieces, constraint_pieces=constraint_pieces,
                       num_face_constraints=inp.num_faces, num_cell_constraints=inp.num_cells,
-                      tol=tol, **out)
+                      tol=inp.tol, **out)
 
 
 def _empty(inp: _Input) -> SplitLines:
