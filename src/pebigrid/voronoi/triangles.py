@@ -21,6 +21,8 @@ Conventions
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
@@ -447,6 +449,48 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     for name, val in (("merge_tol", merge_tol), ("delaunay_tol", delaunay_tol)):
         if not (np.isfinite(val) and 0 <= val < 1e-3):
             raise OptionError(f"{name} must lie in [0, 1e-3), got {val!r}")
+    T = _half_edges(tri_grid, merge_tol)
+    angle, h = _check_delaunay(T, delaunay_tol)
+    V = _dual_vertices(T, h)
+    faces, neighbors, boundary_segment, face_of = _dual_faces(tri_grid, T, V)
+    cf_ptr, cf_idx = _cell_faces(T, face_of)
+    nf = faces.shape[0]
+    fn_ptr = np.arange(0, 2 * nf + 1, 2, dtype=np.int64)
+    fn_idx = faces.ravel()
+    read_only(V.xy, fn_ptr, fn_idx, cf_ptr, cf_idx, neighbors, boundary_segment)
+    info = {"merge_tol": float(merge_tol), "delaunay_tol": float(delaunay_tol),
+            "merged_vertices": int(V.num - V.xy.shape[0]),
+            "dropped_faces": int(T.ie.size + T.be.size - face_of.num_kept)}
+    return Grid(nodes=V.xy, face_nodes=Csr(fn_ptr, fn_idx), cell_faces=Csr(cf_ptr, cf_idx),
+                neighbors=neighbors, sites=T.xy, boundary_segment=boundary_segment,
+                kind="pebi", _info=info)
+
+
+class _HalfEdges(NamedTuple):
+    """The triangulation as half-edges: half-edge ``3 t + j`` of triangle ``t`` runs from
+    node ``a`` to node ``b``; ``twin`` is the opposite half-edge (-1 on the boundary);
+    ``he_edge`` its edge, whose ``first``/``second`` half-edges these are; ``ie``/``be``
+    the interior / boundary edges and ``hb`` the half-edge of each boundary edge."""
+
+    xy: NDArray
+    local: NDArray
+    c0: NDArray
+    tol: float
+    tris: NDArray
+    a: NDArray
+    b: NDArray
+    twin: NDArray
+    he_edge: NDArray
+    first: NDArray
+    second: NDArray
+    ie: NDArray
+    be: NDArray
+    hb: NDArray
+
+
+def _half_edges(tri_grid: Grid, merge_tol: float) -> _HalfEdges:
+    """The triangles of ``tri_grid``, oriented, in a local frame, as half-edges; every
+    node must be a vertex of some triangle."""
     tris = _triangles_of(tri_grid)
     xy = tri_grid.nodes
     n = xy.shape[0]
@@ -462,16 +506,20 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
             f"node {i} at {_fmt(xy[i])} is a vertex of no triangle, so it has no PEBI cell "
             f"({int((~used).sum())} such node(s))")
     he_edge, first, second = _edges(tris, n)
-    a = tris.ravel()
-    b = tris[:, [1, 2, 0]].ravel()
     twin = np.full(3 * m, -1, dtype=np.int64)
     inner = second >= 0
     twin[first[inner]] = second[inner]
     twin[second[inner]] = first[inner]
+    be = np.flatnonzero(~inner)
+    return _HalfEdges(xy, local, c0, tol, tris, tris.ravel(), tris[:, [1, 2, 0]].ravel(),
+                      twin, he_edge, first, second, np.flatnonzero(inner), be, first[be])
 
-    # Angle opposite each half-edge j (at vertex j + 2) and the signed distance ``h`` of the
-    # circumcentre from the edge, positive towards the triangle's side.
-    p = local[tris]
+
+def _check_delaunay(T: _HalfEdges, delaunay_tol: float):
+    """The angle opposite each half-edge ``j`` (at vertex ``j + 2``) and the signed
+    distance ``h`` of the circumcentre from the edge, positive towards the triangle's
+    side; a non-Delaunay edge or a circumcentre outside the domain is an error."""
+    p = T.local[T.tris]
     e = np.roll(p, -1, axis=1) - p                       # e[:, j]: half-edge j
     u = -np.roll(e, -2, axis=1)                          # vertex j     - vertex j + 2
     w = np.roll(e, -1, axis=1)                           # vertex j + 1 - vertex j + 2
@@ -479,10 +527,8 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     crs = _cross(u, w)
     angle = np.arctan2(crs, dot).ravel()
     h = (0.5 * np.sqrt((e * e).sum(axis=2)) * dot / crs).ravel()
-
-    ie = np.flatnonzero(inner)
-    be = np.flatnonzero(~inner)
-    h0, h1 = first[ie], second[ie]
+    a, b = T.a, T.b
+    h0, h1 = T.first[T.ie], T.second[T.ie]
     angle_sum = angle[h0] + angle[h1]
     bad = angle_sum > np.pi * (1.0 + delaunay_tol)
     if bad.any():
@@ -492,8 +538,8 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
             f"{b[h0[k]]}) in triangles {h0[k] // 3} and {h1[k] // 3} sum to "
             f"{np.degrees(angle_sum[k]):.6g} degrees > 180 ({int(bad.sum())} such edge(s)); "
             f"pass the Delaunay triangulation (triangle_grid(points) without triangles)")
-    hb = first[be]
-    beyond = -h[hb] > tol
+    hb = T.hb
+    beyond = -h[hb] > T.tol
     if beyond.any():
         k = int(np.argmax(np.where(beyond, -h[hb], -np.inf)))
         t = int(hb[k] // 3)
@@ -503,8 +549,27 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
             f"opposite angle is {np.degrees(angle[hb[k]]):.6g} degrees > 90 "
             f"({int(beyond.sum())} such triangle(s)); pebi needs every circumcentre inside "
             f"the domain, use clipped_pebi_2d")
+    return angle, h
 
-    # Circumcentres, relative to the triangle's first vertex.
+
+class _DualVertices(NamedTuple):
+    """Vertex ids ``vid`` of the dual's candidate vertices -- circumcentres ``[0, m)``,
+    boundary-edge midpoints ``[m, m + nb)``, boundary nodes after (``bid`` of a node) --
+    after merging, their coordinates ``xy``, their number before merging, and which
+    interior / boundary edges have zero length."""
+
+    vid: NDArray
+    bid: NDArray
+    xy: NDArray
+    num: int
+    zero_i: NDArray
+    zero_b: NDArray
+
+
+def _dual_vertices(T: _HalfEdges, h) -> _DualVertices:
+    """Circumcentres (in the user's frame) and the other dual vertices; cocircular
+    circumcentres (zero-length dual faces) and circumcentres on their boundary edge merge."""
+    p = T.local[T.tris]
     bb = p[:, 1] - p[:, 0]
     cc = p[:, 2] - p[:, 0]
     b2 = (bb * bb).sum(axis=1)
@@ -512,20 +577,18 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     den = 2.0 * _cross(bb, cc)
     centre = p[:, 0] + np.column_stack([(cc[:, 1] * b2 - bb[:, 1] * c2) / den,
                                         (bb[:, 0] * c2 - cc[:, 0] * b2) / den])
-    centre += c0  # user frame
-
-    # Vertex ids: circumcentres [0, m), boundary-edge midpoints [m, m + nb), boundary
-    # nodes after.  Merge cocircular circumcentres (zero-length dual faces) and
-    # circumcentres on their boundary edge.
-    nb = be.size
-    pb, qb = a[hb], b[hb]
+    centre += T.c0  # user frame
+    m, n, nb = T.tris.shape[0], T.xy.shape[0], T.be.size
+    h0, h1, hb = T.first[T.ie], T.second[T.ie], T.hb
+    pb, qb = T.a[hb], T.b[hb]
     bnodes = np.unique(pb)
     bid = np.full(n, -1, dtype=np.int64)
     bid[bnodes] = m + nb + np.arange(bnodes.size)
     num = m + nb + bnodes.size
-    mids = 0.5 * (xy[pb] + xy[qb])
+    mids = 0.5 * (T.xy[pb] + T.xy[qb])
     # Zero length by the angles, or by the coordinates as stored (they can differ by
     # round-off of the user's frame near the tolerance).
+    tol = T.tol
     zero_i = (h[h0] + h[h1] <= tol) | (np.hypot(*(centre[h0 // 3] - centre[h1 // 3]).T) <= tol)
     zero_b = (h[hb] <= tol) | (np.hypot(*(centre[hb // 3] - mids).T) <= tol)
     pa = np.concatenate([h0[zero_i] // 3, hb[zero_b] // 3])
@@ -539,16 +602,37 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     with np.errstate(invalid="ignore", divide="ignore"):
         vxy /= vcnt[:, None]
     vxy[vid[m:m + nb]] = mids
-    vxy[vid[m + nb:]] = xy[bnodes]
+    vxy[vid[m + nb:]] = T.xy[bnodes]
+    return _DualVertices(vid, bid, vxy, num, zero_i, zero_b)
 
-    # Faces.
+
+class _FaceOf(NamedTuple):
+    """Per edge, its dual face (``d``: interior edges), the face from its midpoint to the
+    circumcentre (``b2``: boundary edges) and its two boundary halves (``bp``, ``bq``);
+    -1 where there is none (a merged, zero-length face)."""
+
+    d: NDArray
+    b2: NDArray
+    bp: NDArray
+    bq: NDArray
+    num_kept: int
+
+
+def _dual_faces(tri_grid: Grid, T: _HalfEdges, V: _DualVertices):
+    """The faces of the dual: across every interior edge, from every boundary-edge midpoint
+    to its circumcentre, and the two halves of every boundary edge; their neighbours and
+    boundary segments (the ``tri_grid`` face of each boundary edge, by node pair)."""
+    a, b, vid = T.a, T.b, V.vid
+    m, n, nb = T.tris.shape[0], T.xy.shape[0], T.be.size
+    h0, h1, hb, ie, be = T.first[T.ie], T.second[T.ie], T.hb, T.ie, T.be
+    pb, qb = a[hb], b[hb]
     tri_of = np.arange(3 * m, dtype=np.int64) // 3
     d_nodes = np.column_stack([vid[tri_of[h1]], vid[tri_of[h0]]])
     keep_d = d_nodes[:, 0] != d_nodes[:, 1]
     b2_nodes = np.column_stack([vid[m + np.arange(nb)], vid[tri_of[hb]]])
     keep_b = b2_nodes[:, 0] != b2_nodes[:, 1]
     nd, nb2 = int(keep_d.sum()), int(keep_b.sum())
-    ne = first.size
+    ne = T.first.size
     f_d = np.full(ne, -1, dtype=np.int64)
     f_d[ie[keep_d]] = np.arange(nd)
     f_b2 = np.full(ne, -1, dtype=np.int64)
@@ -558,15 +642,14 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     f_bq = np.where(f_bp >= 0, f_bp + 1, -1)
     mid_v = vid[m + np.arange(nb)]
     halves = np.empty((2 * nb, 2), dtype=np.int64)
-    halves[0::2] = np.column_stack([vid[bid[pb]], mid_v])
-    halves[1::2] = np.column_stack([mid_v, vid[bid[qb]]])
+    halves[0::2] = np.column_stack([vid[V.bid[pb]], mid_v])
+    halves[1::2] = np.column_stack([mid_v, vid[V.bid[qb]]])
     half_nb = np.full((2 * nb, 2), -1, dtype=np.int64)
     half_nb[0::2, 0] = pb
     half_nb[1::2, 0] = qb
-    face_nodes = np.concatenate([d_nodes[keep_d], b2_nodes[keep_b], halves])
+    faces = np.concatenate([d_nodes[keep_d], b2_nodes[keep_b], halves])
     neighbors = np.concatenate([np.column_stack([a[h0], b[h0]])[keep_d],
                                 np.column_stack([pb, qb])[keep_b], half_nb])
-    # Boundary segment: the tri_grid face of each boundary edge (matched by node pair).
     fn_in = tri_grid.face_nodes.indices.reshape(-1, 2)
     key_in = np.minimum(fn_in[:, 0], fn_in[:, 1]) * np.int64(n) + np.maximum(fn_in[:, 0],
                                                                              fn_in[:, 1])
@@ -576,11 +659,18 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     seg = np.where(key_in[order_in[pos]] == key_b, order_in[pos], -1)
     boundary_segment = np.concatenate([np.full(nd + nb2, -1, dtype=np.int64),
                                        np.repeat(seg, 2)])
+    return faces, neighbors, boundary_segment, _FaceOf(f_d, f_b2, f_bp, f_bq, nd + nb2)
 
-    # Faces of each cell, counter-clockwise.  Corner c (triangle c // 3 at node a[c]) is
-    # followed, counter-clockwise around its node, by the corner across its incoming
-    # half-edge; a boundary node's fan starts at the corner whose outgoing half-edge is on
-    # the boundary.  Interior fans are cut open at their smallest corner.
+
+def _cell_faces(T: _HalfEdges, F: _FaceOf):
+    """Faces of each cell, counter-clockwise.  Corner ``c`` (triangle ``c // 3`` at node
+    ``a[c]``) is followed, counter-clockwise around its node, by the corner across its
+    incoming half-edge; a boundary node's fan starts at the corner whose outgoing
+    half-edge is on the boundary.  Interior fans are cut open at their smallest corner.
+    A node joining several fans (a pinch point) is an error."""
+    a, twin, he_edge, xy = T.a, T.twin, T.he_edge, T.xy
+    m, n = T.tris.shape[0], xy.shape[0]
+    tri_of = np.arange(3 * m, dtype=np.int64) // 3
     corner = np.arange(3 * m, dtype=np.int64)
     hin = 3 * tri_of + (corner + 2) % 3
     nxt = twin[hin]
@@ -614,22 +704,11 @@ def pebi(tri_grid: Grid, *, merge_tol: float = 1e-12, delaunay_tol: float = 1e-9
     ein = he_edge[hin]
     ein_b = twin[hin] < 0
     slots = np.empty((3 * m, 4), dtype=np.int64)
-    slots[pos, 0] = np.where(bstart, f_bp[he_edge], -1)
-    slots[pos, 1] = np.where(bstart, f_b2[he_edge], -1)
-    slots[pos, 2] = np.where(ein_b, f_b2[ein], f_d[ein])
-    slots[pos, 3] = np.where(ein_b, f_bq[ein], -1)
+    slots[pos, 0] = np.where(bstart, F.bp[he_edge], -1)
+    slots[pos, 1] = np.where(bstart, F.b2[he_edge], -1)
+    slots[pos, 2] = np.where(ein_b, F.b2[ein], F.d[ein])
+    slots[pos, 3] = np.where(ein_b, F.bq[ein], -1)
     valid = slots >= 0
     cf_idx = slots[valid]
     cf_cnt = np.bincount(a, weights=valid[pos].sum(axis=1), minlength=n).astype(np.int64)
-    cf_ptr = np.concatenate([[0], np.cumsum(cf_cnt)])
-
-    nf = face_nodes.shape[0]
-    fn_ptr = np.arange(0, 2 * nf + 1, 2, dtype=np.int64)
-    fn_idx = face_nodes.ravel()
-    read_only(vxy, fn_ptr, fn_idx, cf_ptr, cf_idx, neighbors, boundary_segment)
-    info = {"merge_tol": float(merge_tol), "delaunay_tol": float(delaunay_tol),
-            "merged_vertices": int(num - nv),
-            "dropped_faces": int(ie.size + nb - nd - nb2)}
-    return Grid(nodes=vxy, face_nodes=Csr(fn_ptr, fn_idx), cell_faces=Csr(cf_ptr, cf_idx),
-                neighbors=neighbors, sites=xy, boundary_segment=boundary_segment,
-                kind="pebi", _info=info)
+    return np.concatenate([[0], np.cumsum(cf_cnt)]), cf_idx
