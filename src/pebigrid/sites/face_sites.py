@@ -21,6 +21,7 @@ Method (the simplex conformity of MRST's ``upr``, made exact at any angle):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -389,7 +390,8 @@ def _angles(v):
     return np.arctan2(v[..., 1], v[..., 0])
 
 
-@renamed(lines="face_constraints", interpolate="interpolate_fc", size_function="fc_rho", grading="gradation")
+@renamed(lines="face_constraints", interpolate="interpolate_fc", size_function="fc_rho",
+         grading="gradation")
 def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
                      interpolate_fc=False, fc_rho=None, boundary=None,
                      feature_factor: float = 0.9, gradation: float = 0.3,
@@ -504,6 +506,7 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
     node_tree = cKDTree(net.nodes)
     # the last resort: everything again with one site per arm everywhere (the
     # refinements the merged wedges caused are forgotten)
+    options = _PlaceOptions(cf, alpha_u, feature_factor, gradation, bnd, tol, nlines, step)
     fs = conflicts = None
     for merging in (True, False):
         near_count = np.zeros(len(net.nodes), np.int64)
@@ -515,9 +518,8 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
         budget = min(max_refinements, 6) if merging else max_refinements
         for attempt in range(budget + 1):
             try:
-                fs = _place(net, samp, samp_s, lfs, field_, cf, alpha_u, feature_factor,
-                            gradation, bnd, tol, nlines, step, fine_cache=fine_cache,
-                            no_merge=no_merge)
+                fs = _place(net, (samp, samp_s, lfs), field_, options,
+                            fine_cache=fine_cache, no_merge=no_merge)
             except _Retry as r:
                 field_.add(r.where[None], 0.5 * field_(r.where[None]))
                 continue
@@ -583,81 +585,50 @@ def _with_refinements(fs, k):
                      fs.traced, k)
 
 
-def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlines,
-           g_step, symmetric=True, fine_cache=None, merge_wedges=True, no_merge=None):
+class _PlaceOptions(NamedTuple):
+    """The fixed inputs of :func:`_place`: circle factor ``cf``, the largest half-angle
+    of a node's sites ``alpha_u``, the feature factor ``kappa``, the gradation ``g``, the
+    domain ``bnd`` and tolerance ``tol``, the number of constraints, the feature-index
+    step ``g_step``; ``symmetric`` arms mirror each other, ``merge_wedges`` gives acute
+    wedges one shared site."""
+
+    cf: float
+    alpha_u: float
+    kappa: float
+    g: float
+    bnd: object
+    tol: float
+    nlines: int
+    g_step: float
+    symmetric: bool = True
+    merge_wedges: bool = True
+
+
+def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merge=None):
     """Tessellate every edge and place the sites (one attempt).
 
+    ``samples`` are the edges' sample points, their arc lengths and feature sizes;
     ``fine_cache`` (a dict, edge -> sorted arc lengths and their feature sizes) carries
     the feature sizes of the fine evaluation points from one attempt to the next: a
     point at the same arc length of the same edge is the same point, so its value is
     reused exactly (the attempts differ only near the refinements).
 
-    ``merge_wedges``: an acute wedge between two arms of a node gets one site on its
+    ``opt.merge_wedges``: an acute wedge between two arms of a node gets one site on its
     bisector, shared by both arms' first 1D cells (see :func:`_merged_wedges`), instead
     of one site per arm -- one cell spanning the wedge instead of two needles; not at
     the nodes flagged in ``no_merge``.
     """
+    samp, samp_s, lfs = samples
+    cf, alpha_u, kappa, g, bnd, tol, nlines, g_step, symmetric, _ = opt
     nodes = net.nodes
     en = net.edge_nodes
     ne = len(en)
     nn = len(nodes)
     elen = np.array([np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in net.edge_curve])
     stops = net.edge_stops if net.edge_stops else [np.zeros(0)] * ne
-    # distance from each end to its first stop (the first vertex may not lie beyond it)
-    first_stop = np.array([[st[0], elen[e] - st[-1]] if len(st) else [np.inf, np.inf]
-                           for e, st in enumerate(stops)]).reshape(-1, 2)
-    # sizes along edges (the field evaluated once for all samples)
-    all_h = field_(np.vstack(samp))
-    hs = [np.minimum(part, kappa * lfs[e]) for e, part in
-          enumerate(np.split(all_h, np.cumsum([len(p) for p in samp])[:-1]))]
-    # node size and radius
-    h_node = np.full(nn, np.inf)
-    for e in range(ne):
-        for side, idx in ((0, 0), (1, -1)):
-            n = en[e, side]
-            h_node[n] = min(h_node[n], hs[e][idx] if np.isfinite(hs[e][idx]) else np.inf,
-                            elen[e] / 3.0, first_stop[e, side])
-    base_at_nodes = field_(nodes)
-    h_node = np.minimum(h_node, base_at_nodes)
-    # node-level feature size: nearest other (non-incident) edge or boundary
-    # arm directions and angular gaps at nodes
-    first_dir = np.zeros((ne, 2, 2))
-    for e, cv in enumerate(net.edge_curve):
-        for side in (0, 1):
-            a = cv[0] if side == 0 else cv[-1]
-            # direction from the node toward the curve at distance ~h_node
-            s_target = min(h_node[en[e, side]], elen[e] / 2, first_stop[e, side])
-            cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
-            s = s_target if side == 0 else elen[e] - s_target
-            q = _point_at(cv, cum, np.array([s]))[0]
-            u = q - a
-            if not np.linalg.norm(u) > 0:
-                u = (cv[1] - cv[0]) if side == 0 else (cv[-2] - cv[-1])
-            first_dir[e, side] = u / np.linalg.norm(u)
-    alpha = np.full((ne, 2), alpha_u)
-    merged = []   # acute wedges with one shared site: ((e1, side1), (e2, side2))
-    for n in range(nn):
-        inc = np.argwhere(en == n)
-        dirs = [first_dir[e, s] for e, s in inc]
-        extra = list(net.node_tangents[n])
-        if net.node_free[n]:
-            extra.append(-first_dir[inc[0][0], inc[0][1]])  # tip site direction
-        allv = np.array(dirs + extra).reshape(-1, 2)
-        ang = _angles(allv)
-        for k, (e, s) in enumerate(inc):
-            diff = np.abs((ang - ang[k] + np.pi) % (2 * np.pi) - np.pi)
-            diff[k] = np.inf
-            gap = diff.min() if diff.size > 1 else 2 * np.pi
-            if k >= len(dirs) or gap == np.inf:
-                continue
-            # other arms need room for their own sites (half the gap each); the boundary
-            # and the tip direction need only a margin
-            alpha[e, s] = min(alpha_u, 0.4 * gap)
-        if merge_wedges and len(dirs) >= 2 and not (no_merge is not None and no_merge[n]):
-            for k, l, a in _merged_wedges(ang, len(dirs), alpha_u):
-                (e1, s1), (e2, s2) = inc[k], inc[l]
-                alpha[e1, s1] = alpha[e2, s2] = a
-                merged.append(((int(e1), int(s1)), (int(e2), int(s2))))
+    h_node, first_stop = _node_sizes(net, samp, lfs, field_, kappa, elen, stops)
+    first_dir, alpha, merged = _node_arms(net, h_node, elen, first_stop, alpha_u,
+                                          opt.merge_wedges, no_merge)
     h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
     R_node = cf * h_node
     # first vertices next to the nodes, then fine evaluation points along every edge
@@ -830,6 +801,72 @@ def _place(net, samp, samp_s, lfs, field_, cf, alpha_u, kappa, g, bnd, tol, nlin
 #: Wedges between two arms of a node narrower than this [rad] but at least
 #: ``MIN_MERGE_WEDGE`` share one site (see :func:`_merged_wedges`); narrower wedges are
 #: refined instead (one shared site there makes the first vertices' circles too tight).
+def _node_sizes(net, samp, lfs, field_, kappa, elen, stops):
+    """The size at every node (the field there and along its arms, at most a third of
+    an arm, no more than the distance to an arm's first stop), and that distance."""
+    en = net.edge_nodes
+    # distance from each end to its first stop (the first vertex may not lie beyond it)
+    first_stop = np.array([[st[0], elen[e] - st[-1]] if len(st) else [np.inf, np.inf]
+                           for e, st in enumerate(stops)]).reshape(-1, 2)
+    # sizes along edges (the field evaluated once for all samples)
+    all_h = field_(np.vstack(samp))
+    hs = [np.minimum(part, kappa * lfs[e]) for e, part in
+          enumerate(np.split(all_h, np.cumsum([len(p) for p in samp])[:-1]))]
+    h_node = np.full(len(net.nodes), np.inf)
+    for e in range(len(en)):
+        for side, idx in ((0, 0), (1, -1)):
+            n = en[e, side]
+            h_node[n] = min(h_node[n], hs[e][idx] if np.isfinite(hs[e][idx]) else np.inf,
+                            elen[e] / 3.0, first_stop[e, side])
+    return np.minimum(h_node, field_(net.nodes)), first_stop
+
+
+def _node_arms(net, h_node, elen, first_stop, alpha_u, merge_wedges, no_merge):
+    """Arm directions at every node (toward the curve at about the node's size), the
+    half-angle each arm end's sites may take (``alpha``: less where arms are close), and
+    the acute wedges that share one site (``merged``: pairs of (edge, side))."""
+    en = net.edge_nodes
+    ne = len(en)
+    first_dir = np.zeros((ne, 2, 2))
+    for e, cv in enumerate(net.edge_curve):
+        for side in (0, 1):
+            a = cv[0] if side == 0 else cv[-1]
+            # direction from the node toward the curve at distance ~h_node
+            s_target = min(h_node[en[e, side]], elen[e] / 2, first_stop[e, side])
+            cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
+            s = s_target if side == 0 else elen[e] - s_target
+            q = _point_at(cv, cum, np.array([s]))[0]
+            u = q - a
+            if not np.linalg.norm(u) > 0:
+                u = (cv[1] - cv[0]) if side == 0 else (cv[-2] - cv[-1])
+            first_dir[e, side] = u / np.linalg.norm(u)
+    alpha = np.full((ne, 2), alpha_u)
+    merged = []   # acute wedges with one shared site: ((e1, side1), (e2, side2))
+    for n in range(len(net.nodes)):
+        inc = np.argwhere(en == n)
+        dirs = [first_dir[e, s] for e, s in inc]
+        extra = list(net.node_tangents[n])
+        if net.node_free[n]:
+            extra.append(-first_dir[inc[0][0], inc[0][1]])  # tip site direction
+        allv = np.array(dirs + extra).reshape(-1, 2)
+        ang = _angles(allv)
+        for k, (e, s) in enumerate(inc):
+            diff = np.abs((ang - ang[k] + np.pi) % (2 * np.pi) - np.pi)
+            diff[k] = np.inf
+            gap = diff.min() if diff.size > 1 else 2 * np.pi
+            if k >= len(dirs) or gap == np.inf:
+                continue
+            # other arms need room for their own sites (half the gap each); the boundary
+            # and the tip direction need only a margin
+            alpha[e, s] = min(alpha_u, 0.4 * gap)
+        if merge_wedges and len(dirs) >= 2 and not (no_merge is not None and no_merge[n]):
+            for k, l, a in _merged_wedges(ang, len(dirs), alpha_u):
+                (e1, s1), (e2, s2) = inc[k], inc[l]
+                alpha[e1, s1] = alpha[e2, s2] = a
+                merged.append(((int(e1), int(s1)), (int(e2), int(s2))))
+    return first_dir, alpha, merged
+
+
 MERGE_WEDGE = np.deg2rad(60.0)
 MIN_MERGE_WEDGE = np.deg2rad(12.0)
 
