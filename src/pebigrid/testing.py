@@ -433,7 +433,8 @@ def assert_valid_grid(
     _check_cell_face_consistency(grid)
     _check_face_nodes(grid)
     _check_cell_face_counts(grid)
-    diam = float(np.linalg.norm(grid.nodes.max(axis=0) - grid.nodes.min(axis=0))) if grid.num_nodes else 0.0
+    diam = float(np.linalg.norm(grid.nodes.max(axis=0) - grid.nodes.min(axis=0))) \
+        if grid.num_nodes else 0.0
     xmax = float(np.abs(grid.nodes).max()) if grid.num_nodes else 0.0
     _check_degenerate_faces(grid, diam)
     _check_duplicate_nodes(grid, diam)

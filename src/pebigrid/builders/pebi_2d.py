@@ -530,7 +530,8 @@ class _Constraints:
         scale = float(np.hypot(*np.ptp(g.nodes, axis=0)))
         tol = 1e-9 * scale + 64 * np.finfo(float).eps * float(np.abs(g.nodes).max())
         x = g.nodes[fn[face]]
-        err = np.minimum(np.abs(x - seg).max(axis=(1, 2)), np.abs(x[:, ::-1] - seg).max(axis=(1, 2)))
+        err = np.minimum(np.abs(x - seg).max(axis=(1, 2)),
+                         np.abs(x[:, ::-1] - seg).max(axis=(1, 2)))
         good = found & (err <= tol)
         if not good.all():
             s = int(np.flatnonzero(~good)[0])

@@ -270,7 +270,8 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
         kept = H.neighbors[horiz, 0]
         bseg[horiz] = np.where(iface[horiz] == H.cell_layer[kept], nsides, nsides + 1)
     new_info = dict(H._info, eroded_top=top, eroded_bottom=bottom)
-    return replace(H, boundary_segment=bseg, cell_data=dict(H.cell_data, compartment=c3[maps.cell]),
+    return replace(H, boundary_segment=bseg,
+                   cell_data=dict(H.cell_data, compartment=c3[maps.cell]),
                    _info=new_info), maps
 
 

@@ -180,8 +180,8 @@ def remove_cells(grid: Grid, mask: ArrayLike, *,
 
     bseg = grid.boundary_segment[face].copy()
     if cut_segment is None:
-        cut_segment = int(grid.boundary_segment.max()) + 1 if nf and grid.boundary_segment.max() >= 0 \
-            else 0
+        top = int(grid.boundary_segment.max()) if nf else -1
+        cut_segment = top + 1 if top >= 0 else 0
     bseg[cut] = int(cut_segment)
 
     maps = IndexMaps(cell=cell, face=face, node=node, new_cell=new_cell, new_face=new_face,
@@ -192,7 +192,8 @@ def remove_cells(grid: Grid, mask: ArrayLike, *,
                  cell_faces=Csr.from_counts(ccnt, new_face[old_cf]), neighbors=nbk,
                  sites=grid.sites[cell], face_constraint=grid.face_constraint[face],
                  cell_constraint=grid.cell_constraint[cell], boundary_segment=bseg,
-                 site_index=grid.site_index[cell], cell_layer=grid.cell_layer[cell], kind=grid.kind,
+                 site_index=grid.site_index[cell], cell_layer=grid.cell_layer[cell],
+                 kind=grid.kind,
                  cell_data={k: v[cell] for k, v in grid.cell_data.items()},
                  face_data={k: v[face] for k, v in grid.face_data.items()}, _info=info)
     return G_new, maps

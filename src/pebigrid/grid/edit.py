@@ -103,7 +103,8 @@ def remove_short_edges(grid: Grid, min_length: float) -> Grid:
                                                inv),
                cell_faces=Csr.from_counts(counts, face_new[old[keep_entry]]),
                neighbors=grid.neighbors[keep_face], sites=grid.sites,
-               face_constraint=grid.face_constraint[keep_face], cell_constraint=grid.cell_constraint,
+               face_constraint=grid.face_constraint[keep_face],
+               cell_constraint=grid.cell_constraint,
                boundary_segment=grid.boundary_segment[keep_face], site_index=grid.site_index,
                cell_layer=grid.cell_layer, kind=grid.kind,
                _info=dict(grid.info, removed_faces=int((~keep_face).sum()), min_length=L))

@@ -174,7 +174,8 @@ def _layered_shape(G: Grid):
     :class:`InvalidGridError`."""
     info = G.info
     nl = info.get("num_layers")
-    if G.dim != 3 or nl is None or "cell_2d" not in G.cell_data or "face_interface" not in G.face_data:
+    if G.dim != 3 or nl is None or "cell_2d" not in G.cell_data \
+            or "face_interface" not in G.face_data:
         raise InvalidGridError("not a layered grid (make it with make_layered_grid)")
     nl = int(nl)
     nc, rem = divmod(G.num_cells, nl)
@@ -222,7 +223,8 @@ def areal_grid(grid: Grid) -> Grid:
                                                         quads[:, :2].ravel()),
                 cell_faces=Csr(np.concatenate([[0], np.cumsum(counts)]), cf.indices[keep]),
                 neighbors=grid.neighbors[:nf], sites=grid.sites[:nc, :2],
-                face_constraint=grid.face_constraint[:nf], cell_constraint=grid.cell_constraint[:nc],
+                face_constraint=grid.face_constraint[:nf],
+                cell_constraint=grid.cell_constraint[:nc],
                 boundary_segment=grid.boundary_segment[:nf],
                 site_index=grid.site_index[:nc], kind=str(grid.info.get("grid_2d_kind", "grid")),
                 _info=info)
