@@ -738,3 +738,20 @@ def test_hierarchy_example_case_file():
     assert len(G.info["intersections"].lines) == 6
     assert set(G.face_constraint[G.face_constraint >= 0].tolist()) == {0, 1, 2}
     assert G.geometry.cell_volumes.sum() == pytest.approx(216.0, rel=1e-12)
+
+
+def test_2d_box_at_an_origin(tmp_path):
+    from pebigrid.cases.casefile import build_case, parse_case
+
+    data = {"domain": {"size": [1000.0, 500.0], "origin": [5.0e5, 6.2e6]},
+            "grid": {"cell_size": 125.0, "builder": "composite"}}
+    case = parse_case(data, folder=tmp_path)
+    assert case.origin == (5.0e5, 6.2e6)
+    assert np.allclose(case.boundary_polygon.min(axis=0), [5.0e5, 6.2e6])
+    G = build_case(case)
+    assert np.allclose(G.nodes.min(axis=0), [5.0e5, 6.2e6])
+    assert G.geometry.cell_volumes.sum() == pytest.approx(5e5)
+    bad = {"domain": {"boundary": [[0, 0], [1, 0], [0, 1]], "origin": [1.0, 2.0]},
+           "grid": {"cell_size": 0.25}}
+    with pytest.raises(PebigridError, match="domain.origin"):
+        parse_case(bad, folder=tmp_path)

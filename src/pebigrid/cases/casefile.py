@@ -185,8 +185,8 @@ class Case:
     layers : Layers or None
         The ``[layers]`` section: :func:`build_case` returns the layered 3D grid; None
         for a 2D grid.
-    origin : (3,) tuple of float [m] or None
-        Lower corner of the 3D box (``[domain] origin``); None: (0, 0, 0) / 2D.
+    origin : (dim,) tuple of float [m] or None
+        Lower corner of the ``size`` box (``[domain] origin``); None: at the origin.
     """
 
     source: str
@@ -944,7 +944,15 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
                 raise ctx.fail("domain.origin", f"expected [x, y, z], got {_kind(o)}")
             origin = tuple(_number(ctx, f"domain.origin[{i}]", v) for i, v in enumerate(o))
     _unknown(ctx, "domain", dom, ("size", "origin") if is_3d else
-             ("size", "boundary", "boundary_file"))
+             ("size", "origin", "boundary", "boundary_file"))
+    if not is_3d and "origin" in dom:
+        if "size" not in dom:
+            raise ctx.fail("domain.origin", "places the size = [W, H] box; a boundary is "
+                                            "already in map coordinates")
+        o = dom["origin"]
+        if not isinstance(o, list) or len(o) != 2:
+            raise ctx.fail("domain.origin", f"expected [x, y], got {_kind(o)}")
+        origin = tuple(_number(ctx, f"domain.origin[{i}]", v) for i, v in enumerate(o))
     given = [k for k in ("size", "boundary", "boundary_file") if k in dom]
     if len(given) != 1:
         raise ctx.fail("domain", "missing key: give one of size, boundary, boundary_file"
@@ -1039,6 +1047,8 @@ def build_case(case: Case, progress: Progress | None = None, *,
             raise _prefixed(e, f"{case.source}: ") from e
     if case.boundary is not None:
         kw["boundary"] = case.boundary
+    if case.origin is not None:
+        kw["origin"] = case.origin
     kw["face_constraints"] = list(case.faults)
     kw["cell_constraints"] = list(case.wells)
     params = inspect.signature(func).parameters
