@@ -618,13 +618,16 @@ def _nodes_to_circle_centres(g, fs):
     on_boundary[nodes[cells < 0]] = True
     keep = cells >= 0
     nodes, cells = nodes[keep], cells[keep]
-    # unique (node, cell) incidences
-    key = np.unique(nodes * g.num_cells + cells)
-    nodes, cells = key // g.num_cells, key % g.num_cells
-    ncell = np.bincount(nodes, minlength=g.num_nodes)
-    site = g.site_index[cells]
+    # a node inside the domain meets each of its cells in two faces
+    ncell = np.bincount(nodes, minlength=g.num_nodes) // 2
+    # (node, cell) incidences of the cells of face sites, once each (only nodes all of
+    # whose cells are such cells can be circle centres)
     nfs = len(fs.sites)
-    circ = np.where((site < nfs)[:, None], fs.site_circles[np.minimum(site, nfs - 1)], -1)
+    face_cell = g.site_index[cells] < nfs
+    key = np.unique(nodes[face_cell] * g.num_cells + cells[face_cell])
+    nodes, cells = key // g.num_cells, key % g.num_cells
+    site = g.site_index[cells]
+    circ = fs.site_circles[site]
     # (node, circle) pairs counted over the node's cells
     pn = np.repeat(nodes, circ.shape[1])
     pc = circ.ravel()
