@@ -26,16 +26,14 @@ _NEAREST = 24  # sites of the first two rings clipped nearest first
 
 
 @njit(cache=True, parallel=True)
-def cell_moments(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
-                 seg_x0, seg_y0, seg_x1, seg_y1, touch_tol, cap,
-                 out_mom, out_touch, out_status, out_nv, out_vx, out_vy):
+def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, out):
     """Clip the cells of the sites ``cells`` and integrate them.
 
-    Parameters are those of :func:`pebigrid.voronoi._kernels.clip_cells_grid` (bucket grid
-    ``bptr``/``border`` of the sites ``sx, sy``, origin ``x0, y0``, bucket size ``bs``,
-    ``nbx`` x ``nby`` buckets; the domain's convex hull ``hull_x, hull_y`` counter-clockwise;
-    clip tolerance ``tol_d``), plus the boundary segments that are not on the hull
-    ``(seg_x0, seg_y0)-(seg_x1, seg_y1)`` and a working size ``cap``.
+    ``buckets`` (the bucket grid of the sites ``sx, sy``) and ``hull`` (the domain's convex
+    hull) are those of :func:`pebigrid.voronoi._kernels.clip_cells_grid`, ``tol_d`` its
+    clip tolerance; ``segments = (seg_x0, seg_y0, seg_x1, seg_y1)``: the boundary
+    segments that are not on the hull; ``cap`` a working size; ``out = (out_mom,
+    out_touch, out_status, out_nv, out_vx, out_vy)``.
 
     Writes, for row ``c`` (site ``cells[c]``): ``out_mom[c] = (area, m1x, m1y, j)``;
     ``out_touch[c]``: the disc about the site through the cell's farthest vertex comes
@@ -45,6 +43,8 @@ def cell_moments(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull
     ``out_nv[c]`` and, if ``out_vx`` has columns, the vertices relative to the site,
     counter-clockwise.
     """
+    seg_x0, seg_y0, seg_x1, seg_y1 = segments
+    out_mom, out_touch, out_status, out_nv, out_vx, out_vy = out
     chunk = 256
     nchunk = (cells.size + chunk - 1) // chunk
     width = out_vx.shape[1]
@@ -56,9 +56,8 @@ def cell_moments(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull
         nd = np.empty(cap)
         for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
             i = cells[c]
-            nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs,
-                                                     nbx, nby, hull_x, hull_y, tol_d, 0.0,
-                                                     _NEAREST, X, Y, Lb, near, nd)
+            nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d, 0.0,
+                                                     _NEAREST, (X, Y, Lb, near, nd))
             out_nv[c] = nv
             if status != STATUS_OK or (width > 0 and nv > width):
                 out_status[c] = STATUS_OVERFLOW

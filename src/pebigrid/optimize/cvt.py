@@ -231,8 +231,8 @@ def _kernel_args(dom: _Domain, pts: NDArray[np.float64]):
     border = np.arange(len(pts), dtype=np.int64)
     hx = np.ascontiguousarray(dom.hull.xy[:, 0])
     hy = np.ascontiguousarray(dom.hull.xy[:, 1])
-    args = (sx, sy, b.ptr, border, b.x0, b.y0, b.bs, b.nbx, b.nby, hx, hy, dom.tol_d,
-            *dom.off, 10.0 * dom.tol_in)
+    args = (sx, sy, (b.ptr, border, b.x0, b.y0, b.bs, b.nbx, b.nby), (hx, hy), dom.tol_d,
+            tuple(dom.off), 10.0 * dom.tol_in)
     return args, order
 
 
@@ -257,7 +257,7 @@ def _run(args, cells: NDArray[np.int64], width: int):
     from . import _cvt_kernels as K
 
     n = args[0].size
-    nh = args[9].size
+    nh = args[3][0].size
     m = cells.size
     cap = nh + 128
     mom = np.zeros((m, 4))
@@ -267,7 +267,7 @@ def _run(args, cells: NDArray[np.int64], width: int):
     vx = np.zeros((m, width))
     vy = np.zeros((m, width))
     with _threads(m):
-        K.cell_moments(cells, *args, cap, mom, touch, status, nv, vx, vy)
+        K.cell_moments(cells, *args, cap, (mom, touch, status, nv, vx, vy))
     extra = {}
     over = np.flatnonzero(status != K.STATUS_OK)
     while over.size:
@@ -278,7 +278,7 @@ def _run(args, cells: NDArray[np.int64], width: int):
         st1, nv1 = np.zeros(k, np.int64), np.zeros(k, np.int64)
         vx1, vy1 = np.zeros((k, w)), np.zeros((k, w))
         with _threads(k):
-            K.cell_moments(cells[over], *args, cap, mom1, touch1, st1, nv1, vx1, vy1)
+            K.cell_moments(cells[over], *args, cap, (mom1, touch1, st1, nv1, vx1, vy1))
         done = st1 == K.STATUS_OK
         mom[over[done]] = mom1[done]
         touch[over[done]] = touch1[done]

@@ -332,9 +332,13 @@ def clip_cell_2d(X, Y, Lb, src, nv, dx, dy, j, tol_d):
 
 
 @njit(cache=True, parallel=True)
-def clip_cells_grid(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
-                    tol_d, tol_flag, maxout, cap, out_nv, out_lab, out_flag, out_status):
+def clip_cells_grid(cells, sx, sy, buckets, hull, tol_d, tol_flag, maxout, cap, out):
     """Clip every cell, finding neighbours ring by ring in a uniform bucket grid.
+
+    ``buckets = (ptr, order, x0, y0, size, nbx, nby)``: the sites of bucket ``b`` are
+    ``order[ptr[b]:ptr[b + 1]]`` (:func:`bucket_sites`), the grid's lower corner, bucket
+    size and shape; ``hull = (hull_x, hull_y)``: the domain's convex hull,
+    counter-clockwise; ``out = (out_nv, out_lab, out_flag, out_status)``.
 
     Buckets are visited in Chebyshev rings around the site's bucket; before ring ``r`` the
     cell is certified (``STATUS_OK``) if the nearest point of that ring lies farther than
@@ -351,10 +355,10 @@ def clip_cells_grid(cells, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, h
         Lb = np.empty((2, cap), np.int64)
         near = np.empty(cap, np.int64)
         nd = np.empty(cap)
+        work = (X, Y, Lb, near, nd)
         for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
-            _grid_cell(c, cells[c], sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x,
-                       hull_y, tol_d, tol_flag, maxout, out_nv, out_lab, out_flag,
-                       out_status, X, Y, Lb, near, nd)
+            _grid_cell(c, cells[c], sx, sy, buckets, hull, tol_d, tol_flag, maxout, out,
+                       work)
     return 0
 
 
@@ -379,8 +383,7 @@ def _clip_by(X, Y, Lb, cur, nv, dx, dy, j, tol_d, r2, tol_flag):
 
 
 @njit(cache=True)
-def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
-                  tol_flag, nearest, X, Y, Lb, near, nd):
+def clip_in_rings(i, sx, sy, buckets, hull, tol_d, tol_flag, nearest, work):
     """The Voronoi cell of site ``i``: the domain's convex hull clipped by the bisectors
     of the sites found ring by ring in the uniform bucket grid -- the one neighbour search
     of :func:`clip_cells_grid` (the grid's cells) and of
@@ -391,13 +394,17 @@ def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
     until the certificate holds: the ring's nearest point lies farther than twice the
     cell's radius ``R`` (plus ``slack = 4 tol_flag (R + tol_flag)``, so that sites within
     the flagging tolerance of the cell are seen).  Sites farther than that cannot cut the
-    cell and are skipped.  The polygon is row ``cur`` of ``X, Y, Lb`` (coordinates
-    relative to the site; labels ``j < n`` sites, ``n + h`` hull edges); ``near``/``nd``
-    are scratch space of at least ``nearest`` entries.
+    cell and are skipped.  ``buckets`` and ``hull`` as in :func:`clip_cells_grid`;
+    ``work = (X, Y, Lb, near, nd)``: the polygon is row ``cur`` of ``X, Y, Lb``
+    (coordinates relative to the site; labels ``j < n`` sites, ``n + h`` hull edges);
+    ``near``/``nd`` are scratch space of at least ``nearest`` entries.
 
     Returns ``(nv, cur, status, r, R^2, slack)``, ``r`` the first ring not visited;
     ``status`` is ``STATUS_OK``, ``STATUS_UNCERTIFIED`` or ``STATUS_OVERFLOW`` (more
     than ``X.shape[1] - 2`` vertices: retry with more room)."""
+    bptr, border, x0, y0, bs, nbx, nby = buckets
+    hull_x, hull_y = hull
+    X, Y, Lb, near, nd = work
     n = sx.size
     nh = hull_x.size
     cap = X.shape[1]
@@ -506,8 +513,11 @@ def clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
 
 
 @njit(cache=True)
-def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y, tol_d,
-               tol_flag, maxout, out_nv, out_lab, out_flag, out_status, X, Y, Lb, near, nd):
+def _grid_cell(c, i, sx, sy, buckets, hull, tol_d, tol_flag, maxout, out, work):
+    bptr, border, x0, y0, bs, nbx, nby = buckets
+    hull_x, hull_y = hull
+    out_nv, out_lab, out_flag, out_status = out
+    X, Y, Lb, near, nd = work
     n = sx.size
     nh = hull_x.size
     cap = X.shape[1]
@@ -516,9 +526,8 @@ def _grid_cell(c, i, sx, sy, bptr, border, x0, y0, bs, nbx, nby, hull_x, hull_y,
     bx = min(max(int((xi - x0) / bs), 0), nbx - 1)
     by = min(max(int((yi - y0) / bs), 0), nby - 1)
     out_nv[c] = 0
-    nv, cur, status, r, r2, slack = clip_in_rings(i, sx, sy, bptr, border, x0, y0, bs, nbx,
-                                                  nby, hull_x, hull_y, tol_d, tol_flag, cap,
-                                                  X, Y, Lb, near, nd)
+    nv, cur, status, r, r2, slack = clip_in_rings(i, sx, sy, buckets, hull, tol_d, tol_flag,
+                                                  cap, work)
     if status == STATUS_OVERFLOW:
         out_status[c] = STATUS_OVERFLOW
         return

@@ -211,8 +211,9 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
         lab = np.zeros((n, _MAXOUT), np.int32 if n + hull.num < 2**31 else np.int64)
         flag = np.zeros((n, _MAXOUT), np.bool_)
         status = np.zeros(n, np.int64)
-        K.clip_cells_grid(border, sx, sy, bptr, border, lo[0], lo[1], bs, nbx, nby, hx, hy,
-                          tol_d, tol_flag, _MAXOUT, cap, nv, lab, flag, status)
+        grid = (bptr, border, lo[0], lo[1], bs, nbx, nby)
+        K.clip_cells_grid(border, sx, sy, grid, (hx, hy), tol_d, tol_flag, _MAXOUT, cap,
+                          (nv, lab, flag, status))
         if not np.array_equal(border, np.arange(n)):  # rows back to site order
             inv = np.empty(n, np.int64)
             inv[border] = np.arange(n)
@@ -226,8 +227,8 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
             lab1 = np.zeros((over.size, m), np.int64)
             flag1 = np.zeros((over.size, m), np.bool_)
             st1 = np.zeros(over.size, np.int64)
-            K.clip_cells_grid(over, sx, sy, bptr, border, lo[0], lo[1], bs, nbx, nby, hx, hy,
-                              tol_d, tol_flag, m, cap, nv1, lab1, flag1, st1)
+            K.clip_cells_grid(over, sx, sy, grid, (hx, hy), tol_d, tol_flag, m, cap,
+                              (nv1, lab1, flag1, st1))
             done = st1 == K.STATUS_OK
             for r in np.flatnonzero(done):
                 extra[int(over[r])] = (lab1[r, :nv1[r]].copy(), flag1[r, :nv1[r]].copy())
