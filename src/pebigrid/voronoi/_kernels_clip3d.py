@@ -411,12 +411,19 @@ def _max_r2(vx, vl, nv, sx, sy, sz):
 
 
 @njit(cache=True)
-def _clip_part(lo, hi, item_site, item_pptr, item_planes, item_sign, px, py, pz, bstart,
-               bids, grid, dims, pn, po, init_vx, tvi, the, tfa, n, eps, maxv, maxf, hcap, big,
-               v1, f1, e1, out_vx, out_vg, out_fl, out_flen, out_fv, item_nv, item_nf,
-               status, used, p):
+def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, out, p):
     """Clip items ``lo .. hi - 1`` into the out_* region starting at ``used[p]`` (ending
-    at v1, f1, e1).  Returns the first item not done (``hi`` when all are)."""
+    at ``ends = (v1, f1, e1)``).  Returns the first item not done (``hi`` when all are).
+    The tuples are those of :func:`clip_parts`; ``template = (init_vx, tvi, the, tfa)``
+    the initial cell as half-edges."""
+    item_site, item_pptr, item_planes, item_sign = items
+    px, py, pz = sites
+    bstart, bids, grid, dims = buckets
+    pn, po = planes
+    init_vx, tvi, the, tfa = template
+    n, eps, maxv, maxf, hcap, big = limits
+    v1, f1, e1 = ends
+    out_vx, out_vg, out_fl, out_flen, out_fv, item_nv, item_nf, status, used = out
     maxh = 6 * maxv
     vx = np.empty((maxv, 3))
     vi = np.empty((maxv, 5), np.int64)
@@ -625,10 +632,8 @@ def _clip_part(lo, hi, item_site, item_pptr, item_planes, item_sign, px, py, pz,
 
 
 @njit(cache=True, parallel=True)
-def clip_parts(part_lo, part_hi, item_site, item_pptr, item_planes, item_sign, px, py, pz,
-               bstart, bids, grid, dims, pn, po, init_vx, init_vg, init_fl, init_fptr,
-               init_fv, n, eps, maxv, maxf, hcap, big, vb, fb, eb, out_vx, out_vg, out_fl,
-               out_flen, out_fv, item_nv, item_nf, status, used, stop):
+def clip_parts(part_lo, part_hi, items, sites, buckets, planes, init, limits, regions, out,
+               stop):
     """Clip the items of every part (``part_lo[p] .. part_hi[p] - 1``) in parallel, part
     ``p`` into its own output region ``vb[p]:vb[p + 1]`` (vertices), ``fb`` (faces),
     ``eb`` (face entries, vertex numbers local to the item).
@@ -641,17 +646,25 @@ def clip_parts(part_lo, part_hi, item_site, item_pptr, item_planes, item_sign, p
     the half-space).  More than ``hcap`` candidates at once: status ``big``
     (STATUS_OVERFLOW: retry with more; STATUS_BIG: keep the cell clipped so far).
     ``stop[p]`` is the first item of the part not done (the region was full),
-    ``used[p]`` the end of the region's data; ``status[r]`` is STATUS_*."""
+    ``used[p]`` the end of the region's data; ``status[r]`` is STATUS_*.
+
+    The inputs come in tuples: ``items = (item_site, item_pptr, item_planes, item_sign)``,
+    ``sites = (px, py, pz)``, ``buckets = (bstart, bids, grid, dims)``, ``planes = (pn,
+    po)`` (the domain's half-spaces), ``init = (init_vx, init_vg, init_fl, init_fptr,
+    init_fv)`` (the domain as the initial cell), ``limits = (n, eps, maxv, maxf, hcap,
+    big)``, ``regions = (vb, fb, eb)``, ``out = (out_vx, out_vg, out_fl, out_flen, out_fv,
+    item_nv, item_nf, status, used)``."""
+    init_vx, init_vg, init_fl, init_fptr, init_fv = init
+    vb, fb, eb = regions
+    used = out[8]
     tvi, the, tfa = _he_template(init_vx, init_vg, init_fl, init_fptr, init_fv)
+    template = (init_vx, tvi, the, tfa)
     for p in prange(part_lo.size):
         used[p, 0] = vb[p]
         used[p, 1] = fb[p]
         used[p, 2] = eb[p]
-        stop[p] = _clip_part(part_lo[p], part_hi[p], item_site, item_pptr, item_planes,
-                             item_sign, px, py, pz, bstart, bids, grid, dims, pn, po,
-                             init_vx, tvi, the, tfa, n, eps, maxv, maxf, hcap, big, vb[p + 1],
-                             fb[p + 1], eb[p + 1], out_vx, out_vg, out_fl, out_flen, out_fv,
-                             item_nv, item_nf, status, used, p)
+        stop[p] = _clip_part(part_lo[p], part_hi[p], items, sites, buckets, planes, template,
+                             limits, (vb[p + 1], fb[p + 1], eb[p + 1]), out, p)
 
 
 @njit(cache=True)

@@ -417,11 +417,12 @@ def _clip_all(dom, pts, n, bk: Buckets, item_site, item_pptr, item_planes, item_
         status = np.full(m, K.STATUS_OVERFLOW, np.int64)
         used = np.zeros((nparts, 3), np.int64)
         stop = np.zeros(nparts, np.int64)
-        K.clip_parts(bounds[:-1], bounds[1:], sites, pptr, planes, signs, px, py, pz,
-                     bk.start, bk.ids, bk.grid, bk.dims, pn, po, init_vx, init_vg, init_fl,
-                     init_fptr, init_fv, n, eps * scale, maxv, maxf, hcap, big, vb, fb, eb,
-                     out_vx, out_vg, out_fl, out_flen, out_fv, item_nv, item_nf, status,
-                     used, stop)
+        K.clip_parts(bounds[:-1], bounds[1:], (sites, pptr, planes, signs), (px, py, pz),
+                     (bk.start, bk.ids, bk.grid, bk.dims), (pn, po),
+                     (init_vx, init_vg, init_fl, init_fptr, init_fv),
+                     (n, eps * scale, maxv, maxf, hcap, big), (vb, fb, eb),
+                     (out_vx, out_vg, out_fl, out_flen, out_fv, item_nv, item_nf, status,
+                      used), stop)
         cv, cf, ce = K.compact_parts(vb, fb, eb, used, out_vx, out_vg, out_fl, out_flen,
                                      out_fv)
         fv = out_fv[:ce]
