@@ -384,57 +384,13 @@ def distmesh_2d(
     deps = _DEPS * h0
     dup = _DUPLICATE * h0
 
-    # ---- fixed points: user coordinates kept verbatim, local copies for the work
-    if fixed_points is None or np.size(fixed_points) == 0:
-        fixed_user = np.empty((0, 2))
-    else:
-        fixed_user = as_points(fixed_points, name="fixed points").copy()
+    fixed_user, fixed, d_fixed = _fixed_points(fixed_points, fd, centre, geps, dup)
     nf = fixed_user.shape[0]
-    fixed = fixed_user - centre
-    d_fixed = fd(fixed)
-    outside = np.flatnonzero(d_fixed > geps)
-    if outside.size:
-        i = int(outside[0])
-        raise InvalidGeometryError(
-            f"fixed point {i} at ({fixed_user[i, 0]:.6g}, {fixed_user[i, 1]:.6g}) lies "
-            f"outside the domain (signed distance {d_fixed[i]:.3g} > {geps:.3g} = 1e-3·h0); "
-            f"{outside.size} of {nf} fixed points are outside")
-    if nf > 1:
-        pair = _pairs_closer_than(fixed, None, dup)
-        if pair is not None:
-            i, j = pair
-            raise InvalidGeometryError(
-                f"fixed points {i} and {j} coincide (closer than {dup:.3g} = 1e-8·h0) at "
-                f"({fixed_user[i, 0]:.6g}, {fixed_user[i, 1]:.6g})")
-
-    # ---- free points
     if initial_points is None:
-        lo = (x0 - centre[0], y0 - centre[1])
-        hi = (x1 - centre[0], y1 - centre[1])
-        free, d_free = _lattice(fd, lo, hi, h0, geps)
-        rng = np.random.default_rng(seed)
-        if free.shape[0]:
-            h_free = fh(free)
-            h_min = h_free.min()
-            keep = rng.random(free.shape[0]) < (h_min / h_free) ** 2
-            free, d_free, h_free = free[keep], d_free[keep], h_free[keep]
-            if nf and free.shape[0]:
-                radius = 0.5 * h0 * h_free / h_min
-                dist, _ = cKDTree(fixed).query(free, distance_upper_bound=radius.max())
-                keep = dist >= radius
-                free, d_free = free[keep], d_free[keep]
+        free, d_free = _lattice_points(fd, fh, (x0, y0, x1, y1), centre, h0, geps, seed,
+                                       fixed)
     else:
-        free = as_points(initial_points, name="initial points") - centre
-        drop = np.zeros(free.shape[0], dtype=bool)
-        if nf and free.shape[0]:
-            dist, _ = cKDTree(fixed).query(free, distance_upper_bound=dup)
-            drop |= np.isfinite(dist)
-        if free.shape[0] > 1:
-            pairs = cKDTree(free).query_pairs(dup, output_type="ndarray")
-            if pairs.size:
-                drop[pairs.max(axis=1)] = True
-        free = free[~drop]
-        d_free = fd(free)
+        free, d_free = _given_points(initial_points, fd, centre, fixed, dup)
 
     p = np.ascontiguousarray(np.concatenate([fixed, free]))
     n = p.shape[0]
@@ -699,6 +655,72 @@ def rectangle_signed_distance(x0: float, y0: float, x1: float, y1: float) -> Sig
         return outside + np.minimum(e.max(axis=-1), 0.0)
 
     return signed_distance
+
+def _fixed_points(fixed_points, fd, centre, geps, dup):
+    """The fixed points as given (user coordinates, kept verbatim), in the local frame,
+    and their signed distances; one outside the domain, or two that coincide, is an
+    error."""
+    if fixed_points is None or np.size(fixed_points) == 0:
+        fixed_user = np.empty((0, 2))
+    else:
+        fixed_user = as_points(fixed_points, name="fixed points").copy()
+    nf = fixed_user.shape[0]
+    fixed = fixed_user - centre
+    d_fixed = fd(fixed)
+    outside = np.flatnonzero(d_fixed > geps)
+    if outside.size:
+        i = int(outside[0])
+        raise InvalidGeometryError(
+            f"fixed point {i} at ({fixed_user[i, 0]:.6g}, {fixed_user[i, 1]:.6g}) lies "
+            f"outside the domain (signed distance {d_fixed[i]:.3g} > {geps:.3g} = 1e-3·h0); "
+            f"{outside.size} of {nf} fixed points are outside")
+    if nf > 1:
+        pair = _pairs_closer_than(fixed, None, dup)
+        if pair is not None:
+            i, j = pair
+            raise InvalidGeometryError(
+                f"fixed points {i} and {j} coincide (closer than {dup:.3g} = 1e-8·h0) at "
+                f"({fixed_user[i, 0]:.6g}, {fixed_user[i, 1]:.6g})")
+    return fixed_user, fixed, d_fixed
+
+
+def _lattice_points(fd, fh, bbox, centre, h0, geps, seed, fixed):
+    """DistMesh's start: the triangular lattice of spacing ``h0`` inside the domain,
+    thinned with probability ``(h_min / h)^2`` (``seed``), clear of the fixed points by
+    half the local size; returns the points and their signed distances."""
+    x0, y0, x1, y1 = bbox
+    lo = (x0 - centre[0], y0 - centre[1])
+    hi = (x1 - centre[0], y1 - centre[1])
+    free, d_free = _lattice(fd, lo, hi, h0, geps)
+    rng = np.random.default_rng(seed)
+    if free.shape[0]:
+        h_free = fh(free)
+        h_min = h_free.min()
+        keep = rng.random(free.shape[0]) < (h_min / h_free) ** 2
+        free, d_free, h_free = free[keep], d_free[keep], h_free[keep]
+        if len(fixed) and free.shape[0]:
+            radius = 0.5 * h0 * h_free / h_min
+            dist, _ = cKDTree(fixed).query(free, distance_upper_bound=radius.max())
+            keep = dist >= radius
+            free, d_free = free[keep], d_free[keep]
+    return free, d_free
+
+
+def _given_points(initial_points, fd, centre, fixed, dup):
+    """The user's start points in the local frame, without those that coincide with a
+    fixed point or an earlier start point; and their signed distances."""
+    free = as_points(initial_points, name="initial points") - centre
+    drop = np.zeros(free.shape[0], dtype=bool)
+    if len(fixed) and free.shape[0]:
+        dist, _ = cKDTree(fixed).query(free, distance_upper_bound=dup)
+        drop |= np.isfinite(dist)
+    if free.shape[0] > 1:
+        pairs = cKDTree(free).query_pairs(dup, output_type="ndarray")
+        if pairs.size:
+            drop[pairs.max(axis=1)] = True
+    free = free[~drop]
+    return free, fd(free)
+
 
 
 def distance_to_points_size(points: ArrayLike, h_near: float, h_far: float,
