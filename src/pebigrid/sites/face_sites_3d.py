@@ -507,6 +507,95 @@ def _mirrors(X, lo, hi, reach):
     return np.vstack(out), np.concatenate(src)
 
 
+def _triangulated(face_constraints, h, fc_rho, bbox, lo, hi):
+    """Every surface as triangles: a planar polygon triangulated here at ``h`` (times the
+    smallest ``fc_rho`` at its vertices), clipped to the box; a given triangulation
+    checked (no zero-area triangle) and clipped.  Returns per surface its points,
+    triangles (global vertex numbers), rim edges on the box, and triangles' surface."""
+    Ps, Ts, box_edges, tsurf = [], [], [], []
+    nv = 0
+    for k in range(len(face_constraints)):
+        s = _as_surface(face_constraints[k], k)
+        if s[0] == "polygon":
+            hk = h
+            if fc_rho is not None:
+                v = np.asarray(fc_rho(s[1]), dtype=float).ravel()
+                if v.size == 0 or not np.all(np.isfinite(v) & (v > 0)):
+                    raise OptionError(
+                        f"fc_rho must return positive factors (face_constraints[{k}])")
+                hk = h * float(v.min())
+            P, T, onb = triangulate_polygon_3d(s[1], hk, domain=bbox)
+        else:
+            P, T = s[1], s[2]
+            _, dbl, _, ell = _triangle_data(P, T)
+            bad = np.flatnonzero(~(dbl > 1e-10 * np.maximum(ell, 1e-300) ** 2))
+            if bad.size:
+                raise InvalidGeometryError(
+                    f"face_constraints[{k}]: triangle {int(bad[0])} has zero area "
+                    f"(vertices {T[bad[0]].tolist()})")
+            onb = np.zeros((0, 2), np.int64)
+            if bbox is not None:
+                tol = 1e-9 * float(np.linalg.norm(hi - lo))
+                P, T = _clip_mesh(P, T, lo, hi, tol)
+        if not len(T):
+            raise InvalidGeometryError(
+                f"face_constraints[{k}] lies entirely outside the domain (or covers no "
+                f"triangle inside it)")
+        Ps.append(P)
+        Ts.append(T + nv)
+        box_edges.append(onb + nv)
+        tsurf.append(np.full(len(T), k, np.int64))
+        nv += len(P)
+    return Ps, Ts, box_edges, tsurf
+
+
+def _tip_edges(P, T, box_edges, bbox, lo, hi):
+    """The rim edges that get a tip site: all but those on the box (the polygon's
+    edges the clip made, and a triangulated surface's edges lying on a box plane); with
+    the triangle owning each and its opposite vertex."""
+    redges, rowner, ropp = _rim_edges(T)
+    if len(redges):
+        onb = np.vstack(box_edges)
+        if len(onb):
+            onset = set(map(tuple, np.sort(onb, axis=1).tolist()))
+            keep = np.array([tuple(e) not in onset for e in np.sort(redges, axis=1).tolist()])
+            redges, rowner, ropp = redges[keep], rowner[keep], ropp[keep]
+        if bbox is not None and len(redges):
+            # a triangulated surface's rim edges on a box plane need no tip either
+            tolb = 1e-9 * float(np.linalg.norm(hi - lo))
+            a, b = P[redges[:, 0]], P[redges[:, 1]]
+            same = np.zeros(len(redges), bool)
+            for ax in range(3):
+                for val in (lo[ax], hi[ax]):
+                    same |= (np.abs(a[:, ax] - val) <= tolb) & (np.abs(b[:, ax] - val) <= tolb)
+            redges, rowner, ropp = redges[~same], rowner[~same], ropp[~same]
+    return redges, rowner, ropp
+
+
+def _kept_tips(P, R, redges, ropp, rowner, excl_tip, ell, bbox, lo, hi, Lbox):
+    """The tip sites beyond the rim edges and which to keep: not outside the box (with a
+    margin), not inside a vertex sphere (nor their mirror images across the box planes),
+    one of two that nearly coincide."""
+    tips = _tip_sites(P, R, redges, ropp) if len(redges) else np.zeros((0, 3))
+    keep = np.ones(len(tips), bool)
+    if len(tips):
+        if bbox is not None:
+            marg = _BOX_MARGIN * ell[rowner]
+            keep &= np.all((tips > lo + marg[:, None]) & (tips < hi - marg[:, None]), axis=1)
+        keep &= _inside_spheres(P, R, tips, excl_tip) < 0
+        if bbox is not None and keep.any():
+            Y, src = _mirrors(tips, lo, hi, float(R.max()))
+            mh = _inside_spheres(P, R, Y, np.full((len(Y), 1), -1))
+            keep[src[mh >= 0]] = False
+        # two tips closer than a small fraction of the size: keep one
+        if keep.sum() > 1:
+            idx = np.flatnonzero(keep)
+            pr = cKDTree(tips[idx]).query_pairs(1e-6 * Lbox, output_type="ndarray")
+            if len(pr):
+                keep[idx[pr[:, 1]]] = False
+    return tips, keep
+
+
 def _size_function_in_metres(func):
     """The old ``size_function=`` of :func:`surface_sites_3d` (sizes in metres), passed on
     as ``fc_rho`` (factors of ``cell_size``), with a warning."""
@@ -599,41 +688,7 @@ def surface_sites_3d(face_constraints: Sequence, cell_size: float, *,
     lo = hi = None
     if bbox is not None:
         lo, hi = (np.asarray(x, dtype=float).ravel() for x in bbox)
-    Ps, Ts, box_edges, tsurf, kinds = [], [], [], [], []
-    nv = 0
-    for k in range(ns):
-        s = _as_surface(face_constraints[k], k)
-        kinds.append(s[0])
-        if s[0] == "polygon":
-            hk = h
-            if fc_rho is not None:
-                v = np.asarray(fc_rho(s[1]), dtype=float).ravel()
-                if v.size == 0 or not np.all(np.isfinite(v) & (v > 0)):
-                    raise OptionError(
-                        f"fc_rho must return positive factors (face_constraints[{k}])")
-                hk = h * float(v.min())
-            P, T, onb = triangulate_polygon_3d(s[1], hk, domain=bbox)
-        else:
-            P, T = s[1], s[2]
-            _, dbl, _, ell = _triangle_data(P, T)
-            bad = np.flatnonzero(~(dbl > 1e-10 * np.maximum(ell, 1e-300) ** 2))
-            if bad.size:
-                raise InvalidGeometryError(
-                    f"face_constraints[{k}]: triangle {int(bad[0])} has zero area "
-                    f"(vertices {T[bad[0]].tolist()})")
-            onb = np.zeros((0, 2), np.int64)
-            if bbox is not None:
-                tol = 1e-9 * float(np.linalg.norm(hi - lo))
-                P, T = _clip_mesh(P, T, lo, hi, tol)
-        if not len(T):
-            raise InvalidGeometryError(
-                f"face_constraints[{k}] lies entirely outside the domain (or covers no "
-                f"triangle inside it)")
-        Ps.append(P)
-        Ts.append(T + nv)
-        box_edges.append(onb + nv)
-        tsurf.append(np.full(len(T), k, np.int64))
-        nv += len(P)
+    Ps, Ts, box_edges, tsurf = _triangulated(face_constraints, h, fc_rho, bbox, lo, hi)
     if not ns:
         z = np.zeros(0, np.int64)
         return SurfaceSites3D(np.zeros((0, 3)), np.zeros((0, 2), np.int64), np.zeros((0, 3)),
@@ -660,23 +715,7 @@ def surface_sites_3d(face_constraints: Sequence, cell_size: float, *,
     np.maximum.at(ring, T.ravel(), np.repeat(rc_max[T].max(axis=1), 3))
     rc_max = ring
     delta = np.full(nvt, of)
-    # rim edges (tips unless on the box)
-    redges, rowner, ropp = _rim_edges(T)
-    if len(redges):
-        onb = np.vstack(box_edges)
-        if len(onb):
-            onset = set(map(tuple, np.sort(onb, axis=1).tolist()))
-            keep = np.array([tuple(e) not in onset for e in np.sort(redges, axis=1).tolist()])
-            redges, rowner, ropp = redges[keep], rowner[keep], ropp[keep]
-        if bbox is not None and len(redges):
-            # a triangulated surface's rim edges on a box plane need no tip either
-            tolb = 1e-9 * float(np.linalg.norm(hi - lo))
-            a, b = P[redges[:, 0]], P[redges[:, 1]]
-            same = np.zeros(len(redges), bool)
-            for ax in range(3):
-                for val in (lo[ax], hi[ax]):
-                    same |= (np.abs(a[:, ax] - val) <= tolb) & (np.abs(b[:, ax] - val) <= tolb)
-            redges, rowner, ropp = redges[~same], rowner[~same], ropp[~same]
+    redges, rowner, ropp = _tip_edges(P, T, box_edges, bbox, lo, hi)
     nt = len(T)
     excl_pair = np.column_stack([T, np.full(nt, -1)])
     excl_tip = np.column_stack([redges, np.full((len(redges), 2), -1)])
@@ -760,25 +799,8 @@ def surface_sites_3d(face_constraints: Sequence, cell_size: float, *,
             if np.all(delta <= lim):
                 break
             delta = np.minimum(delta, lim)
-    # tip sites; drop those outside the box or inside a sphere
     R = np.sqrt(rc_max ** 2 + (delta * ell_v) ** 2)
-    tips = _tip_sites(P, R, redges, ropp) if len(redges) else np.zeros((0, 3))
-    keep = np.ones(len(tips), bool)
-    if len(tips):
-        if bbox is not None:
-            marg = _BOX_MARGIN * ell[rowner]
-            keep &= np.all((tips > lo + marg[:, None]) & (tips < hi - marg[:, None]), axis=1)
-        keep &= _inside_spheres(P, R, tips, excl_tip) < 0
-        if bbox is not None and keep.any():
-            Y, src = _mirrors(tips, lo, hi, float(R.max()))
-            mh = _inside_spheres(P, R, Y, np.full((len(Y), 1), -1))
-            keep[src[mh >= 0]] = False
-        # two tips closer than a small fraction of the size: keep one
-        if keep.sum() > 1:
-            idx = np.flatnonzero(keep)
-            pr = cKDTree(tips[idx]).query_pairs(1e-6 * Lbox, output_type="ndarray")
-            if len(pr):
-                keep[idx[pr[:, 1]]] = False
+    tips, keep = _kept_tips(P, R, redges, ropp, rowner, excl_tip, ell, bbox, lo, hi, Lbox)
     tips, towner = tips[keep], rowner[keep]
     sites = np.vstack([up, dn, tips])
     pairs = np.column_stack([np.arange(nt), nt + np.arange(nt)]).astype(np.int64)
