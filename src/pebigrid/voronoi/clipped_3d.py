@@ -657,6 +657,42 @@ def _check_tol(name, val):
     return val
 
 
+def _number_cells(f_cell, item_site, kept, num_items):
+    """Cell ids compact and ordered by the user's site, then by first item (the pieces of
+    a split cell): the faces' new cell ids and every cell's site."""
+    used_cells = np.unique(f_cell)
+    cell_site = item_site[used_cells]
+    order = np.lexsort((used_cells, kept[cell_site]))
+    cell_new = np.full(num_items, -1, np.int64)
+    cell_new[used_cells[order]] = np.arange(used_cells.size)
+    return cell_new[f_cell], cell_site[order]
+
+
+def _boundary_segments(dom, face_rec, face_b, f_label, f_src, fitem, item_tri, n):
+    """The boundary segment of every face: the hull plane's segment, or for prisms the
+    polygon edge (its triangle tells where a hull plane covers several edges, or none),
+    the bottom ``E`` and top ``E + 1``; -1 for interior faces."""
+    bseg = np.full(face_rec.size, -1, np.int64)
+    bf = np.flatnonzero(face_b < 0)
+    bnd = face_rec[bf]
+    blab = f_label[bnd] - n
+    nh = dom.num_hull
+    if dom.prism["kind"] == "convex":
+        bseg[bf] = dom.hull_seg[blab]
+        return bseg
+    E = dom.prism["num_edges"]
+    seg = np.where(blab < nh, dom.hull_seg[np.minimum(blab, nh - 1)], blab - nh)
+    fix = np.flatnonzero((blab < nh) & (seg < 0))
+    for k in fix:
+        src = bnd[k] if f_src is None else f_src[bnd[k]]
+        t = item_tri[fitem[src]]
+        seg[k] = _edge_on_hull_line(dom, t, int(blab[k]))
+    if np.any(seg >= E + 2) or np.any(seg < 0):
+        raise InternalError("a boundary face lies on no polygon edge")
+    bseg[bf] = seg
+    return bseg
+
+
 def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
     from . import _kernels_clip3d as K
     from .mirrored_3d import _merge_duplicates
@@ -796,15 +832,7 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
                                                   if num_pieces else [], np.int64)])
             del rows
         del fcell, cnt, fnode
-        # cell ids: compact, ordered by site then first item
-        used_cells = np.unique(f_cell)
-        cell_first_item = used_cells
-        cell_site = item_site[cell_first_item]
-        order = np.lexsort((cell_first_item, kept[cell_site]))
-        cell_new = np.full(num_items, -1, np.int64)
-        cell_new[used_cells[order]] = np.arange(used_cells.size)
-        f_cell = cell_new[f_cell]
-        cell_site = cell_site[order]
+        f_cell, cell_site = _number_cells(f_cell, item_site, kept, num_items)
         num_cells = cell_site.size
         if num_pieces:
             f_cnt, f_nodes = _remove_edge_nodes(f_cell, f_cnt, f_nodes, len(coords))
@@ -831,26 +859,7 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
             "(cospherical sites perturbed by more than round-off); use mirrored_pebi_3d "
             "(convex domains), a larger snap_tol, or move the sites apart")
     del uid, fv, fcnt
-    # boundary_segment
-    bseg = np.full(face_rec.size, -1, np.int64)
-    bf = np.flatnonzero(face_b < 0)
-    bnd = face_rec[bf]
-    blab = f_label[bnd] - n
-    nh = dom.num_hull
-    if dom.prism["kind"] == "convex":
-        bseg[bf] = dom.hull_seg[blab]
-    else:
-        E = dom.prism["num_edges"]
-        seg = np.where(blab < nh, dom.hull_seg[np.minimum(blab, nh - 1)], blab - nh)
-        # hull planes covering several polygon edges (or none): the piece's triangle tells
-        fix = np.flatnonzero((blab < nh) & (seg < 0))
-        for k in fix:
-            src = bnd[k] if f_src is None else f_src[bnd[k]]
-            t = item_tri[fitem[src]]
-            seg[k] = _edge_on_hull_line(dom, t, int(blab[k]))
-        if np.any(seg >= E + 2) or np.any(seg < 0):
-            raise InternalError("a boundary face lies on no polygon edge")
-        bseg[bf] = seg
+    bseg = _boundary_segments(dom, face_rec, face_b, f_label, f_src, fitem, item_tri, n)
     fptr_out, fn, node_old = K.gather_faces(face_rec, f_cnt, f_nodes, len(coords))
     nodes = coords[node_old] + dom.centre
     neighbors = np.column_stack([face_a, face_b])
