@@ -84,3 +84,41 @@ def lbfgs_step(x, E, g, dinv, mem, *, project, evaluate, gradient, memory, max_b
             return None
         mem.clear()  # retry from the preconditioned gradient (a Lloyd step)
     return None
+
+
+def iterate(x, r, *, step, measure, gradient, max_iter, tol, callback, evaluations):
+    """The centroidal iteration of :func:`~pebigrid.cpg_2d` and :func:`~pebigrid.cpg_3d`.
+
+    ``step(x, r, E, g, mem)`` makes one move (a Lloyd step or :func:`lbfgs_step`) and
+    returns ``(x_new, r_new)``, or the reason to stop (a string: ``"line search
+    failed"``, ``"energy rose"``); ``measure(x, r)`` the stationarity that ``tol``
+    bounds; ``gradient(r)`` the energy gradient of the free sites; ``callback(it, E,
+    |g|)`` returning true stops; ``evaluations()`` the energy evaluations so far.
+
+    Returns ``(x, r, stop, iterations, energies, gradient_norms, evaluation_counts)``.
+    """
+    E = r.energy
+    g = gradient(r)
+    energies, gnorms, counts = [E], [float(np.linalg.norm(g))], [evaluations()]
+    stop = "converged" if measure(x, r) <= tol else "max_iter"
+    it = 0
+    mem: list = []
+    while stop == "max_iter" and it < max_iter:
+        moved = step(x, r, E, g, mem)
+        if isinstance(moved, str):
+            stop = moved
+            break
+        it += 1
+        x, r = moved
+        E = r.energy
+        g = gradient(r)
+        energies.append(E)
+        gnorms.append(float(np.linalg.norm(g)))
+        counts.append(evaluations())
+        off = measure(x, r)
+        halt = callback is not None and bool(callback(it, E, gnorms[-1]))
+        if off <= tol:
+            stop = "converged"
+        elif halt:
+            stop = "callback"
+    return x, r, stop, it, energies, gnorms, counts

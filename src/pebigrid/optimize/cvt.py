@@ -66,7 +66,7 @@ from scipy.spatial import cKDTree
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..grid.core import Grid
-from ._lbfgs import lbfgs_step
+from ._lbfgs import iterate, lbfgs_step
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["CIRCLE_MARGIN", "cpg_2d", "cvt_energy_2d"]
@@ -892,56 +892,36 @@ def optimize_sites_2d(sites, boundary, *, fixed_points=None, density=None, max_i
         scale = float(np.mean(diam))
         return float(np.mean(off)) / scale, float(np.max(off)) / scale
 
-    r = evaluate(x)
-    E = r.energy
-    g = -2.0 * r.m1[nfix:]
-    energies = [E]
-    gnorms = [float(np.linalg.norm(g))]
-    counts = [evals]
     free_rows = slice(nfix, nfix + nfree)
+    state = {}
 
-    def stationarity(r: _Integrals, targets) -> float:
-        """Mean |P(c_i) - s_i| of the free sites over their mean diameter."""
+    def measure(x, r: _Integrals) -> float:
+        """Mean |P(c_i) - s_i| of the free sites over their mean diameter (the Lloyd
+        targets are kept for the next step)."""
+        state["targets"] = targets = _lloyd_targets(x, r, nfix, feas)
         if nfree == 0:
-            return 0.0
-        diam = float(np.mean(np.sqrt(4.0 * r.area[free_rows] / np.pi)))
-        return float(np.mean(np.hypot(*(targets[1] - x).T))) / diam
-
-    targets = _lloyd_targets(x, r, nfix, feas)
-    proj_off = stationarity(r, targets)
-    stop = "converged" if proj_off <= tol else "max_iter"
-    it = 0
-    mem: list = []
-    while stop == "max_iter" and it < max_iter:
-        if method == "lloyd":
-            xt = targets[1]
-            rt = evaluate(xt)
+            state["off"] = 0.0
         else:
-            step_out = _lbfgs_step(x, E, g, r, nfix, mem, feas, evaluate, targets)
-            if step_out is None:
-                stop = "line search failed"
-                break
-            xt, rt = step_out
-        it += 1
-        x, r = xt, rt
-        E = r.energy
-        g = -2.0 * r.m1[nfix:]
-        energies.append(E)
-        gnorms.append(float(np.linalg.norm(g)))
-        counts.append(evals)
-        targets = _lloyd_targets(x, r, nfix, feas)
-        proj_off = stationarity(r, targets)
-        halt = callback is not None and bool(callback(it, E, gnorms[-1]))
-        if proj_off <= tol:
-            stop = "converged"
-        elif halt:
-            stop = "callback"
+            diam = float(np.mean(np.sqrt(4.0 * r.area[free_rows] / np.pi)))
+            state["off"] = float(np.mean(np.hypot(*(targets[1] - x).T))) / diam
+        return state["off"]
+
+    def step(x, r, E, g, mem):
+        targets = state["targets"]
+        if method == "lloyd":
+            return targets[1], evaluate(targets[1])
+        moved = _lbfgs_step(x, E, g, r, nfix, mem, feas, evaluate, targets)
+        return "line search failed" if moved is None else moved
+
+    x, r, stop, it, energies, gnorms, counts = iterate(
+        x, evaluate(x), step=step, measure=measure, gradient=lambda r: -2.0 * r.m1[nfix:],
+        max_iter=max_iter, tol=tol, callback=callback, evaluations=lambda: evals)
     info = cvt_report(method=method, iterations=it, evaluations=evals, stop=stop,
                       energies=energies, gradient_norms=gnorms, evaluation_counts=counts,
                       num_fixed=nfix, num_free=nfree, free=offsets(r, free_rows),
                       fixed=offsets(r, slice(0, nfix)),
-                      free_mean_projected_offset=proj_off,
-                      num_free_blocked=int(targets[2].size))
+                      free_mean_projected_offset=state["off"],
+                      num_free_blocked=int(state["targets"][2].size))
     info["num_cells_clipped_by_domain"] = r.num_clipped
     moved = np.any(x != x_start, axis=1)
     free_out = np.where(moved[:, None], x + dom.c0, free_user)

@@ -36,7 +36,7 @@ from ..voronoi.mirrored_3d import (
     mirrored_diagram,
     sites_inside,
 )
-from ._lbfgs import lbfgs_step
+from ._lbfgs import iterate, lbfgs_step
 from ._options import check_cvt_options, cvt_report
 
 __all__ = ["cpg_3d", "cvt_energy_3d"]
@@ -359,16 +359,7 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
         r = evaluate(x)
     except InternalError as exc:
         raise InvalidGeometryError(f"cpg_3d: {exc}") from None
-    E = r.energy
-    g = -2.0 * r.m1[nfix:]
-    energies = [E]
-    gnorms = [float(np.sqrt(np.sum(g * g)))]
-    counts = [evals]
     free_rows = slice(nfix, ntot)
-    mean_off, _ = offsets(r, free_rows)
-    stop = "converged" if mean_off is None or mean_off <= tol else "max_iter"
-    it = 0
-    mem: list = []
 
     def trial(xt):
         try:
@@ -376,36 +367,25 @@ def cpg_3d(sites: ArrayLike, boundary, *, fixed_points: ArrayLike | None = None,
         except InternalError:
             return None  # e.g. two sites met: treat as an infinite energy
 
-    while stop == "max_iter" and it < max_iter:
+    def measure(x, r):
+        mean_off, _ = offsets(r, free_rows)
+        return 0.0 if mean_off is None else mean_off
+
+    def step(x, r, E, g, mem):
         if method == "lloyd":
             xt = _project(dom, x + r.m1[nfix:] / r.mass[nfix:, None], margin, interior)
             rt = trial(xt)
-            if rt is None or not rt.energy <= E:
-                stop = "energy rose"
-                break
-        else:
-            accepted = lbfgs_step(
-                x, E, g, (0.5 / r.mass[nfix:])[:, None], mem,
-                project=lambda xt, _x: _project(dom, xt, margin, interior), evaluate=trial,
-                gradient=lambda rt: -2.0 * rt.m1[nfix:], memory=_MEMORY,
-                max_backtrack=_MAX_BACKTRACK, armijo=_ARMIJO)
-            if accepted is None:
-                stop = "line search failed"
-                break
-            xt, rt = accepted
-        it += 1
-        x, r = xt, rt
-        E = r.energy
-        g = -2.0 * r.m1[nfix:]
-        energies.append(E)
-        gnorms.append(float(np.sqrt(np.sum(g * g))))
-        counts.append(evals)
-        mean_off, _ = offsets(r, free_rows)
-        halt = callback is not None and bool(callback(it, E, gnorms[-1]))
-        if mean_off <= tol:
-            stop = "converged"
-        elif halt:
-            stop = "callback"
+            return "energy rose" if rt is None or not rt.energy <= E else (xt, rt)
+        moved = lbfgs_step(
+            x, E, g, (0.5 / r.mass[nfix:])[:, None], mem,
+            project=lambda xt, _x: _project(dom, xt, margin, interior), evaluate=trial,
+            gradient=lambda rt: -2.0 * rt.m1[nfix:], memory=_MEMORY,
+            max_backtrack=_MAX_BACKTRACK, armijo=_ARMIJO)
+        return "line search failed" if moved is None else moved
+
+    x, r, stop, it, energies, gnorms, counts = iterate(
+        x, r, step=step, measure=measure, gradient=lambda r: -2.0 * r.m1[nfix:],
+        max_iter=max_iter, tol=tol, callback=callback, evaluations=lambda: evals)
     info = cvt_report(method=method, iterations=it, evaluations=evals, stop=stop,
                       energies=energies, gradient_norms=gnorms, evaluation_counts=counts,
                       num_fixed=nfix, num_free=nfree, free=offsets(r, free_rows),
