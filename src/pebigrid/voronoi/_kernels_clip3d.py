@@ -92,13 +92,19 @@ def _he_template(init_vx, init_vg, init_fl, init_fptr, init_fv):
 
 
 @njit(cache=True, inline="always")
-def _he_clip(vx, vi, he, fa, d, vl, flst, vfree, hfree, ffree, touched, dele, newl, st,
-             nx, ny, nz, off, lab, eps, rr, sx, sy, sz):
-    """Cut the cell by ``n . x <= off`` (plane label ``lab``) in place.
+def _he_clip(cell, scratch, plane, eps, rr, site):
+    """Cut the cell by ``n . x <= off`` (``plane = (nx, ny, nz, off, lab)``, ``lab`` its
+    label) in place; ``cell = (vx, vi, he, fa, st)`` is the half-edge structure and its
+    state, ``scratch = (d, vl, flst, vfree, hfree, ffree, touched, dele, newl)`` working
+    space, ``site = (sx, sy, sz)``.
 
     Returns 0 unchanged, 1 cut (``rr[0]`` is then the largest squared distance of a vertex
     from ``(sx, sy, sz)``), 2 empty, 3 overflow, 4 degenerate (the structure is then
     unusable: the caller drops the cell)."""
+    vx, vi, he, fa, st = cell
+    d, vl, flst, vfree, hfree, ffree, touched, dele, newl = scratch
+    nx, ny, nz, off, lab = plane
+    sx, sy, sz = site
     nv = st[_NV]
     nout = 0
     for i in range(nv):
@@ -439,6 +445,8 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
     dele = np.empty(maxh, np.int64)
     newl = np.empty(maxv, np.int64)
     stt = np.zeros(9, np.int64)
+    cell = (vx, vi, he, fa, stt)
+    scratch = (d, vl, flst, vfree, hfree, ffree, touched, dele, newl)
     rr = np.zeros(1)
     hd = np.empty(hcap)
     hx = np.empty(hcap, np.int64)
@@ -482,9 +490,8 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
         for e in range(item_pptr[r], item_pptr[r + 1]):
             pl = item_planes[e]
             sg = item_sign[e]
-            code = _he_clip(vx, vi, he, fa, d, vl, flst, vfree, hfree, ffree, touched,
-                            dele, newl, stt, sg * pn[pl, 0], sg * pn[pl, 1],
-                            sg * pn[pl, 2], sg * po[pl], n + pl, eps, rr, sx, sy, sz)
+            code = _he_clip(cell, scratch, (sg * pn[pl, 0], sg * pn[pl, 1], sg * pn[pl, 2],
+                                            sg * po[pl], n + pl), eps, rr, (sx, sy, sz))
             if code == 2:
                 st = STATUS_EMPTY
                 break
@@ -559,8 +566,7 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
                 uz /= dj
                 off = ux * (sx + 0.5 * (px[j] - sx)) + uy * (sy + 0.5 * (py[j] - sy)) + \
                     uz * (sz + 0.5 * (pz[j] - sz))
-                code = _he_clip(vx, vi, he, fa, d, vl, flst, vfree, hfree, ffree, touched,
-                                dele, newl, stt, ux, uy, uz, off, j, eps, rr, sx, sy, sz)
+                code = _he_clip(cell, scratch, (ux, uy, uz, off, j), eps, rr, (sx, sy, sz))
                 if code == 1:
                     r2 = rr[0]
                 elif code == 2:
