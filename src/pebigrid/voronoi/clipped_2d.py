@@ -449,6 +449,57 @@ def _with_corner_sites(sites, boundary):
     return np.vstack([xy, corners.sites]), len(corners.sites)
 
 
+def _inside(bnd, xy, tol_flag):
+    """1. Which sites lie inside the domain (on the boundary, within ``tol_flag``,
+    counts as inside); none is an error."""
+    inside = shapely.intersects_xy(bnd.polygon, xy[:, 0], xy[:, 1])
+    if not inside.all():
+        out = np.flatnonzero(~inside)
+        dist = shapely.distance(bnd.polygon, shapely.points(xy[out]))
+        inside[out[dist <= tol_flag]] = True
+    if not inside.any():
+        raise InvalidGeometryError(
+            f"none of the {len(xy)} sites lies inside the boundary polygon "
+            f"(bounding box {bnd.bounds})")
+    return inside
+
+
+def _first_of_duplicates(pts, kept, buckets, r):
+    """2. Near-duplicates (closer than ``r``): the rows to keep, the first (lowest input
+    index ``kept``) of every cluster; None when no two sites are that close."""
+    if r < buckets.bs and not buckets.clustered:
+        from . import _kernels as K
+
+        pairs = K.close_pairs(buckets.sx, buckets.sy, *buckets.args(), r)
+    else:
+        pairs = cKDTree(pts).query_pairs(r, output_type="ndarray")
+    if not pairs.size:
+        return None
+    # name clusters by their lowest input index
+    comp = lowest_in_component(len(pts), pairs[:, 0], pairs[:, 1])
+    low = np.full(len(pts), np.iinfo(np.int64).max)
+    np.minimum.at(low, comp, kept)
+    return np.flatnonzero(kept == low[comp])
+
+
+def _representatives(num_points, pa, pb, point_prio):
+    """6. Merged vertices (union-find over the pairs ``pa``-``pb``): the point standing for
+    each, chosen by priority (exact boundary vertex > Voronoi vertex > computed
+    crossing), then lowest id."""
+    rep = np.arange(num_points)
+    if pa.size:
+        prio = np.concatenate(point_prio)
+        comp = lowest_in_component(num_points, pa, pb)
+        members = np.flatnonzero(comp != np.arange(num_points))
+        grouped = np.unique(np.concatenate([members, comp[members]]))
+        order = grouped[np.lexsort((grouped, -prio[grouped], comp[grouped]))]
+        cs = comp[order]
+        cstart = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+        best = order[cstart]
+        rep[order] = np.repeat(best, np.diff(np.r_[cstart, order.size]))
+    return rep
+
+
 def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
     bnd = as_boundary(boundary)
     xy = as_points(sites)
@@ -468,17 +519,8 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
     tol_d = min(1e-13 * L, 0.01 * tol) if tol > 0 else 1e-14 * L
     tol_flag = max(tol, 1e-13 * L)
 
-    # 1. Sites inside the domain (on the boundary counts as inside).
-    inside = shapely.intersects_xy(bnd.polygon, xy[:, 0], xy[:, 1])
-    if not inside.all():
-        out = np.flatnonzero(~inside)
-        dist = shapely.distance(bnd.polygon, shapely.points(xy[out]))
-        inside[out[dist <= tol_flag]] = True
+    inside = _inside(bnd, xy, tol_flag)
     kept = np.flatnonzero(inside)
-    if kept.size == 0:
-        raise InvalidGeometryError(
-            f"none of the {len(xy)} sites lies inside the boundary polygon "
-            f"(bounding box {bnd.bounds})")
     pts = xy[kept] - c0
     hull = Hull(bnd, c0)
     # Work in bucket order (spatially coherent memory access); cells are put back in the
@@ -486,22 +528,10 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
     buckets = Buckets(pts, hull)
     kept, pts = kept[buckets.order], pts[buckets.order]
     buckets = Buckets(pts, hull)
-    # 2. Near-duplicates: keep the first (lowest input index) of every cluster.
     num_duplicates = 0
     if duplicate_tol > 0 and pts.shape[0] > 1:
-        r = duplicate_tol * L
-        if r < buckets.bs and not buckets.clustered:
-            from . import _kernels as K
-
-            pairs = K.close_pairs(buckets.sx, buckets.sy, *buckets.args(), r)
-        else:
-            pairs = cKDTree(pts).query_pairs(r, output_type="ndarray")
-        if pairs.size:
-            # name clusters by their lowest input index
-            comp = lowest_in_component(len(pts), pairs[:, 0], pairs[:, 1])
-            low = np.full(len(pts), np.iinfo(np.int64).max)
-            np.minimum.at(low, comp, kept)
-            first = np.flatnonzero(kept == low[comp])
+        first = _first_of_duplicates(pts, kept, buckets, duplicate_tol * L)
+        if first is not None:
             num_duplicates = len(pts) - first.size
             kept, pts = kept[first], pts[first]
             buckets = Buckets(pts, hull)
@@ -585,23 +615,9 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
         raise InternalError("a cell reaches a hull lid but was not clipped")
 
     del labels, flags, vid
-    # 6. Merge vertices (union-find over every id); representative coordinates chosen by
-    # priority: exact boundary vertex > Voronoi vertex > computed crossing, then lowest id.
     all_xy = np.vstack(point_xy) if len(point_xy) > 1 else vxy
-    num_points = len(all_xy)
-    pa = np.concatenate(pair_a)
-    pb = np.concatenate(pair_b)
-    rep = np.arange(num_points)
-    if pa.size:
-        prio = np.concatenate(point_prio)
-        comp = lowest_in_component(num_points, pa, pb)
-        members = np.flatnonzero(comp != np.arange(num_points))
-        grouped = np.unique(np.concatenate([members, comp[members]]))
-        order = grouped[np.lexsort((grouped, -prio[grouped], comp[grouped]))]
-        cs = comp[order]
-        cstart = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-        best = order[cstart]
-        rep[order] = np.repeat(best, np.diff(np.r_[cstart, order.size]))
+    rep = _representatives(len(all_xy), np.concatenate(pair_a), np.concatenate(pair_b),
+                           point_prio)
 
     # 7. Every piece is a grid cell; order cells by site, then piece.
     if pieces is None:
