@@ -214,3 +214,22 @@ def test_builder_bad_input():
         _build([[[0.2, 0.0, 0.5], [0.8, 0.0, 0.5]]])
     with pytest.raises(OptionError, match="cc_factor"):
         pebigrid.composite_pebi_grid_3d(0.2, (1, 1, 1), cc_factor=0)
+
+
+def test_fc_rho_refines_the_fault_triangles_in_map_coordinates():
+    # a vertical fault in a box at map coordinates; fc_rho = 0.5 halves its triangles
+    o = np.array([4.5e5, 6.7e6, 1000.0])
+    fault = [o + np.array(v) for v in ([50, 0, 0], [50, 100, 0], [50, 100, 100], [50, 0, 100])]
+    kw = dict(face_constraints=[np.array(fault)], origin=o)
+    G1 = pebigrid.composite_pebi_grid_3d(10.0, (100, 100, 100), **kw)
+    seen = []
+
+    def rho(x):
+        seen.append(np.asarray(x).copy())
+        return np.full(len(x), 0.5)
+
+    G2 = pebigrid.composite_pebi_grid_3d(10.0, (100, 100, 100), fc_rho=rho, **kw)
+    n1 = int((G1.face_constraint >= 0).sum())
+    n2 = int((G2.face_constraint >= 0).sum())
+    assert 3.0 < n2 / n1 < 5.0                       # triangles of half the size
+    assert np.allclose(np.vstack(seen).min(axis=0), o + [50, 0, 0])   # map coordinates

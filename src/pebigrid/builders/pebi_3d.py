@@ -78,7 +78,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
                            cc_factor: float = 1.0,
                            cc_rho: Callable | Sequence | None = None,
                            prot_layer: bool = False, prot_d: float | None = None,
-                           fc_factor: float = 1.0, offset_factor: float = 0.3,
+                           fc_factor: float = 1.0, fc_rho: Callable | None = None,
+                           offset_factor: float = 0.3,
                            origin: ArrayLike = (0.0, 0.0, 0.0)) -> Grid:
     """3D PEBI grid of a box with a Cartesian background whose cells trace well paths.
 
@@ -121,6 +122,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     fc_factor : float, default 1.0
         Triangle size on planar fault polygons relative to the smallest background cell
         size (MRST ``FCFactor``).
+    fc_rho : callable, optional
+        ``f(xyz) -> factor`` further scaling that triangle size (MRST ``FCRho``): a planar
+        polygon is triangulated with the smallest factor at its vertices (in map
+        coordinates, as given).
     offset_factor : float, default 0.3
         Distance of the fault sites from their triangle relative to its edge length (sets
         the vertex spheres, :func:`pebigrid.surface_sites_3d`'s ``offset_factor``).
@@ -211,7 +216,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
 
         # in a frame with the box corner at the origin: no digits lost in map coordinates
         local = [_shift_surface(sf, o, k) for k, sf in enumerate(face_constraints)]
-        fs = surface_sites_3d(local, fcf * float((size / shape).min()),
+        rho = None if fc_rho is None else (lambda x: fc_rho(np.asarray(x) + o))
+        fs = surface_sites_3d(local, fcf * float((size / shape).min()), fc_rho=rho,
                               offset_factor=offset_factor, bbox=(np.zeros(3), size))
     L = float(np.linalg.norm(size))
     tol = 1e-9 * L + 64 * np.finfo(float).eps * float(np.abs(np.r_[lo, hi]).max())
