@@ -102,3 +102,15 @@ def test_edits_and_layers_carry_the_data():
     for k, v in L.cell_data.items():
         assert np.array_equal(R.cell_data[k], v[maps.cell]), k
     assert np.array_equal(R.face_data["face_interface"], L.face_data["face_interface"][maps.face])
+
+
+def test_info_copied_into_a_new_grid_does_not_shadow_its_data():
+    # shift_depth and other edits copy G.info into the new grid's builder facts; after
+    # removing cells the grid's own (re-indexed) cell_2d must be the one info shows
+    G = pebigrid.make_layered_grid(_with_data(), [1.0, 2.0])
+    H = pebigrid.shift_depth(G, lambda x, y: 0.1 * x)
+    drop = np.zeros(H.num_cells, bool)
+    drop[3] = True
+    R, maps = pebigrid.remove_cells(H, drop)
+    assert R.info["cell_2d"].shape == (R.num_cells,)
+    assert np.array_equal(R.info["cell_2d"], G.cell_data["cell_2d"][maps.cell])

@@ -112,6 +112,12 @@ class Grid:
             object.__setattr__(self, name, value)
         for name, n in (("cell_data", nc), ("face_data", nf)):
             object.__setattr__(self, name, _checked_data(name, getattr(self, name), n))
+        # builder facts copied from an older grid's ``info`` may hold its cell or face
+        # arrays too: the checked ones win
+        if any(k in self.cell_data or k in self.face_data for k in self._info):
+            object.__setattr__(self, "_info", {k: v for k, v in self._info.items()
+                                               if k not in self.cell_data
+                                               and k not in self.face_data})
 
     def with_data(self, *, cell_data: Mapping[str, ArrayLike] | None = None,
                   face_data: Mapping[str, ArrayLike] | None = None) -> Grid:
@@ -154,7 +160,7 @@ class Grid:
 
         The per-cell and per-face arrays of :attr:`cell_data` and :attr:`face_data` are
         listed here too, as they were before 0.2 (``G.info["cell_2d"]``)."""
-        return {**self.cell_data, **self.face_data, **self._info}
+        return {**self._info, **self.cell_data, **self.face_data}
 
     # --------------------------------------------------------------- geometry
     @cached_property
