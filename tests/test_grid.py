@@ -114,3 +114,13 @@ def test_info_copied_into_a_new_grid_does_not_shadow_its_data():
     R, maps = pebigrid.remove_cells(H, drop)
     assert R.info["cell_2d"].shape == (R.num_cells,)
     assert np.array_equal(R.info["cell_2d"], G.cell_data["cell_2d"][maps.cell])
+
+
+def test_short_edge_removal_and_the_areal_grid_keep_the_data():
+    G = _with_data()
+    E = pebigrid.remove_short_edges(G, 1e-9)
+    assert set(E.cell_data) == set(G.cell_data) and set(E.face_data) == set(G.face_data)
+    L = pebigrid.make_layered_grid(G, [1.0, 2.0])
+    A = pebigrid.areal_grid(L)
+    assert set(A.cell_data) == set(G.cell_data)
+    assert np.array_equal(A.cell_data["porosity"], G.cell_data["porosity"])

@@ -106,6 +106,7 @@ def remove_short_edges(grid: Grid, min_length: float) -> Grid:
                face_constraint=grid.face_constraint[keep_face],
                cell_constraint=grid.cell_constraint,
                boundary_segment=grid.boundary_segment[keep_face], site_index=grid.site_index,
-               cell_layer=grid.cell_layer, kind=grid.kind,
-               _info=dict(grid.info, removed_faces=int((~keep_face).sum()), min_length=L))
+               cell_layer=grid.cell_layer, kind=grid.kind, cell_data=grid.cell_data,
+               face_data={k: v[keep_face] for k, v in grid.face_data.items()},
+               _info=dict(grid._info, removed_faces=int((~keep_face).sum()), min_length=L))
     return out

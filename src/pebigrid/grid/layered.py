@@ -201,7 +201,8 @@ def areal_grid(grid: Grid) -> Grid:
     Returns
     -------
     Grid
-        Nodes, faces, cells, sites and labels of the areal grid (the top layer's columns).
+        Nodes, faces, cells, sites and labels of the areal grid (the top layer's columns;
+        its ``cell_data`` and the vertical faces' ``face_data`` are the top layer's).
 
     Examples
     --------
@@ -227,6 +228,9 @@ def areal_grid(grid: Grid) -> Grid:
                 cell_constraint=grid.cell_constraint[:nc],
                 boundary_segment=grid.boundary_segment[:nf],
                 site_index=grid.site_index[:nc], kind=str(grid.info.get("grid_2d_kind", "grid")),
+                cell_data={k: v[:nc] for k, v in grid.cell_data.items() if k != "cell_2d"},
+                face_data={k: v[:nf] for k, v in grid.face_data.items()
+                           if k != "face_interface"},
                 _info=info)
 
 
