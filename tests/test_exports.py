@@ -457,3 +457,25 @@ def test_no_warning_for_ordinary_grids(tmp_path, fault_grid):
         warnings.simplefilter("error")
         pebigrid.write(fault_grid, tmp_path / "MESH")
         pebigrid.write(fault_grid, tmp_path / "grid.uge")
+
+
+def test_tough_gravity_of_a_layered_grid_points_down_in_depth(tmp_path):
+    # z is depth in layered grids (as MRST): with no gravity given, as the CLI writes
+    # them, a connection from a shallower to a deeper element has BETAX = +1 (the first
+    # element lies above the second)
+    from pebigrid.testing import example_grid_2d
+
+    L = pebigrid.make_layered_grid(example_grid_2d(2, 2), [1.0, 2.0, 3.0])
+    assert L.info["vertical"] == "depth"
+    pebigrid.write(L, tmp_path / "MESH")
+    mesh = pebigrid.read_tough_mesh(tmp_path / "MESH")
+    z = L.sites[:, 2]
+    a, b = mesh["cells"][:, 0], mesh["cells"][:, 1]
+    vertical = np.abs(mesh["gravity_cosines"]) > 0.5
+    assert vertical.sum() == 2 * 4
+    assert np.all(z[b[vertical]] > z[a[vertical]])             # second element deeper
+    np.testing.assert_allclose(mesh["gravity_cosines"][vertical], 1.0)
+    # still true after folding and erosion (the grid keeps saying its z is depth)
+    H = pebigrid.shift_depth(L, lambda x, y: 0.1 * x)
+    E, _ = pebigrid.remove_cells(H, np.arange(H.num_cells) == 0)
+    assert E.info["vertical"] == "depth"

@@ -31,7 +31,9 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     Returns
     -------
     Grid
-        ``kind="layeredGrid"``.  Cell ``k * nc + c`` is 2D cell ``c`` in layer ``k``
+        ``kind="layeredGrid"``, ``info["vertical"] == "depth"`` (writers that need the
+        direction of gravity, TOUGH's BETAX, take it from there).  Cell ``k * nc + c``
+        is 2D cell ``c`` in layer ``k``
         (``G.cell_layer``; ``G.cell_data["cell_2d"]`` holds ``c``; the 2D grid's own
         ``cell_data`` is repeated in every layer).  Faces: first the vertical
         faces, ``k * nf + f`` above 2D face ``f`` in layer ``k`` (they keep its
@@ -147,7 +149,7 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     zmid = 0.5 * (z[:-1] + z[1:])
     sites = np.column_stack([np.tile(g.sites, (nl, 1)), np.repeat(zmid, nc)])
     info = dict(num_layers=nl, layer_thickness=t.copy(), z_top=float(z_top),
-                num_side_segments=nsides, grid_2d_kind=g.kind)
+                num_side_segments=nsides, grid_2d_kind=g.kind, vertical="depth")
     face_interface = np.concatenate([np.full(nv, -1), np.repeat(np.arange(nl + 1), nc)])
     ccons = np.tile(g.cell_constraint, nl)
     sidx = np.tile(g.site_index, nl) + layer_c * (int(g.site_index.max()) + 1 if nc else 0)

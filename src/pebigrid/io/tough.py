@@ -35,7 +35,8 @@ Geometry
 * BETAX is the cosine of the angle between the normal (from the first element to the
   second) and gravity, ``n . g / |g|``, positive when the first element lies above the
   second, as TOUGH defines it.  3D grids: ``gravity=(0, 0, -1)`` by default (z is
-  elevation, as in TOUGH; pass ``gravity=(0, 0, 1)`` for depth coordinates).  2D grids are
+  elevation, as in TOUGH), ``(0, 0, 1)`` for grids that say their z is depth
+  (``G.info["vertical"] == "depth"``: layered grids); pass ``gravity=`` to choose.  2D grids are
   horizontal by default (BETAX = 0); pass ``gravity=(0, -1)`` for a vertical x-y section.
 * 2D grids become a slab of ``thickness`` (default 1 m): volumes are areas times the
   thickness, interface areas face lengths times the thickness, and the centres are written
@@ -251,9 +252,13 @@ def _materials(material: str | int | Sequence | NDArray, num_cells: int) -> list
     return [fields[v] for v in arr.tolist()]
 
 
-def _gravity(gravity: ArrayLike | None, dim: int) -> NDArray[np.float64] | None:
+def _gravity(gravity: ArrayLike | None, dim: int, info: dict | None = None
+             ) -> NDArray[np.float64] | None:
     if gravity is None:
-        return np.array([0.0, 0.0, -1.0]) if dim == 3 else None
+        if dim != 3:
+            return None
+        down = 1.0 if (info or {}).get("vertical") == "depth" else -1.0
+        return np.array([0.0, 0.0, down])
     g = np.asarray(gravity, dtype=np.float64)
     if g.shape != (dim,) or not np.all(np.isfinite(g)) or not np.any(g != 0):
         raise OptionError(
@@ -284,8 +289,9 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
         Where the nodal distances are measured from and the ELEME coordinates; default the
         sites (exact on a PEBI grid).
     gravity : (dim,) array_like of float, optional
-        Direction of gravity in the grid's coordinates, for BETAX: default ``(0, 0, -1)``
-        in 3D, none in 2D (BETAX = 0).
+        Direction of gravity in the grid's coordinates, for BETAX: default ``(0, 0, 1)``
+        for grids whose z is depth (``grid.info["vertical"] == "depth"``: layered grids,
+        as MRST), else ``(0, 0, -1)`` in 3D; none in 2D (BETAX = 0).
     name_length : int, optional
         Characters of the element names, 5 to 9 (see the module docstring); default 5 if
         the grid has at most 3,369,600 cells, else the shortest that suffices.
@@ -329,7 +335,7 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     read_tough_mesh : read the file back as arrays.
     """
     conn = connections(grid, centers=centers, thickness=thickness)
-    g = _gravity(gravity, grid.dim)
+    g = _gravity(gravity, grid.dim, grid.info)
     nc = grid.num_cells
     if name_length is None:
         name_length = 5
