@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import sys
 from pathlib import Path
 
@@ -45,9 +46,14 @@ def _type_checking_only(tree) -> set[int]:
     return out
 
 
-def _imports(mod: str):
+@functools.lru_cache(maxsize=None)
+def _imports(mod: str) -> tuple:
     """(target module, imported name or None) of every pebigrid import in ``mod`` that
-    runs (imports under ``if TYPE_CHECKING:`` do not)."""
+    runs (imports under ``if TYPE_CHECKING:`` do not); each module is parsed once."""
+    return tuple(_walk_imports(mod))
+
+
+def _walk_imports(mod: str):
     tree = ast.parse(MODS[mod].read_text("utf-8"))
     annotation_only = _type_checking_only(tree)
     for node in ast.walk(tree):

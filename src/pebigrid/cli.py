@@ -12,7 +12,7 @@ Usage::
     pebigrid convert IN OUT
 
 Every command also takes ``-q`` (print nothing but errors) and ``--debug`` (tracebacks).
-``CASE`` is a TOML (or ``.json``) case file, see :mod:`pebigrid.casefile` and
+``CASE`` is a TOML (or ``.json``) case file, see :mod:`pebigrid.cases.casefile` and
 ``docs/case-files.md``; grid files are read and written by extension
 (:func:`pebigrid.write`: ``.vtu``, ``.mat``, ``.npz``, TOUGH ``MESH``/``.mesh``, ``.uge``,
 ``.disv``; only the first three can be read back).
@@ -247,7 +247,7 @@ BUILDER_NAMES = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d"}
 
 # ------------------------------------------------------------------------- progress
 class _Progress:
-    """``progress(stage, iteration, total)`` for :func:`~pebigrid.casefile.build_case`.
+    """``progress(stage, iteration, total)`` for :func:`~pebigrid.cases.casefile.build_case`.
 
     Records when each stage (``"background"``, ``"cvt"``) last reported, for the timings,
     and draws a bar on stderr when ``show`` (rich's if it is installed, else one line of

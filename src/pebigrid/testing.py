@@ -26,7 +26,7 @@ from .checks.metrics import (
     tpfa_pressure,
 )
 from .errors import InvalidGridError
-from .grid.core import Csr, Grid
+from .grid.core import Csr, Grid, bbox_diameter
 
 __all__ = ["assert_valid_grid", "example_grid_2d"]
 
@@ -364,7 +364,7 @@ def assert_valid_grid(
     7. **degenerate faces** -- face length (2D) or square root of the area (3D) above
        1e-12 bounding-box diameters.
     8. **duplicate nodes** -- no two nodes closer than 1e-12 bounding-box diameters
-       (:func:`pebigrid.quality.duplicate_nodes`).
+       (:func:`pebigrid.checks.metrics.duplicate_nodes`).
     9. **closed cells** -- with every face oriented outward from the cell, in 2D each node of
        a cell ends exactly one of its faces and starts exactly one; in 3D each edge of a
        cell lies on exactly two of its faces, traversed in opposite directions.  Catches a
@@ -373,7 +373,7 @@ def assert_valid_grid(
         counter-clockwise, each face starting where the previous one ends (what
         :attr:`Grid.cell_nodes` relies on).
     11. **closure** -- ``|sum_f s A_f n_f| / sum_f A_f <= 10 rtol`` for every cell
-        (:func:`pebigrid.quality.cell_closure_errors`).
+        (:func:`pebigrid.checks.metrics.cell_closure_errors`).
     12. **positive volumes** -- every cell volume ``> 0``.
     13. **domain measure** (if ``domain_measure`` is given) -- the cell volumes sum to it
         within ``rtol`` relative.
@@ -393,7 +393,7 @@ def assert_valid_grid(
     17. **TPFA** (if ``check_tpfa``) -- a two-point-flux solve of ``-div(grad p) = 0``
         between the sites, with ``p = g . x`` fixed in the cells that touch the boundary,
         reproduces ``p`` to ``tpfa_tol`` relative to the range of ``g . x``
-        (:func:`pebigrid.quality.tpfa_linear_pressure_error`, ``g = (1, 0.37[, 0.23])``).
+        (:func:`pebigrid.checks.metrics.tpfa_linear_pressure_error`, ``g = (1, 0.37[, 0.23])``).
 
     Parameters
     ----------
@@ -416,7 +416,7 @@ def assert_valid_grid(
 
     See Also
     --------
-    pebigrid.quality.quality : the same metrics as a report.
+    pebigrid.checks.metrics.quality : the same metrics as a report.
 
     Examples
     --------
@@ -433,8 +433,7 @@ def assert_valid_grid(
     _check_cell_face_consistency(grid)
     _check_face_nodes(grid)
     _check_cell_face_counts(grid)
-    diam = float(np.linalg.norm(grid.nodes.max(axis=0) - grid.nodes.min(axis=0))) \
-        if grid.num_nodes else 0.0
+    diam = bbox_diameter(grid)
     xmax = float(np.abs(grid.nodes).max()) if grid.num_nodes else 0.0
     _check_degenerate_faces(grid, diam)
     _check_duplicate_nodes(grid, diam)

@@ -1234,7 +1234,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         ``size_function(xy) -> factor``: the requested background cell size relative to
         ``cell_size`` (vectorised over ``(n, 2)`` points, values in (0, 1]), combined
         with ``fc_refinement``/``cc_refinement`` by the minimum and then
-        gradation-limited; e.g. a :func:`pebigrid.raster.raster_size_function` divided
+        gradation-limited; e.g. a :func:`pebigrid.geomodel.raster.raster_size_function` divided
         by ``cell_size`` for grids adapted to a property (worked example 1.6.3).
     background : {"cvt", "distmesh"}, default "cvt"
         How the background sites are smoothed (see above).

@@ -159,7 +159,7 @@ class Case:
         Relative paths of the case are relative to this folder.
     builder : {"pebi", "composite", "composite3d", "fracture3d"}
         :func:`~pebigrid.pebi_grid_2d`, :func:`~pebigrid.composite_pebi_grid_2d`
-        or (3D) :func:`~pebigrid.build_3d.composite_pebi_grid_3d`.
+        or (3D) :func:`~pebigrid.builders.pebi_3d.composite_pebi_grid_3d`.
     cell_size : float or (2,) / (3,) tuple of float [m]
     domain_size : (2,) or (3,) tuple of float [m] or None
         A box ``[0, W] x [0, H]`` (3D: ``[0, W] x [0, H] x [0, D]``, shifted by

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from .._deprecation import renamed
 from ..errors import InvalidGridError
 from ..geometry.polylines import as_polylines, split_lines
-from ..grid.core import Grid
+from ..grid.core import Grid, bbox_diameter
 
 __all__ = ["FaceConformity", "WellCellOffsets", "face_conformity_2d", "well_cell_offsets"]
 
@@ -24,12 +24,6 @@ _SHOW = 5
 def _fail(check: str, detail: str) -> NoReturn:
     raise InvalidGridError(f"{check}: {detail}")
 
-
-def grid_diameter(G: Grid) -> float:
-    """Diagonal of the grid's bounding box (the length tolerances scale with)."""
-    if G.num_nodes == 0:
-        return 0.0
-    return float(np.linalg.norm(G.nodes.max(axis=0) - G.nodes.min(axis=0)))
 
 
 def _face_node_pairs(G: Grid) -> NDArray[np.int64]:
@@ -181,7 +175,7 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
         raise InvalidGridError(f"face_conformity_2d needs a 2D grid, got dim={grid.dim}")
     lines = as_polylines(face_constraints, "face_constraints")
     n = len(lines)
-    diam = grid_diameter(grid)
+    diam = bbox_diameter(grid)
     atol = float(tol) * diam
     labels = grid.face_constraint
     bad_labels = np.flatnonzero((labels < -1) | (labels >= n))

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._deprecation import renamed
 from ..errors import InvalidGridError
-from ..grid.core import Grid
+from ..grid.core import Grid, bbox_diameter
 
 __all__ = [
     "QualityReport",
@@ -94,11 +94,6 @@ def _interior_faces(g: Grid) -> NDArray[np.int64]:
 def _has_sites(g: Grid) -> bool:
     return bool(g.num_cells > 0 and np.isfinite(g.sites).all())
 
-
-def _bbox_diameter(g: Grid) -> float:
-    if g.num_nodes == 0:
-        return 0.0
-    return float(np.linalg.norm(g.nodes.max(axis=0) - g.nodes.min(axis=0)))
 
 
 def index_range_problem(g: Grid) -> tuple[str, str] | None:
@@ -268,7 +263,7 @@ def duplicate_nodes(grid: Grid, *, rtol: float = DUPLICATE_NODE_RTOL) -> NDArray
 
     if grid.num_nodes < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    r = rtol * _bbox_diameter(grid)
+    r = rtol * bbox_diameter(grid)
     pairs = cKDTree(grid.nodes).query_pairs(r=r, output_type="ndarray").astype(np.int64)
     pairs = np.sort(pairs.reshape(-1, 2), axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

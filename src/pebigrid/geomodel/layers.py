@@ -91,7 +91,7 @@ def shift_depth(grid: Grid, shift: Callable[[NDArray, NDArray], ArrayLike] | Arr
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> from pebigrid.layered import make_layered_grid
+    >>> from pebigrid.grid.layered import make_layered_grid
     >>> grid = make_layered_grid(example_grid_2d(3, 2), 1.0, num_layers=2)
     >>> H = shift_depth(grid, lambda x, y: 0.1 * x + 0.2 * y)
     >>> bool(np.allclose(H.geometry.cell_volumes, grid.geometry.cell_volumes))
@@ -227,7 +227,7 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> from pebigrid.layered import make_layered_grid
+    >>> from pebigrid.grid.layered import make_layered_grid
     >>> grid = make_layered_grid(example_grid_2d(2, 1), 1.0, num_layers=4)
     >>> H, maps = erode_layers(grid, [0, 1], remove_top=[1, 0], remove_bottom=[0, 2])
     >>> H.cell_layer.tolist(), H.cell_data["compartment"].tolist()
@@ -390,7 +390,7 @@ def layered_lognormal_permeability(grid: Grid, mean_log: ArrayLike, std_log: flo
     Examples
     --------
     >>> from pebigrid.testing import example_grid_2d
-    >>> from pebigrid.layered import make_layered_grid
+    >>> from pebigrid.grid.layered import make_layered_grid
     >>> grid = make_layered_grid(example_grid_2d(4, 3), 1.0, num_layers=2)
     >>> k = layered_lognormal_permeability(grid, [0.0, 5.0], 0.5, seed=3)
     >>> k.shape, bool(np.all(k[12:] > k[:12].max()))

@@ -214,6 +214,14 @@ class GridData(Mapping):
                                         for k, v in self._arrays.items()) + "})"
 
 
+def bbox_diameter(grid: Grid) -> float:
+    """Diagonal of the grid's bounding box (0 without nodes): the length the tolerances
+    of the checks and walkers scale with."""
+    if grid.num_nodes == 0:
+        return 0.0
+    return float(np.linalg.norm(grid.nodes.max(axis=0) - grid.nodes.min(axis=0)))
+
+
 def _checked_data(name: str, data, n: int) -> Mapping[str, NDArray]:
     """``data`` as a read-only mapping of read-only arrays whose first axis is ``n``."""
     if data is None:

@@ -71,7 +71,7 @@ def compute_geometry(g: Grid) -> Geometry:
     -----
     In 2D the shoelace formula over the faces, oriented outward from the cell and taken
     relative to the cell's first node (a compiled loop); in 3D
-    (:func:`~pebigrid.geometry.geometry_3d.geometry_3d`, compiled) cells are split into
+    (:func:`~pebigrid.grid.geometry_3d.geometry_3d`, compiled) cells are split into
     tetrahedra from the mean of their face centroids to each fan triangle of each face,
     the fans centred at the mean of the face's nodes.  Both are exact for any
     polygon/polyhedron that is star-shaped with respect to that point and remain correct
@@ -95,7 +95,7 @@ def compute_geometry(g: Grid) -> Geometry:
 
 def fan_geometry_3d(g: Grid) -> Geometry:
     """The 3D geometry in numpy (the reference the compiled
-    :func:`~pebigrid.geometry.geometry_3d.geometry_3d` is checked against): every
+    :func:`~pebigrid.grid.geometry_3d.geometry_3d` is checked against): every
     (cell, face) entry expanded into the fan triangles of the face, cones from the mean of
     the cell's face centroids; about 9 kB of temporaries per cell."""
     cf = g.cell_faces

@@ -2,7 +2,7 @@
 cell volumes and centroids.
 
 The decomposition is the one the numpy reference
-(:func:`pebigrid.geometry.grid_geometry.fan_geometry_3d`) uses: every face is a fan of
+(:func:`pebigrid.grid.geometry.fan_geometry_3d`) uses: every face is a fan of
 triangles around the mean of its nodes (so non-planar faces, e.g. of folded layered
 grids, are treated alike), every cell a union of cones from the mean of its face
 centroids over those triangles.  Both agree to round-off (about 1e-15 relative); this one
@@ -158,7 +158,7 @@ def geometry_3d(g):
     Parameters
     ----------
     g : Grid
-        A 3D grid (:func:`~pebigrid.geometry.grid_geometry.compute_geometry`, hence
+        A 3D grid (:func:`~pebigrid.grid.geometry.compute_geometry`, hence
         ``G.geometry``, uses this for every 3D grid).
 
     Returns

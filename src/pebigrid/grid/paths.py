@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 from .._deprecation import renamed
 from ..errors import InvalidGridError
 from ..geometry.polygons import as_points
-from .core import Grid
+from .core import Grid, bbox_diameter
 
 __all__ = ["path_cells_2d"]
 
@@ -65,8 +65,7 @@ def path_cells_2d(grid: Grid, path) -> NDArray[np.int64]:
         cand = np.sort(tree.query(shapely.Point(xy[0]), predicate="intersects"))
         strict = cand[shapely.contains_xy(polys[cand], xy[0, 0], xy[0, 1])]
         return (strict[:1] if strict.size else cand[:1]).astype(np.int64)
-    diameter = float(np.linalg.norm(np.ptp(grid.nodes, axis=0)))
-    eps = 1e-12 * diameter + 16.0 * _EPS * float(np.abs(grid.nodes).max())
+    eps = 1e-12 * bbox_diameter(grid) + 16.0 * _EPS * float(np.abs(grid.nodes).max())
     a, d = xy[:-1], np.diff(xy, axis=0)
     segs = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
     si, ci = tree.query(segs, predicate="intersects")

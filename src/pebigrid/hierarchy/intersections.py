@@ -1,6 +1,6 @@
 """Planar fracture polygons and their intersections (hierarchy level 0).
 
-See :mod:`pebigrid.hierarchy_3d` for the method."""
+See :mod:`pebigrid.hierarchy` for the method."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """1D grids of the intersection lines (hierarchy level 1).
 
-See :mod:`pebigrid.hierarchy_3d` for the method."""
+See :mod:`pebigrid.hierarchy` for the method."""
 
 from __future__ import annotations
 

@@ -25,10 +25,10 @@ def fracture_grid_3d(cell_size: float, domain_size: ArrayLike, *,
     """3D PEBI grid of a box whose faces trace intersecting planar fractures, built by
     the 0D-3D hierarchy of the chapter's section 1.4.3 in one call.
 
-    Runs :func:`~pebigrid.hierarchy_3d.surface_intersections_3d`,
-    :func:`~pebigrid.hierarchy_3d.line_grid_3d`,
-    :func:`~pebigrid.hierarchy_3d.surface_grid_3d` and
-    :func:`~pebigrid.hierarchy_3d.volume_grid_3d` with ``ds = cell_size`` and the
+    Runs :func:`~pebigrid.hierarchy.surface_intersections_3d`,
+    :func:`~pebigrid.hierarchy.line_grid_3d`,
+    :func:`~pebigrid.hierarchy.surface_grid_3d` and
+    :func:`~pebigrid.hierarchy.volume_grid_3d` with ``cell_size`` and the
     offsets ``gamma = cell_size / gamma_factors`` (the chapter's ``ds ./ [1, 4, 8]``).
 
     Parameters
@@ -46,7 +46,7 @@ def fracture_grid_3d(cell_size: float, domain_size: ArrayLike, *,
     gamma_factors : three floats, default (1, 4, 8)
         ``cell_size`` divided by these gives the offsets of the 1D, 2D and 3D levels.
     min_gamma : float, optional
-        Passed to :func:`~pebigrid.hierarchy_3d.volume_grid_3d`.
+        Passed to :func:`~pebigrid.hierarchy.volume_grid_3d`.
     seed : int
         Seed of the surfaces' background sites.
 

@@ -1,6 +1,6 @@
 """2D grids of the fracture surfaces, conforming to the lines (hierarchy level 2).
 
-See :mod:`pebigrid.hierarchy_3d` for the method."""
+See :mod:`pebigrid.hierarchy` for the method."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The 3D grid conforming to the surface grids (hierarchy level 3).
 
-See :mod:`pebigrid.hierarchy_3d` for the method."""
+See :mod:`pebigrid.hierarchy` for the method."""
 
 from __future__ import annotations
 

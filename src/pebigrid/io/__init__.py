@@ -28,7 +28,7 @@ Examples
 --------
 >>> import os, tempfile
 >>> import pebigrid
->>> from pebigrid.structured import cartesian_grid_2d
+>>> from pebigrid.builders.cartesian import cartesian_grid_2d
 >>> g = cartesian_grid_2d((2, 2), (1.0, 1.0))
 >>> with tempfile.TemporaryDirectory() as folder:
 ...     path = os.path.join(folder, "grid.vtu")

@@ -161,7 +161,7 @@ def connections(grid: Grid, *, centers: str | ArrayLike = "sites",
 
     Examples
     --------
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> c = connections(cartesian_grid_2d((2, 1), (2.0, 1.0)), thickness=3.0)
     >>> c.cells.tolist(), c.distances.tolist(), c.areas.tolist(), c.volumes.tolist()
     ([[0, 1]], [[0.5, 0.5]], [3.0], [3.0, 3.0])

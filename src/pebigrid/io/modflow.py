@@ -194,7 +194,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     Examples
     --------
     >>> import tempfile
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> g = cartesian_grid_2d((3, 2), (3.0, 2.0))
     >>> with tempfile.TemporaryDirectory() as folder:  # doctest: +SKIP
     ...     sim = write_modflow_disv(g, folder, top=10.0, botm=[5.0, 0.0])

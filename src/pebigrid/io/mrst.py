@@ -102,7 +102,7 @@ def to_mrst(grid: Grid) -> dict[str, Any]:
 
     Examples
     --------
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> G = to_mrst(cartesian_grid_2d((2, 1), (2.0, 1.0)))
     >>> G["cells"]["facePos"].ravel().tolist(), G["faces"]["neighbors"][:2].tolist()
     ([1.0, 5.0, 9.0], [[1.0, 0.0], [1.0, 2.0]])

@@ -71,7 +71,7 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
     Examples
     --------
     >>> import os, tempfile
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     path = os.path.join(folder, "grid.uge")
     ...     write_pflotran_uge(cartesian_grid_2d((2, 1), (2.0, 1.0)), path, thickness=3.0)
@@ -170,7 +170,7 @@ def read_pflotran_uge(path: str | os.PathLike) -> dict[str, NDArray]:
     Examples
     --------
     >>> import os, tempfile
-    >>> from pebigrid.structured import cartesian_grid_3d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     path = os.path.join(folder, "grid.uge")
     ...     write_pflotran_uge(cartesian_grid_3d((2, 2, 2), (1.0, 1.0, 1.0)), path)

@@ -317,7 +317,7 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     Examples
     --------
     >>> import os, tempfile
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> g = cartesian_grid_2d((2, 1), (2.0, 1.0))
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     names = write_tough_mesh(g, os.path.join(folder, "MESH"), thickness=10.0)
@@ -470,7 +470,7 @@ def read_tough_mesh(path: str | os.PathLike, *,
     Examples
     --------
     >>> import os, tempfile
-    >>> from pebigrid.structured import cartesian_grid_3d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     path = os.path.join(folder, "MESH")
     ...     _ = write_tough_mesh(cartesian_grid_3d((3, 2, 1), (3.0, 2.0, 1.0)), path)

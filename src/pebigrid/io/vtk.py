@@ -192,7 +192,7 @@ def polygon_nodes_2d(grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
 
     Examples
     --------
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> indptr, nodes = polygon_nodes_2d(cartesian_grid_2d((2, 1), (2.0, 1.0)))
     >>> indptr.tolist(), nodes.tolist()
     ([0, 4, 8], [0, 1, 4, 3, 1, 2, 5, 4])
@@ -224,7 +224,7 @@ def polyhedron_face_stream(grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.in
 
     Examples
     --------
-    >>> from pebigrid.structured import cartesian_grid_3d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> conn, off, faces, faceoff = polyhedron_face_stream(
     ...     cartesian_grid_3d((1, 1, 1), (1.0, 1.0, 1.0)))
     >>> conn.tolist(), off.tolist(), faceoff.tolist(), faces[:6].tolist()
@@ -318,11 +318,11 @@ def cell_quality_fields(grid: Grid) -> dict[str, NDArray]:
           divided by the cell size ``volume ** (1 / dim)`` (0 for a centroidal cell; NaN
           without a finite site);
         * ``max_orthogonality_angle`` (float64) [deg]: the largest
-          :func:`~pebigrid.quality.face_orthogonality_angles` over the cell's interior
+          :func:`~pebigrid.checks.metrics.face_orthogonality_angles` over the cell's interior
           faces, in degrees (0 on a PEBI grid; NaN for a cell without interior faces or
           whose neighbours share its site);
         * ``max_bisector_offset`` (float64) [-]: the largest
-          :func:`~pebigrid.quality.face_bisector_offsets` over the cell's interior faces.
+          :func:`~pebigrid.checks.metrics.face_bisector_offsets` over the cell's interior faces.
 
     Examples
     --------

@@ -10,9 +10,9 @@
 
 from __future__ import annotations
 
+from ..errors import ConvergenceWarning
 from .cvt import CIRCLE_MARGIN, cpg_2d, cvt_energy_2d
 from .distmesh import (
-    ConvergenceWarning,
     DistMeshResult,
     distance_to_points_size,
     distmesh_2d,

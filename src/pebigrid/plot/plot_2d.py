@@ -9,6 +9,7 @@ artists carry labels (``"cells"``, ``"faces"``, ``"face_constraints"``,
 
 from __future__ import annotations
 
+import inspect
 import os
 from typing import TYPE_CHECKING, Any
 
@@ -96,7 +97,7 @@ def plot_grid(
     Examples
     --------
     >>> from matplotlib.figure import Figure
-    >>> from pebigrid.structured import cartesian_grid_2d
+    >>> from pebigrid import cartesian_grid_2d
     >>> ax = plot_grid(cartesian_grid_2d((3, 2), (3.0, 2.0)), Figure().add_subplot())
     >>> [c.get_label() for c in ax.collections]
     ['cells', 'faces', 'face_constraints']
@@ -104,22 +105,12 @@ def plot_grid(
     if not isinstance(grid, Grid):
         raise TypeError(f"plot_grid expects a pebigrid.Grid, got {type(grid).__name__}")
     if grid.dim == 3:
-        only_2d = dict(cell_values=cell_values is not None, show_sites=show_sites,
-                       face_color=face_color != "white",
-                       constraint_color=constraint_color != "crimson",
-                       cmap=cmap is not None, colorbar=colorbar is not True)
-        given = [k for k, v in only_2d.items() if v]
-        if given:
-            raise OptionError(f"plot_grid: {', '.join(given)} draw 2D grids only; for this "
-                              "3D grid see pebigrid.plot_grid_3d")
-        from .plot_3d import plot_grid_3d
-
-        kw = dict(well_color=well_color, title=title)
-        if edge_color != "0.35":
-            kw["edge_color"] = edge_color
-        if linewidth != 0.6:
-            kw["linewidth"] = linewidth
-        return plot_grid_3d(grid, ax, **kw)
+        return _plot_3d(grid, ax, dict(cell_values=cell_values, show_sites=show_sites,
+                                       face_color=face_color,
+                                       constraint_color=constraint_color, cmap=cmap,
+                                       colorbar=colorbar),
+                        dict(edge_color=edge_color, linewidth=linewidth,
+                             well_color=well_color, title=title))
     from matplotlib.collections import LineCollection, PolyCollection
 
     if ax is None:
@@ -182,6 +173,26 @@ def _rgba(color: Any) -> tuple[float, float, float, float]:
     from matplotlib.colors import to_rgba
 
     return to_rgba(color)
+
+
+def _is_default(value, default) -> bool:
+    return value is default or (not isinstance(value, np.ndarray)
+                                and type(value) is type(default) and value == default)
+
+
+def _plot_3d(grid: Grid, ax, only_2d: dict, shared: dict) -> Axes:
+    """:func:`plot_grid` of a 3D grid: by :func:`~pebigrid.plot_grid_3d`, with the options
+    both draw (those left at :func:`plot_grid`'s defaults keep ``plot_grid_3d``'s)."""
+    from .plot_3d import plot_grid_3d
+
+    defaults = {n: p.default for n, p in inspect.signature(plot_grid).parameters.items()}
+    given = [k for k, v in only_2d.items() if not _is_default(v, defaults[k])]
+    if given:
+        raise OptionError(f"plot_grid: {', '.join(given)} draw 2D grids only; for this "
+                          "3D grid see pebigrid.plot_grid_3d")
+    kw = {k: v for k, v in shared.items()
+          if k in ("well_color", "title") or not _is_default(v, defaults[k])}
+    return plot_grid_3d(grid, ax, **kw)
 
 
 @renamed(G="grid")

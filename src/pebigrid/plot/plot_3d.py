@@ -163,7 +163,7 @@ def plot_grid_3d(
     Examples
     --------
     >>> from matplotlib.figure import Figure
-    >>> from pebigrid.structured import cartesian_grid_3d
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> grid = cartesian_grid_3d((4, 4, 4), (1.0, 1.0, 1.0))
     >>> ax = Figure().add_subplot(projection="3d")
     >>> ax = plot_grid_3d(grid, ax, cells=[0, 1], cutaway=([0.5, 0.5, 0.5], [1, 0, 0]))

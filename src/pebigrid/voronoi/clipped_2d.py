@@ -201,8 +201,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
     from . import _kernels as K
 
     sx, sy = buckets.sx, buckets.sy
-    bptr, border, x0, y0, bs, nbx, nby = buckets.args()
-    lo = (x0, y0)
+    border = buckets.order
     if not buckets.clustered:
         hx = np.ascontiguousarray(hull.xy[:, 0])
         hy = np.ascontiguousarray(hull.xy[:, 1])
@@ -211,7 +210,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
         lab = np.zeros((n, _MAXOUT), np.int32 if n + hull.num < 2**31 else np.int64)
         flag = np.zeros((n, _MAXOUT), np.bool_)
         status = np.zeros(n, np.int64)
-        grid = (bptr, border, lo[0], lo[1], bs, nbx, nby)
+        grid = buckets.args()
         K.clip_cells_grid(border, sx, sy, grid, (hx, hy), tol_d, tol_flag, _MAXOUT, cap,
                           (nv, lab, flag, status))
         if not np.array_equal(border, np.arange(n)):  # rows back to site order
