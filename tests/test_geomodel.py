@@ -294,6 +294,7 @@ def _example():
     return mod
 
 
+@pytest.mark.slow
 def test_geothermal_workflow(tmp_path, capsys):
     ex = _example()
     m = ex.build(cell_size=60.0)

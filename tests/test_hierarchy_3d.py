@@ -208,6 +208,7 @@ def test_other_spacing(ds):
     _check_3d(G, g2)
 
 
+@pytest.mark.slow
 def test_map_coordinates():
     shift = 5e5
     o = np.full(3, shift)

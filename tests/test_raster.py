@@ -289,6 +289,7 @@ def test_contours_split_at_sharp_turns():
             raster_contours(v, (0, 40, 0, 40), 10.0, max_turn=bad)
 
 
+@pytest.mark.slow
 def test_interpolated_contour_constraints_need_split_sharp_turns():
     """interpolate_fc traces a constraint along a smooth curve and cuts its corners: at a
     hairpin of a simplified contour the two arms' sites conflict (the failure named
