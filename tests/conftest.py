@@ -1,6 +1,6 @@
 """The quick loop and the whole suite.
 
-``python -m pytest -q`` skips the tests marked ``slow`` (a quick loop, under two minutes
+``python -m pytest -q`` skips the tests marked ``slow`` (a quick loop, about two minutes
 here); ``python -m pytest -q --slow`` runs everything, as CI and the README do.  A test is
 ``slow`` when it takes more than a few seconds and a faster test covers the same code:
 the big example cases, the thread-count sweep, the map-coordinate catalogue.
