@@ -30,6 +30,7 @@ nav:
   - Cell quality: cell-quality.md
   - Gallery: gallery.md
   - Case files: case-files.md
+  - To a simulation: simulation.md
   - From MRST upr: upr.md
   - API reference: api.md
   - Conventions: conventions.md

@@ -26,3 +26,16 @@ def test_every_public_name_is_documented_and_in_the_changelog():
             continue
         assert f"pebigrid.{name}" in api, name
         assert name in changelog, f"{name} is not mentioned in CHANGELOG.md"
+
+
+def test_simulation_page_code_runs(capsys):
+    """The ten-line two-point solve of docs/simulation.md reproduces its linear field."""
+    import re
+
+    text = (ROOT / "docs" / "simulation.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks
+    for code in blocks:
+        exec(compile(code, "docs/simulation.md", "exec"), {})
+    err = float(capsys.readouterr().out.split()[-1])
+    assert err < 1e-6  # Pa, on a 1.4e6 Pa span

@@ -505,7 +505,8 @@ class _Constraints:
                    cell_constraint=cell_label, boundary_segment=g.boundary_segment,
                    site_index=g.site_index, kind=kind, _info=info)
         if self.num_cells:  # the well cells need the grid itself
-            out = dataclasses.replace(out, _info=dict(info, well_cells=self._well_cells(out)))
+            out = dataclasses.replace(out, _info=dict(
+                info, well_cells=self._well_cells(out), well_paths=self._well_paths()))
         return out
 
     def _label_faces(self, g, cell_of_site):
@@ -545,6 +546,15 @@ class _Constraints:
         label = np.full(g.num_faces, -1, np.int64)
         label[face] = fs.segment_constraint
         return label
+
+    def _well_paths(self):
+        """The well paths as given (read-only ``(k, 2)`` arrays; a point is ``(1, 2)``)."""
+        out = []
+        for path in self.paths:
+            p = np.array(path, dtype=np.float64).reshape(-1, 2)
+            p.flags.writeable = False
+            out.append(p)
+        return tuple(out)
 
     def _well_cells(self, g):
         """Ordered cells along every well path (the cells a well model perforates)."""

@@ -305,6 +305,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
                 num_well_sites_on_boundary=int(ws.num_sites - wsite.size),
                 num_junctions=int(ws.junctions.size), num_protection_sites=int(len(prot)), lattice_shape=tuple(shape.tolist()),
                 cc_spacing=hw, num_cell_constraints=npaths, well_cells=well_cells,
+                well_paths=_read_only_paths(cell_constraints),
                 num_face_constraints=nfc, num_well_sites_removed=nwell_removed)
     extra = {}
     if fs is not None:
@@ -385,3 +386,13 @@ def _label_fault_faces(g: Grid, fs, cells, o, L):
     label[faces] = fs.triangle_surface
     faces.flags.writeable = False
     return label, faces
+
+
+def _read_only_paths(paths) -> tuple:
+    """The well paths as given, as read-only ``(k, 3)`` arrays (a point is ``(1, 3)``)."""
+    out = []
+    for path in paths:
+        p = np.array(path, dtype=np.float64).reshape(-1, 3)
+        p.flags.writeable = False
+        out.append(p)
+    return tuple(out)

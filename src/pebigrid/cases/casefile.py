@@ -55,6 +55,7 @@ Examples
 from __future__ import annotations
 
 import csv
+import dataclasses
 import inspect
 import json
 import math
@@ -1042,7 +1043,7 @@ def build_case(case: Case, progress: Progress | None = None, *,
         if case.origin is not None:
             kw["origin"] = case.origin
         try:
-            return func(case.cell_size, case.domain_size, **kw)
+            return _named_wells(func(case.cell_size, case.domain_size, **kw), case)
         except PebigridError as e:
             raise _prefixed(e, f"{case.source}: ") from e
     if case.boundary is not None:
@@ -1073,10 +1074,18 @@ def build_case(case: Case, progress: Progress | None = None, *,
         kw["optimize"] = "cvt"
         kw["optimize_options"] = opts
     try:
-        grid = func(case.cell_size, case.domain_size, **kw)
+        grid = _named_wells(func(case.cell_size, case.domain_size, **kw), case)
     except PebigridError as e:
         raise _prefixed(e, f"{case.source}: ") from e
     return layer_case(case, grid) if layers else grid
+
+
+def _named_wells(grid: Grid, case: Case) -> Grid:
+    """``grid`` with the case's well names in ``info["well_names"]`` (for the completion
+    tables, :func:`pebigrid.well_completions`)."""
+    if not case.well_names:
+        return grid
+    return dataclasses.replace(grid, _info=dict(grid._info, well_names=tuple(case.well_names)))
 
 
 def _prefixed(e: PebigridError, prefix: str) -> PebigridError:

@@ -150,6 +150,7 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
     sites = np.column_stack([np.tile(g.sites, (nl, 1)), np.repeat(zmid, nc)])
     info = dict(num_layers=nl, layer_thickness=t.copy(), z_top=float(z_top),
                 num_side_segments=nsides, grid_2d_kind=g.kind, vertical="depth")
+    info.update(_vertical_wells(g.info))
     face_interface = np.concatenate([np.full(nv, -1), np.repeat(np.arange(nl + 1), nc)])
     ccons = np.tile(g.cell_constraint, nl)
     sidx = np.tile(g.site_index, nl) + layer_c * (int(g.site_index.max()) + 1 if nc else 0)
@@ -169,6 +170,28 @@ def make_layered_grid(grid_2d: Grid, layer_thickness: ArrayLike | float, *,
                 cell_data={**{k: np.tile(v, (nl,) + (1,) * (v.ndim - 1))
                               for k, v in g.cell_data.items()}, "cell_2d": cell2},
                 face_data={"face_interface": face_interface}, _info=info)
+
+
+def _vertical_wells(info_2d: dict) -> dict:
+    """``well_paths`` (and ``well_names``) of a layered grid from its areal grid's: a point
+    well becomes its ``(x, y)``, a vertical well through every layer (see
+    :func:`pebigrid.well_completions`); a 2D path has no trajectory in 3D (None)."""
+    paths = info_2d.get("well_paths")
+    if paths is None:
+        return {}
+    out = []
+    for path in paths:
+        p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+        if len(p) == 1:
+            xy = p[0].copy()
+            xy.flags.writeable = False
+            out.append(xy)
+        else:
+            out.append(None)
+    extra: dict = {"well_paths": tuple(out)}
+    if info_2d.get("well_names") is not None:
+        extra["well_names"] = tuple(info_2d["well_names"])
+    return extra
 
 
 def _layered_shape(G: Grid):

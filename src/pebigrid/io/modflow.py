@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError, ReadError, WriteError
 from ..grid.core import Csr, Grid
 from ._common import check_readable
-from ._connections import cell_centers
+from ..flow.connections import cell_centers
 
 __all__ = ["read", "write", "write_modflow_disv"]
 

@@ -140,7 +140,8 @@ def to_mrst(grid: Grid) -> dict[str, Any]:
             "type": mrst_type, "kind": grid.kind}
 
 
-def write(grid: Grid, path: str | os.PathLike) -> None:
+def write(grid: Grid, path: str | os.PathLike, *, wells=None,
+          permeability=None) -> None:
     """Write ``grid`` as the variable ``G`` of a MATLAB v5 ``.mat`` file.
 
     ``load(path)`` in MATLAB or Octave then gives an MRST grid that ``computeGeometry(G)``
@@ -150,12 +151,72 @@ def write(grid: Grid, path: str | os.PathLike) -> None:
     ----------
     grid : Grid
     path : str or os.PathLike
+    wells : list of WellCompletion or True, optional
+        Also write ``W``, an MRST well structure array with the fields ``addWell`` makes
+        (``cells`` 1-based, ``type = 'bhp'``, ``val = 0``, ``r``, ``dir``, ``WI``, ``dZ``,
+        ``name``, ``compi = [1 0 0]``, ``refDepth``, ``sign``, ``status``, ``cstatus``,
+        ...): set ``W(k).type`` and ``W(k).val`` and pass it to ``incompTPFA(...,
+        'wells', W)``.  ``True`` computes the completions of the grid's own well paths
+        (:func:`pebigrid.well_completions` with ``permeability``).
+    permeability : optional
+        Also write ``rock.perm`` (MRST's ``makeRock`` layout: one column, or ``dim``
+        columns for a diagonal), as :func:`pebigrid.flow.permeability_tensors` reads it;
+        used for ``wells=True``.
     """
     from scipy.io import savemat
 
+    content = {"G": to_mrst(grid)}
+    if permeability is not None:
+        content["rock"] = {"perm": _mrst_perm(grid, permeability)}
+    if wells is not None and wells is not False:
+        if wells is True:
+            from ..flow.wells import well_completions
+
+            wells = well_completions(grid, permeability=1.0 if permeability is None
+                                     else permeability)
+        content["W"] = _mrst_wells(grid, wells)
     with open(path, "wb") as f:
-        savemat(f, {"G": to_mrst(grid)}, format="5", oned_as="column",
-                do_compression=False)
+        savemat(f, content, format="5", oned_as="column", do_compression=False)
+
+
+def _mrst_perm(grid: Grid, permeability) -> NDArray[np.float64]:
+    from ..flow.connections import permeability_tensors
+
+    k = permeability_tensors(grid, permeability)
+    diag = np.diagonal(k, axis1=1, axis2=2)
+    off = k - diag[:, :, None] * np.eye(grid.dim)
+    if np.any(off != 0):
+        i, j = np.triu_indices(grid.dim)  # MRST's full-tensor layout: kxx kxy (kxz) kyy ...
+        return np.ascontiguousarray(k[:, i, j])
+    if np.all(diag == diag[:, :1]):
+        return np.ascontiguousarray(diag[:, :1])
+    return np.ascontiguousarray(diag)
+
+
+def _mrst_wells(grid: Grid, wells) -> NDArray:
+    """MRST's well structure array (``addWell``'s fields) of completion tables."""
+    fields = ("cells", "type", "val", "r", "dir", "WI", "dZ", "heel", "name", "compi",
+              "refDepth", "defaulted", "lims", "cp", "components", "sign", "status",
+              "vfp_index", "cstatus")
+    empty = np.zeros((0, 0))
+    out = np.empty((len(wells), 1), dtype=[(f, object) for f in fields])
+    for k, w in enumerate(wells):
+        n = w.num_completions
+        if grid.dim == 3:
+            dz = grid.geometry.cell_centroids[w.cells, 2]  # refDepth 0, z down in MRST
+            axis = np.argmax(np.abs(np.nan_to_num(w.segments)), axis=1) if n else []
+            direction = "".join("xyz"[a] for a in axis) or "z"
+        else:
+            dz = np.zeros(n)
+            direction = "z" * max(n, 1)
+        out[k, 0] = (
+            np.asarray(w.cells, dtype=np.float64).reshape(-1, 1) + 1, "bhp", 0.0,
+            np.full((n, 1), w.radius), np.array(list(direction)).reshape(-1, 1)
+            if n > 1 else direction, np.asarray(w.well_index).reshape(-1, 1),
+            np.asarray(dz, dtype=np.float64).reshape(-1, 1), empty, w.name,
+            np.array([[1.0, 0.0, 0.0]]), 0.0, empty, empty, empty, empty, 0.0, True,
+            empty, np.ones((n, 1), dtype=bool))
+    return out
 
 
 # --------------------------------------------------------------------------- reading

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import ReadError
 from ..grid.core import Grid
 from ._common import check_readable
-from ._connections import connections
+from ..flow.connections import connections
 
 __all__ = ["read", "read_pflotran_uge", "write", "write_pflotran_uge"]
 

@@ -83,7 +83,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InvalidGeometryError, OptionError, ReadError, WriteError
 from ..grid.core import Grid
 from ._common import check_readable
-from ._connections import connections
+from ..flow.connections import connections
 
 __all__ = ["element_names", "max_elements", "read", "read_tough_mesh", "write",
            "write_tough_mesh"]

@@ -1,0 +1,287 @@
+"""pebigrid.connections (two-point transmissibilities, boundary faces) and
+pebigrid.well_completions (completion tables, Peaceman's index as MRST's addWell), on
+real geometry: Example 1.3's faults with Fig. 1.12's wells, the 1.6.6 geothermal outline
+with its eight wells (areal and layered), a 3D composite grid with a fault and a well."""
+
+from __future__ import annotations
+
+import functools
+import shutil
+import subprocess
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import shapely
+
+import pebigrid
+from pebigrid.errors import InvalidGeometryError, InvalidGridError, OptionError
+from pebigrid.flow import peaceman_well_index, permeability_tensors, write_completions_csv
+
+EX13 = [np.array([[0.2, 0.2], [0.7, 0.05]]), np.array([[0.2, 0.05], [0.7, 0.2]]),
+        np.array([[0.1, 0.4], [0.6, 0.6]]), np.array([[0.1, 0.7], [0.45, 0.7], [0.55, 0.3]])]
+WELLS = [np.array([[0.1, 0.6], [0.2, 0.6], [0.3, 0.5], [0.4, 0.3]]), np.array([[0.8, 0.8]])]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _quiet(fn, *a, **k):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(*a, **k)
+
+
+@functools.lru_cache(maxsize=None)
+def fig112():
+    """Example 1.3's faults with Fig. 1.12's wells, in map coordinates (x 1e3 + offset)."""
+    scale, shift = 1000.0, np.array([4.5e5, 6.2e6])
+    return _quiet(pebigrid.pebi_grid_2d, 0.06 * scale, (scale, scale),
+                  origin=tuple(shift), face_constraints=[f * scale + shift for f in EX13],
+                  cell_constraints=[w * scale + shift for w in WELLS])
+
+
+@functools.lru_cache(maxsize=None)
+def geothermal():
+    from pebigrid.cases.casefile import build_case, load_case
+
+    return build_case(load_case(ROOT / "examples" / "geothermal_1_6_6.toml"))
+
+
+@functools.lru_cache(maxsize=None)
+def composite_3d():
+    fault = np.array([[0.5, 0.0, 0.0], [0.6, 1.0, 0.0], [0.6, 1.0, 1.0], [0.5, 0.0, 1.0]])
+    well = np.array([[0.2, 0.3, 0.15], [0.25, 0.5, 0.5], [0.3, 0.7, 0.85]])
+    return _quiet(pebigrid.composite_pebi_grid_3d, 0.125, (1, 1, 1),
+                  face_constraints=[fault], cell_constraints=[well])
+
+
+def _tpfa_solve(grid, conn, p_exact):
+    """The two-point solve of the connections docstring, Dirichlet on every boundary face
+    at the foot of the perpendicular from the site."""
+    b, n, t = conn.boundary, grid.num_cells, conn.transmissibilities
+    i, j = conn.cells.T
+    a = sp.csr_matrix((np.r_[t, t, -t, -t], (np.r_[i, j, i, j], np.r_[i, j, j, i])),
+                      shape=(n, n)) + sp.diags(np.bincount(b.cells, b.transmissibilities, n))
+    q = np.bincount(b.cells, b.transmissibilities * p_exact(b.points), n)
+    return spla.spsolve(a.tocsc(), q)
+
+
+# --------------------------------------------------------------------------- connections
+@pytest.mark.parametrize("name", ["fig112", "geothermal", "layered", "composite_3d"])
+def test_transmissibilities_reproduce_a_linear_pressure(name):
+    grid = {"fig112": fig112, "geothermal": geothermal, "composite_3d": composite_3d,
+            "layered": lambda: pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0])
+            }[name]()
+    conn = pebigrid.connections(grid, permeability=2.5e-13)
+    grad = np.array([1.0, 0.37, 0.23][:grid.dim]) * 1e3
+    origin = grid.nodes.min(axis=0)
+
+    def p_exact(x):
+        return 2e7 + (x - origin) @ grad
+
+    p = _tpfa_solve(grid, conn, p_exact)
+    span = np.ptp(p_exact(grid.sites))
+    assert np.abs(p - p_exact(grid.sites)).max() / span < 1e-9
+    # the fault faces are the connections across faults
+    assert np.array_equal(conn.fault, grid.face_constraint[conn.faces])
+
+
+def test_centroid_transmissibilities_are_not_exact_on_fault_cells():
+    grid = fig112()
+    conn = pebigrid.connections(grid, centers="centroids")
+    p = _tpfa_solve(grid, conn, lambda x: x @ [1.0, 0.37])
+    exact = grid.geometry.cell_centroids @ [1.0, 0.37]
+    assert np.abs(p - exact).max() / np.ptp(exact) > 1e-6
+
+
+def test_boundary_faces_close_the_domain_and_carry_the_labels():
+    grid = geothermal()
+    b = pebigrid.connections(grid, thickness=7.0).boundary
+    assert np.array_equal(b.segment, grid.boundary_segment[b.faces])
+    assert (b.segment >= 0).all()
+    from pebigrid.cases.casefile import load_case
+
+    outline = shapely.Polygon(load_case(ROOT / "examples" / "geothermal_1_6_6.toml")
+                              .boundary).length
+    assert b.areas.sum() == pytest.approx(7.0 * outline, rel=1e-9)
+    # divergence theorem: sum A n = 0 and sum A n.x = dim * volume
+    assert np.abs((b.areas[:, None] * b.normals).sum(axis=0)).max() < 1e-9 * b.areas.sum()
+    vol = 7.0 * grid.geometry.cell_volumes.sum()
+    flux = (b.areas * np.einsum("ij,ij->i", b.normals, b.face_centers - grid.nodes.mean(0)))
+    assert flux.sum() == pytest.approx(2 * vol, rel=1e-12)
+    assert (b.distances > 0).all() and np.isfinite(b.transmissibilities).all()
+    # the boundary points lie on the face lines
+    off = np.einsum("ij,ij->i", b.points - b.face_centers, b.normals)
+    assert np.abs(off).max() < 1e-9 * np.ptp(grid.nodes)
+
+
+def test_transmissibility_is_harmonic_and_takes_tensors():
+    grid = pebigrid.cartesian_grid_2d((2, 1), (2.0, 1.0))
+    c = pebigrid.connections(grid, permeability=[1.0, 3.0], thickness=2.0)
+    assert c.half_transmissibilities.tolist() == [[4.0, 12.0]]
+    assert c.transmissibilities.tolist() == [3.0]
+    # a diagonal tensor: only kx acts across a face normal to x
+    c = pebigrid.connections(grid, permeability=[[5.0, 1.0], [5.0, 100.0]])
+    assert c.transmissibilities.tolist() == [5.0]
+    k = permeability_tensors(grid, [[2.0, 1.0], [1.0, 2.0]])
+    assert k.shape == (2, 2, 2) and k[0, 0].tolist() == [2.0, 0.0]  # per-cell diagonals
+
+
+@pytest.mark.parametrize("perm, match", [
+    (-1.0, "positive"), ([1.0, 2.0, 3.0], "shape"), (np.nan, "finite"),
+    ([[[1.0, 2.0], [0.0, 1.0]]] * 2, "symmetric"), ("x", "numbers")])
+def test_bad_permeability_is_named(perm, match):
+    grid = pebigrid.cartesian_grid_2d((2, 1), (2.0, 1.0))
+    with pytest.raises(OptionError, match=match):
+        pebigrid.connections(grid, permeability=perm)
+
+
+# --------------------------------------------------------------------------- wells
+def test_completions_follow_the_well_paths_in_order():
+    grid = fig112()
+    w0, w1 = pebigrid.well_completions(grid, permeability=1e-13)
+    path = grid.info["well_paths"][0]
+    assert w0.lengths.sum() == pytest.approx(shapely.LineString(path).length, rel=1e-12)
+    assert (np.diff(w0.depth_from) > 0).all() and (w0.depth_to > w0.depth_from).all()
+    # the cells the builder traced along the path are the ones perforated
+    traced = set(np.flatnonzero(grid.cell_constraint == 0))
+    assert len(traced & set(w0.cells.tolist())) >= 0.8 * len(traced)
+    assert np.allclose(np.linalg.norm(w0.directions, axis=1), 1.0)
+    # the point well: one cell, the one holding the point
+    assert w1.cells.size == 1 and w1.lengths.tolist() == [0.0]
+    cn = grid.cell_nodes
+    c = int(w1.cells[0])
+    poly = shapely.Polygon(grid.nodes[cn.indices[cn.indptr[c]:cn.indptr[c + 1]]])
+    assert poly.covers(shapely.Point(grid.info["well_paths"][1][0]))
+    # the names default to W1, W2
+    assert (w0.name, w1.name) == ("W1", "W2")
+
+
+def test_well_index_is_peaceman_on_a_box_cell():
+    k, dx, dy, dz = 2e-13, 20.0, 10.0, 5.0
+    wi = peaceman_well_index([[dx, dy, dz]], [[k, k, k]], [[0, 0, dz]], radius=0.1)
+    re = 0.28 * np.hypot(dx, dy) / 2
+    assert wi[0] == pytest.approx(2 * np.pi * k * dz / np.log(re / 0.1), rel=1e-14)
+    grid = pebigrid.cartesian_grid_3d((3, 3, 1), (3 * dx, 3 * dy, dz))
+    w, = pebigrid.well_completions(grid, [(1.5 * dx, 1.5 * dy)], permeability=k)
+    assert w.cells.tolist() == [4] and w.well_index[0] == pytest.approx(wi[0], rel=1e-14)
+
+
+def test_layered_grid_wells_are_vertical_through_every_layer():
+    grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0])
+    ws = pebigrid.well_completions(grid, permeability=1e-13)
+    assert [w.name for w in ws] == [f"well {i}" for i in range(8)]
+    areal = pebigrid.well_completions(geothermal(), permeability=1e-13)
+    for w, a in zip(ws, areal):
+        assert w.lengths.tolist() == pytest.approx([5.0, 12.0, 3.0], rel=1e-12)
+        assert (grid.cell_data["cell_2d"][w.cells] == a.cells[0]).all()
+        # 3D index of a vertical completion = areal (unit thickness) index x its height
+        assert w.well_index == pytest.approx(a.well_index[0] * np.array([5.0, 12.0, 3.0]),
+                                             rel=1e-12)
+
+
+def test_deviated_well_in_3d_composite_grid():
+    grid = composite_3d()
+    w, = pebigrid.well_completions(grid, permeability=1e-13, radius=0.01)
+    path = grid.info["well_paths"][0]
+    assert w.lengths.sum() == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum(),
+                                            rel=1e-9)
+    assert set(grid.info["well_cells"][0].tolist()) <= set(w.cells.tolist())
+    assert np.all(w.segments >= 0) and np.all(w.well_index > 0)
+
+
+def test_completions_csv(tmp_path):
+    grid = fig112()
+    ws = pebigrid.well_completions(grid, names=["inj", "prod"])
+    write_completions_csv(ws, tmp_path / "w.csv", grid)
+    rows = (tmp_path / "w.csv").read_text().splitlines()
+    assert rows[0].startswith("well,cell,depth_from") and len(rows) == 1 + sum(
+        w.num_completions for w in ws)
+    assert rows[1].split(",")[0] == "inj"
+    assert int(rows[1].split(",")[1]) == ws[0].cells[0]
+
+
+def test_well_errors_are_named():
+    g2 = pebigrid.cartesian_grid_2d((3, 3), (3.0, 3.0))
+    with pytest.raises(InvalidGridError, match="records no well paths"):
+        pebigrid.well_completions(g2)
+    with pytest.raises(InvalidGeometryError, match="2D points"):
+        pebigrid.well_completions(g2, [np.zeros((2, 3))])
+    with pytest.raises(OptionError, match="well 'W1', cell 4: the well index is not pos"):
+        pebigrid.well_completions(g2, [[1.5, 1.5]], radius=5.0)
+    with pytest.raises(OptionError, match="names"):
+        pebigrid.well_completions(g2, [[1.5, 1.5]], names=["a", "b"])
+    g3 = pebigrid.cartesian_grid_3d((2, 2, 2), (2.0, 2.0, 2.0))
+    with pytest.raises(InvalidGeometryError, match="single point in a 3D grid"):
+        pebigrid.well_completions(g3, [[1.0, 1.0, 1.0]])
+    layered = pebigrid.make_layered_grid(fig112(), [10.0])
+    with pytest.raises(InvalidGeometryError, match="no path in this grid"):
+        pebigrid.well_completions(layered)  # Fig. 1.12's first well is a 2D path
+
+
+def test_mat_file_holds_wells_and_rock(tmp_path):
+    from scipy.io import loadmat
+
+    grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0])
+    pebigrid.write(grid, tmp_path / "g.mat", wells=True, permeability=1e-13)
+    m = loadmat(tmp_path / "g.mat")
+    assert m["W"].shape == (8, 1) and m["rock"]["perm"][0, 0].shape == (grid.num_cells, 1)
+    ws = pebigrid.well_completions(grid, permeability=1e-13)
+    w = m["W"][3, 0]
+    assert w["cells"].ravel().tolist() == (ws[3].cells + 1).tolist()
+    assert w["WI"].ravel().tolist() == ws[3].well_index.tolist()
+    assert str(w["name"][0]) == "well 3" and str(w["type"][0]) == "bhp"
+
+
+# --------------------------------------------------------------------------- MRST
+def _octave(script: str, tmp_path: Path) -> str:
+    if shutil.which("octave-cli") is None or not Path("/tmp/mrst-src/startup.m").exists():
+        pytest.skip("GNU Octave with MRST (../shared/tools/mrst-octave.sh setup) not here")
+    f = tmp_path / "check.m"
+    f.write_text("more off; warning('off', 'all');\nrun('/tmp/mrst-src/startup.m');\n"
+                 "addpath(genpath('/tmp/mrst-src/solvers/incomp'));\n" + script)
+    return subprocess.run(["octave-cli", str(f)], capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path).stdout
+
+
+@pytest.mark.parametrize("layered", [False, True])
+def test_mrst_addwell_gives_our_well_index_and_incomp_tpfa_runs(layered, tmp_path):
+    """Real MRST: addWell on the cells we list, with our segments, gives our index to
+    round-off; incompTPFA runs with the W we wrote (injectors at 2 bar over producers)."""
+    from scipy.io import savemat
+
+    grid = geothermal()
+    if layered:
+        grid = pebigrid.make_layered_grid(grid, [10.0, 5.0, 20.0])
+    perm = np.tile([1e-13, 2e-13, 5e-14][:grid.dim], (grid.num_cells, 1))
+    ws = pebigrid.well_completions(grid, permeability=perm)
+    pebigrid.write(grid, tmp_path / "g.mat", wells=ws, permeability=perm)
+    segs = np.empty((len(ws), 1), dtype=object)
+    for k, w in enumerate(ws):
+        segs[k, 0] = w.segments if layered else np.zeros((0, 0))
+    savemat(tmp_path / "segs.mat", {"segs": segs})
+    out = _octave("""
+load('g.mat'); load('segs.mat');
+G = computeGeometry(G); rock = makeRock(G, rock.perm, 1);
+for k = 1:numel(W)
+  if isempty(segs{k})
+    W2 = addWell([], G, rock, W(k).cells, 'Radius', W(k).r(1));
+  else
+    W2 = addWell([], G, rock, W(k).cells, 'Radius', W(k).r(1), 'lineSegments', segs{k});
+  end
+  printf('WI %d %.3e\\n', k, max(abs(W2.WI - W(k).WI) ./ W2.WI));
+  W(k).val = 1e5 * (1 + 2 * (k <= 4));
+end
+fluid = initSingleFluid('mu', 1e-3, 'rho', 1000);
+state = incompTPFA(initResSol(G, 0), G, computeTrans(G, rock), fluid, 'wells', W);
+printf('rates %.6e %.6e\\n', sum(state.wellSol(1).flux), sum(state.wellSol(5).flux));
+q = 0; for k = 1:numel(W), q = q + sum(state.wellSol(k).flux); end
+printf('balance %.3e\\n', abs(q) / abs(sum(state.wellSol(1).flux)));
+""", tmp_path)
+    errs = [float(line.split()[2]) for line in out.splitlines() if line.startswith("WI ")]
+    assert len(errs) == 8 and max(errs) < 1e-12, out
+    rates = [float(v) for v in out.split("rates")[1].split()[:2]]
+    assert rates[0] > 0 > rates[1], out  # MRST's flux is positive into the reservoir
+    assert float(out.split("balance")[1].split()[0]) < 1e-8, out
