@@ -414,7 +414,7 @@ def test_vtu_text_is_plain_xml(tmp_path):
     import xml.etree.ElementTree as ET
 
     g = labelled_3d()
-    pebigrid.write(g, tmp_path / "g.vtu")
+    pebigrid.write(g, tmp_path / "g.vtu", compress=False)
     root = ET.parse(tmp_path / "g.vtu").getroot()
     assert root.get("type") == "UnstructuredGrid"
     names = [e.get("Name") for e in root.iter() if e.tag in ("DataArray", "Array")]
@@ -423,6 +423,22 @@ def test_vtu_text_is_plain_xml(tmp_path):
         assert name in names
     floats = [e for e in root.iter("DataArray") if e.get("type", "").startswith("Float")]
     assert floats and all(e.get("type") == "Float64" for e in floats)
+
+
+def test_vtu_is_compressed_by_default_deterministic_and_read_back(tmp_path):
+    """VTK's own layout (appended raw, zlib): several times smaller than inline base64,
+    the same bytes for the same grid, read back exactly by pebigrid and by VTK."""
+    g = sheared(cartesian_grid_3d((12, 10, 8), (1.2e3, 1e3, 80.0), (4.5e5, 6.2e6, 1e3)))
+    pebigrid.write(g, tmp_path / "a.vtu")
+    pebigrid.write(g, tmp_path / "b.vtu")
+    pebigrid.write(g, tmp_path / "plain.vtu", compress=False)
+    a = (tmp_path / "a.vtu").read_bytes()
+    assert a == (tmp_path / "b.vtu").read_bytes()
+    assert b'compressor="vtkZLibDataCompressor"' in a and b'encoding="raw"' in a
+    assert len(a) * 3 < (tmp_path / "plain.vtu").stat().st_size
+    assert_identical(g, pebigrid.read(tmp_path / "a.vtu"))
+    vtk, ug = _vtk_read(tmp_path / "a.vtu")
+    assert ug.GetNumberOfCells() == g.num_cells and ug.GetNumberOfPoints() == g.num_nodes
 
 
 def test_vtu_foreign_file_is_rejected(tmp_path):

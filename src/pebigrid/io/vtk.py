@@ -24,8 +24,9 @@ What the file holds
   the kind, dtype and shape of every ``cell_data`` / ``face_data`` array, so that
   :func:`read` restores them exactly.
 
-Arrays are written inline as uncompressed base64 binary, little-endian, with UInt64
-headers, so floats survive bit for bit.
+Arrays are written as VTK's own XML writer does by default: raw binary appended after the
+XML, zlib-compressed in 32 KiB blocks, little-endian, with UInt64 headers (``compress=
+False``: inline uncompressed base64); floats survive bit for bit either way.
 
 :func:`read` parses the XML with the standard library and numpy (no vtk package).  Besides
 its own files it reads the layouts VTK's own XML writer produces (ASCII, inline binary and
@@ -265,24 +266,67 @@ def polyhedron_face_stream(grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.in
 
 
 # --------------------------------------------------------------------------- writing
+def _raw_bytes(values: NDArray) -> bytes:
+    data = np.ascontiguousarray(values)
+    return data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes()
+
+
 def _encode(values: NDArray) -> str:
     """Encode an array as base64 of its UInt64 byte count and little-endian data.
 
     Header and data form one base64 stream, the way VTK writes uncompressed binary arrays.
     """
-    data = np.ascontiguousarray(values)
-    raw = data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes()
+    raw = _raw_bytes(values)
     header = np.array([len(raw)], dtype="<u8").tobytes()
     return base64.b64encode(header + raw).decode("ascii")
 
 
-def _data_array(name: str, values: NDArray, *, components: int = 1,
-                tuples: bool = False) -> str:
-    values = np.asarray(values)
-    vtk_type = _VTK_TYPES[values.dtype.name]
-    ntup = f' NumberOfTuples="{values.size // max(components, 1)}"' if tuples else ""
-    return (f'<DataArray type="{vtk_type}" Name="{name}" NumberOfComponents="{components}"'
-            f'{ntup} format="binary">{_encode(values)}</DataArray>')
+#: block size of the compressed arrays (VTK's default)
+_BLOCK = 1 << 15
+#: zlib level (fixed: the same grid gives the same file, byte for byte)
+_ZLIB_LEVEL = 5
+
+
+def _compressed(values: NDArray) -> bytes:
+    """VTK's zlib layout of one array: UInt64 header ``[num_blocks, block_size,
+    last_block_size, compressed sizes...]`` followed by the compressed blocks."""
+    raw = _raw_bytes(values)
+    blocks = [zlib.compress(raw[i:i + _BLOCK], _ZLIB_LEVEL)
+              for i in range(0, len(raw), _BLOCK)]
+    last = len(raw) - _BLOCK * (len(blocks) - 1) if blocks else 0
+    header = np.array([len(blocks), _BLOCK, last, *map(len, blocks)], dtype="<u8")
+    return header.tobytes() + b"".join(blocks)
+
+
+class _Arrays:
+    """The DataArray elements of one file: inline base64 (uncompressed), or appended raw
+    zlib blocks collected in :attr:`appended` (``compress=True``)."""
+
+    def __init__(self, compress: bool) -> None:
+        self.compress = compress
+        self.blobs: list[bytes] = []
+        self.offset = 0
+
+    def __call__(self, name: str, values: NDArray, *, components: int = 1,
+                 tuples: bool = False) -> str:
+        values = np.asarray(values)
+        vtk_type = _VTK_TYPES[values.dtype.name]
+        ntup = f' NumberOfTuples="{values.size // max(components, 1)}"' if tuples else ""
+        head = (f'<DataArray type="{vtk_type}" Name="{name}" '
+                f'NumberOfComponents="{components}"{ntup}')
+        if not self.compress:
+            return f'{head} format="binary">{_encode(values)}</DataArray>'
+        blob = _compressed(values)
+        element = f'{head} format="appended" offset="{self.offset}"/>'
+        self.blobs.append(blob)
+        self.offset += len(blob)
+        return element
+
+    def appended(self) -> bytes:
+        if not self.blobs:
+            return b""
+        return (b'  <AppendedData encoding="raw">\n   _' + b"".join(self.blobs)
+                + b"\n  </AppendedData>\n")
 
 
 def _string_array(name: str, value: str) -> str:
@@ -372,7 +416,7 @@ def _label_fields(grid: Grid) -> dict[str, NDArray]:
     return {"adjacent_face_constraint": adj}
 
 
-def _data_fields(grid: Grid) -> tuple[list[str], list[str]]:
+def _data_fields(grid: Grid, _data_array) -> tuple[list[str], list[str]]:
     """``grid.cell_data`` as CellData arrays (named as in the grid; booleans as UInt8)
     and ``grid.face_data`` as FieldData arrays ``face_data.<name>``, with a FieldData
     string ``pebigrid_data`` (JSON) naming each array's kind, dtype and shape."""
@@ -393,7 +437,8 @@ def _data_fields(grid: Grid) -> tuple[list[str], list[str]]:
     return cells, fields
 
 
-def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None:
+def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
+          compress: bool = True) -> None:
     """Write ``grid`` as a VTK XML unstructured grid (``.vtu``).
 
     Parameters
@@ -404,6 +449,9 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
         Also store the per-cell quality fields of :func:`cell_quality_fields` as cell
         data (``num_faces``, ``centroid_offset``, ``max_orthogonality_angle`` [deg],
         ``max_bisector_offset``).  ``pebigrid build`` writes them by default.
+    compress : bool, default True
+        Arrays as zlib-compressed raw binary appended after the XML (VTK's own default
+        layout; 4-5 times smaller); False writes them inline as uncompressed base64.
 
     Raises
     ------
@@ -417,6 +465,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
     data lets :func:`read` restore the Grid exactly (the extra cell data, labels from
     ``G.info`` and quality fields, is not read back).
     """
+    _data_array = _Arrays(compress)
     if grid.dim == 2:
         try:
             indptr, connectivity = polygon_nodes_2d(grid)
@@ -447,7 +496,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
     if quality:
         extra.update(cell_quality_fields(grid))
     cell_data += [_data_array(name, np.ascontiguousarray(v)) for name, v in extra.items()]
-    data_cells, data_fields = _data_fields(grid)
+    data_cells, data_fields = _data_fields(grid, _data_array)
     cell_data += data_cells
     field_data = [
         _data_array("pebigrid_vtu_version", np.array([FORMAT_VERSION], np.int64), tuples=True),
@@ -462,10 +511,11 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
         _string_array("kind", grid.kind),
         *data_fields,
     ]
+    compressor = ' compressor="vtkZLibDataCompressor"' if compress else ""
     text = (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
-        'header_type="UInt64">\n'
+        f'header_type="UInt64"{compressor}>\n'
         "  <UnstructuredGrid>\n"
         "    <FieldData>\n" + _lines(field_data, "      ") + "    </FieldData>\n"
         f'    <Piece NumberOfPoints="{grid.num_nodes}" NumberOfCells="{grid.num_cells}">\n'
@@ -477,10 +527,11 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False) -> None
         + _lines(cell_data, "        ") + "      </CellData>\n"
         "    </Piece>\n"
         "  </UnstructuredGrid>\n"
-        "</VTKFile>\n"
     )
-    with open(path, "w", encoding="ascii", newline="\n") as f:
-        f.write(text)
+    with open(path, "wb") as f:
+        f.write(text.encode("ascii"))
+        f.write(_data_array.appended())
+        f.write(b"</VTKFile>\n")
 
 
 # --------------------------------------------------------------------------- reading
