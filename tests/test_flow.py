@@ -285,3 +285,142 @@ printf('balance %.3e\\n', abs(q) / abs(sum(state.wellSol(1).flux)));
     rates = [float(v) for v in out.split("rates")[1].split()[:2]]
     assert rates[0] > 0 > rates[1], out  # MRST's flux is positive into the reservoir
     assert float(out.split("balance")[1].split()[0]) < 1e-8, out
+
+
+# --------------------------------------------------------------------------- boundary exports
+def test_boundary_selection_by_label_and_side():
+    grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0])
+    b = pebigrid.connections(grid).boundary
+    sides = grid.info["num_side_segments"]
+    assert b.vertical == "depth"
+    assert np.array_equal(b.where("top"), np.flatnonzero(b.segment == sides))
+    assert np.array_equal(b.where("bottom"), np.flatnonzero(b.segment == sides + 1))
+    assert np.array_equal(b.where("sides"), np.flatnonzero(b.segment < sides))
+    assert np.array_equal(b.where([0, "top"]),
+                          np.flatnonzero((b.segment == 0) | (b.segment == sides)))
+    assert b.where(None).size == 0 and b.where(True).size == b.faces.size
+    mask = b.face_centers[:, 0] < np.median(b.face_centers[:, 0])
+    assert np.array_equal(b.where(mask), np.flatnonzero(mask))
+    with pytest.raises(OptionError, match="segment label 999"):
+        b.where(999)
+    with pytest.raises(OptionError, match="'left'"):
+        b.where("left")
+    with pytest.raises(OptionError, match="one value per boundary face"):
+        b.where(mask[:-1])
+    with pytest.raises(OptionError, match="needs a 3D grid"):
+        pebigrid.connections(geothermal()).boundary.where("top")
+
+
+def _tpfa_from_mesh(mesh, fixed, p_exact):
+    """A two-point solve with the numbers of a TOUGH MESH as read back: T = A / (D1 + D2),
+    the elements in ``fixed`` held at the exact pressure of their centres."""
+    n = mesh["names"].size
+    i, j = mesh["cells"].T
+    t = mesh["areas"] / mesh["distances"].sum(axis=1)
+    a = sp.csr_matrix((np.r_[t, t, -t, -t], (np.r_[i, j, i, j], np.r_[i, j, j, i])),
+                      shape=(n, n)).tolil()
+    rhs = np.zeros(n)
+    dim = 2 if np.all(mesh["centers"][:, 2] == 0) else 3
+    p_fix = p_exact(mesh["centers"][fixed, :dim])
+    for k, p in zip(fixed, p_fix):
+        a.rows[k], a.data[k] = [k], [1.0]
+        rhs[k] = p
+    return spla.spsolve(a.tocsc(), rhs)
+
+
+@pytest.mark.parametrize("layered", [False, True])
+def test_tough_boundary_elements_hold_a_linear_field(layered, tmp_path):
+    """Boundary elements on every boundary face, read back by toughio and by us: a
+    two-point solve on the file's own numbers, the boundary elements at a linear field,
+    gives that field in every cell to the precision of 10-character fields."""
+    import toughio
+
+    from pebigrid.io.tough import read_tough_mesh, write_tough_mesh
+
+    grid = fig112()
+    if layered:
+        grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0])
+    path = tmp_path / "MESH"
+    names = write_tough_mesh(grid, path, boundary=True, boundary_material="BOUND")
+    b = pebigrid.connections(grid).boundary
+    nc, nb = grid.num_cells, b.faces.size
+    assert names.size == nc + nb and len(set(names.tolist())) == nc + nb
+    back = toughio.read_input(str(path), file_format="tough")
+    assert len(back["elements"]) == nc + nb
+    assert len(back["connections"]) == int((grid.neighbors >= 0).all(axis=1).sum()) + nb
+    last = back["elements"][str(names[-1])]
+    assert last["material"] == "BOUND" and last["volume"] == 1e50
+    mesh = read_tough_mesh(path)
+    grad = np.array([1.0, 0.37, 0.23][:grid.dim])
+    origin = grid.nodes.min(axis=0)
+
+    def p_exact(x):
+        return (x - origin) @ grad
+
+    p = _tpfa_from_mesh(mesh, np.arange(nc, nc + nb), p_exact)
+    exact = p_exact(grid.sites)
+    assert np.abs(p[:nc] - exact).max() / np.ptp(exact) < 1e-5
+    if layered:  # z is depth: a top boundary element lies above its cell
+        top = nc + np.flatnonzero(np.isin(np.arange(nb), b.where("top")))
+        conn_top = np.isin(mesh["cells"][:, 1], top)
+        assert (mesh["gravity_cosines"][conn_top] < -0.9).all()
+
+
+def test_tough_boundary_options_by_segment(tmp_path):
+    from pebigrid.io.tough import read_tough_mesh, write_tough_mesh
+
+    grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0])
+    sides = grid.info["num_side_segments"]
+    b = pebigrid.connections(grid).boundary
+    names = write_tough_mesh(grid, tmp_path / "MESH", boundary=["top", "bottom"],
+                             boundary_material={sides: "TOP", sides + 1: "BOT"},
+                             boundary_volume=0.0)
+    mesh = read_tough_mesh(tmp_path / "MESH")
+    nb = b.where(["top", "bottom"]).size
+    assert names.size == grid.num_cells + nb
+    mats = mesh["materials"][grid.num_cells:]
+    assert set(mats.tolist()) == {"TOP", "BOT"}
+    assert (mesh["volumes"][grid.num_cells:] == 0).all()
+    with pytest.raises(OptionError, match=r"no material for boundary segment\(s\)"):
+        write_tough_mesh(grid, tmp_path / "M2", boundary=True,
+                         boundary_material={sides: "TOP"})
+    with pytest.raises(OptionError, match="boundary_volume"):
+        write_tough_mesh(grid, tmp_path / "M2", boundary=True, boundary_volume=-1.0)
+
+
+def test_tough_gener_of_the_geothermal_wells(tmp_path):
+    """GENER records of the eight 1.6.6 wells on a layered grid, read back by toughio:
+    the injectors' rates split by well index, the producers on deliverability with the
+    Peaceman index as productivity index."""
+    import toughio
+
+    from pebigrid.io.tough import write_tough_gener, write_tough_mesh
+
+    grid = pebigrid.make_layered_grid(geothermal(), [10.0, 5.0, 20.0])
+    ws = pebigrid.well_completions(grid, permeability=1e-13)
+    names = write_tough_mesh(grid, tmp_path / "MESH")
+    rate = {w.name: 5.0 for w in ws[:4]}
+    pressure = {w.name: 1.5e7 for w in ws[4:]}
+    count = write_tough_gener(tmp_path / "GENER", ws, names, rate=rate, pressure=pressure,
+                              enthalpy={w.name: 4e5 for w in ws[:4]})
+    assert count == sum(w.cells.size for w in ws)
+    gens = toughio.read_input(str(tmp_path / "GENER"), file_format="tough")["generators"]
+    assert len(gens) == count and len({g["name"] for g in gens}) == count
+    k = 0
+    for w in ws:
+        got = gens[k:k + w.cells.size]
+        k += w.cells.size
+        assert [g["label"] for g in got] == names[w.cells].tolist()
+        gx = np.array([g["rates"] for g in got])
+        if w.name in rate:
+            assert {g["type"] for g in got} == {"MASS"}
+            assert gx.sum() == pytest.approx(5.0, rel=1e-6)
+            assert np.allclose(gx / gx.sum(), w.well_index / w.well_index.sum(), rtol=1e-6)
+            assert {g["specific_enthalpy"] for g in got} == {4e5}
+        else:
+            assert {g["type"] for g in got} == {"DELV"}
+            assert np.allclose(gx, w.well_index, rtol=1e-6)
+    with pytest.raises(OptionError, match="exactly one of rate and pressure"):
+        write_tough_gener(tmp_path / "G2", ws, names, rate=rate)
+    with pytest.raises(OptionError, match="unknown well"):
+        write_tough_gener(tmp_path / "G2", ws, names, rate=1.0, pressure={"nope": 1.0})

@@ -17,6 +17,7 @@ centroids (as toughio's mesh writer does, from vertex means) the orthogonality i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,6 +60,9 @@ class BoundaryFaces:
     transmissibilities : (b,) ndarray of float
         ``areas * k / distances`` with ``k = n . K n`` of the cell (NaN where the
         distance is <= 0): the flux out of the domain is ``T (p_cell - p_boundary)``.
+    vertical : {"elevation", "depth"}
+        What the grid's z means (``G.info["vertical"]``, elevation unless the builder says
+        depth, as layered grids do): it tells :meth:`where` which side is the top.
     """
 
     faces: NDArray[np.int64]
@@ -70,6 +74,90 @@ class BoundaryFaces:
     distances: NDArray[np.float64]
     points: NDArray[np.float64]
     transmissibilities: NDArray[np.float64]
+    vertical: str = "elevation"
+
+    def where(self, which: Any = True) -> NDArray[np.int64]:
+        """Positions, into these arrays, of the boundary faces ``which`` selects.
+
+        Every writer that sets boundary conditions (TOUGH boundary elements, PFLOTRAN
+        boundary regions, MODFLOW CHD cells) selects its faces with this.
+
+        Parameters
+        ----------
+        which : bool, int, str, (b,) array_like of bool, or sequence of int and str
+            ``True`` or ``"all"``: every boundary face; ``False`` or ``None``: none; an
+            int: the faces of that boundary segment (``segment``: the edge of the 2D
+            outline, the side of a 3D box, for layered grids the outline's edges then
+            top and bottom); ``"top"``, ``"bottom"``, ``"sides"`` (3D): the faces whose
+            outward normal points up (within 60 degrees), down, or neither, "up" being
+            +z or, on grids whose z is depth, -z; a boolean mask over the boundary
+            faces; or a sequence of labels and names, whose faces are joined.
+
+        Returns
+        -------
+        ndarray of int64
+            Increasing positions ``k``: face ``faces[k]`` of cell ``cells[k]``.
+
+        Raises
+        ------
+        OptionError
+            For an unknown name, a label no boundary face carries, "top" in 2D, or a
+            mask of the wrong length.
+
+        Examples
+        --------
+        >>> from pebigrid.builders.cartesian import cartesian_grid_3d
+        >>> b = connections(cartesian_grid_3d((2, 2, 2), (2.0, 2.0, 2.0))).boundary
+        >>> b.where("top").size, b.where([0, 1]).size, b.where(True).size
+        (4, 8, 24)
+        """
+        b = self.faces.size
+        if which is None or which is False:
+            return np.zeros(0, dtype=np.int64)
+        if which is True or (isinstance(which, str) and which == "all"):
+            return np.arange(b, dtype=np.int64)
+        arr = np.asarray(which, dtype=object) if not isinstance(which, str) else None
+        if arr is not None and arr.ndim == 1 and arr.size and all(
+                isinstance(v, (bool, np.bool_)) for v in arr.tolist()):
+            if arr.size != b:
+                raise OptionError(
+                    f"a boundary mask needs one value per boundary face ({b}), got "
+                    f"{arr.size}")
+            return np.flatnonzero(arr.astype(bool)).astype(np.int64)
+        items = [which] if isinstance(which, (str, int, np.integer)) else list(which)
+        keep = np.zeros(b, dtype=bool)
+        for item in items:
+            keep |= self._one(item)
+        return np.flatnonzero(keep).astype(np.int64)
+
+    def _one(self, item: Any) -> NDArray[np.bool_]:
+        if isinstance(item, str):
+            names = ("top", "bottom", "sides", "all")
+            if item not in names:
+                raise OptionError(
+                    f"a boundary is a segment label (int) or one of {', '.join(names)}, got "
+                    f"{item!r}")
+            if item == "all":
+                return np.ones(self.faces.size, dtype=bool)
+            if self.normals.shape[1] != 3:
+                raise OptionError(
+                    f"boundary {item!r} needs a 3D grid; select the edges of a 2D grid by "
+                    f"their segment labels")
+            up = self.normals[:, 2] * (-1.0 if self.vertical == "depth" else 1.0)
+            return {"top": up > 0.5, "bottom": up < -0.5,
+                    "sides": np.abs(up) <= 0.5}[item]
+        if isinstance(item, (int, np.integer)) and not isinstance(item, bool):
+            mask = self.segment == int(item)
+            if not mask.any():
+                labels = np.unique(self.segment).tolist()
+                shown = labels if len(labels) <= 12 else labels[:12] + ["..."]
+                raise OptionError(
+                    f"no boundary face carries segment label {int(item)}; the labels are "
+                    f"{shown}")
+            return mask
+        raise OptionError(
+            f"a boundary is True, a segment label (int), 'top', 'bottom', 'sides', a "
+            f"boolean mask or a sequence of labels, got {item!r}")
 
 
 @dataclass(frozen=True)
@@ -381,4 +469,5 @@ def _boundary_faces(grid: Grid, pts: NDArray, kt: NDArray, h: float) -> Boundary
                          segment=np.asarray(grid.boundary_segment[faces], dtype=np.int64),
                          areas=areas, normals=normals, face_centers=xf, distances=dist,
                          points=pts[cells] + dist[:, None] * normals,
-                         transmissibilities=trans)
+                         transmissibilities=trans,
+                         vertical=str(grid.info.get("vertical", "elevation")))

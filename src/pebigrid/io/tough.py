@@ -74,19 +74,20 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidGeometryError, OptionError, ReadError, WriteError
+from ..errors import (InvalidGeometryError, InvalidGridError, OptionError, ReadError,
+                      WriteError)
 from ..grid.core import Grid
 from ._common import check_readable
 from ..flow.connections import connections
 
 __all__ = ["element_names", "max_elements", "read", "read_tough_mesh", "write",
-           "write_tough_mesh"]
+           "write_tough_gener", "write_tough_mesh"]
 
 _LETTERS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 _ALNUM = "0123456789" + _LETTERS
@@ -252,6 +253,18 @@ def _materials(material: str | int | Sequence | NDArray, num_cells: int) -> list
     return [fields[v] for v in arr.tolist()]
 
 
+def _boundary_materials(material: str | int | Mapping, segments: NDArray) -> list[str]:
+    """The material field of every boundary element, from one material or per segment."""
+    if isinstance(material, Mapping):
+        missing = sorted(set(np.unique(segments).tolist()) - set(material))
+        if missing:
+            raise OptionError(
+                f"boundary_material gives no material for boundary segment(s) {missing}")
+        per = np.array([material[s] for s in segments.tolist()], dtype=object)
+        return _materials(per, segments.size) if segments.size else []
+    return _materials(material, segments.size) if segments.size else []
+
+
 def _gravity(gravity: ArrayLike | None, dim: int, info: dict | None = None
              ) -> NDArray[np.float64] | None:
     if gravity is None:
@@ -271,7 +284,10 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
                      material: str | int | Sequence | NDArray = "ROCK1",
                      thickness: float | None = None, centers: str | ArrayLike = "sites",
                      gravity: ArrayLike | None = None,
-                     name_length: int | None = None) -> NDArray[np.str_]:
+                     name_length: int | None = None, boundary: Any = None,
+                     boundary_material: str | int | Mapping = "BOUND",
+                     boundary_volume: float = 1e50,
+                     boundary_distance: float = 1e-9) -> NDArray[np.str_]:
     """Write ``grid`` as a TOUGH2/TOUGH3 ``MESH`` file (ELEME and CONNE blocks).
 
     Parameters
@@ -295,11 +311,31 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     name_length : int, optional
         Characters of the element names, 5 to 9 (see the module docstring); default 5 if
         the grid has at most 3,369,600 cells, else the shortest that suffices.
+    boundary : bool, int, str or sequence, optional
+        Boundary faces that get a *boundary element* each, where TOUGH holds the
+        boundary condition (see :meth:`~pebigrid.flow.connections.BoundaryFaces.where`:
+        ``True`` for all, segment labels, ``"top"``, ``"bottom"``, ``"sides"``); default
+        none (closed boundary).  A boundary element lies on its face, at the foot of the
+        perpendicular from the cell's centre (so the two-point flux to it is exact for a
+        linear field), and is connected to its cell only: D1 the centre's distance to the
+        face, D2 ``boundary_distance``, AREAX the face area.  The boundary elements follow
+        the cells, named on from the last cell (cell ``i`` stays element ``i``).
+    boundary_material : str or int, or mapping of segment label to str or int
+        ROCKS name (or index) of the boundary elements, default ``"BOUND"``; a mapping
+        gives each boundary segment its own (a label missing from it is an error).
+    boundary_volume : float
+        Volume of every boundary element [m^3], default 1e50: TOUGH keeps the state of
+        such an element constant (Dirichlet).  ``0`` makes them *inactive* instead (TOUGH
+        treats the elements after the first of zero volume as inactive), which needs them
+        last, as they are.
+    boundary_distance : float
+        D2 of the boundary connections [m], default 1e-9: the state is given on the face.
 
     Returns
     -------
-    (num_cells,) ndarray of str
-        The element name of every cell.
+    ndarray of str
+        The element names: of every cell, in cell order, then of the boundary elements
+        in the order of ``connections(grid).boundary.where(boundary)``.
 
     Raises
     ------
@@ -308,6 +344,8 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
         wrong side of a face.
     InvalidGeometryError
         For a bad thickness, material, gravity or name length.
+    OptionError
+        For a boundary selection no face matches, or a bad boundary volume or distance.
 
     Warns
     -----
@@ -337,21 +375,39 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     conn = connections(grid, centers=centers, thickness=thickness)
     g = _gravity(gravity, grid.dim, grid.info)
     nc = grid.num_cells
+    bnd = conn.boundary
+    chosen = bnd.where(boundary)
+    for what, value in (("boundary_volume", boundary_volume),
+                        ("boundary_distance", boundary_distance)):
+        if not np.isfinite(value) or value < 0 or (what == "boundary_distance"
+                                                   and value == 0):
+            raise OptionError(f"{what} must be a finite number >= 0 (> 0 for the "
+                              f"distance), got {value!r}")
+    if chosen.size and np.any(bnd.distances[chosen] <= 0):
+        k = int(chosen[np.flatnonzero(bnd.distances[chosen] <= 0)[0]])
+        raise InvalidGridError(
+            f"the centre of cell {int(bnd.cells[k])} lies outside its boundary face "
+            f"{int(bnd.faces[k])}: no boundary connection can be written for it; use "
+            f"centers='centroids'")
+    ne = nc + chosen.size
     if name_length is None:
         name_length = 5
-        while name_length < 9 and nc > max_elements(name_length):
+        while name_length < 9 and ne > max_elements(name_length):
             name_length += 1
         if name_length > 5:
             warnings.warn(
-                f"{nc} cells need {name_length}-character TOUGH element names: set "
+                f"{ne} elements need {name_length}-character TOUGH element names: set "
                 f"MOP2(2) = {name_length} in the TOUGH3 input (TOUGH2 reads 5 only)",
                 UserWarning, stacklevel=2)
-    names = element_names(nc, name_length)
-    mats = _materials(material, nc)
+    names = element_names(ne, name_length)
+    mats = _materials(material, nc) + _boundary_materials(
+        boundary_material, bnd.segment[chosen])
 
-    centres = np.zeros((nc, 3))
-    centres[:, : grid.dim] = conn.centers
-    vol = format_fields(conn.volumes)
+    centres = np.zeros((ne, 3))
+    centres[:nc, : grid.dim] = conn.centers
+    centres[nc:, : grid.dim] = bnd.points[chosen]
+    vol = format_fields(np.concatenate([conn.volumes,
+                                        np.full(chosen.size, float(boundary_volume))]))
     xyz = format_fields(centres)
     x, y, z = xyz[0::3], xyz[1::3], xyz[2::3]
     gap = " " * (15 - name_length)
@@ -359,13 +415,20 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     eleme = [f"{n}{gap}{m}{v}{blank}{a}{b}{c}" for n, m, v, a, b, c
              in zip(names.tolist(), mats, vol, x, y, z)]
 
-    isot = np.argmax(np.abs(conn.normals), axis=1) + 1
-    beta = conn.normals @ g if g is not None else np.zeros(conn.faces.size)
+    # the interior connections, then one from each boundary face's cell to its element
+    normals = np.concatenate([conn.normals, bnd.normals[chosen]])
+    cells = np.concatenate([conn.cells, np.column_stack(
+        [bnd.cells[chosen], nc + np.arange(chosen.size)])]).astype(np.int64)
+    dist = np.concatenate([conn.distances, np.column_stack(
+        [bnd.distances[chosen], np.full(chosen.size, float(boundary_distance))])])
+    areas = np.concatenate([conn.areas, bnd.areas[chosen]])
+    isot = np.argmax(np.abs(normals), axis=1) + 1
+    beta = normals @ g if g is not None else np.zeros(len(normals))
     beta = np.where(np.abs(beta) < 1e-12, 0.0, beta)  # exactly horizontal: no '-1.2e-17'
-    nums = format_fields(np.column_stack([conn.distances, conn.areas, beta]))
+    nums = format_fields(np.column_stack([dist, areas, beta]))
     d1, d2, area, cos = nums[0::4], nums[1::4], nums[2::4], nums[3::4]
-    first = names[conn.cells[:, 0]].tolist()
-    second = names[conn.cells[:, 1]].tolist()
+    first = names[cells[:, 0]].tolist()
+    second = names[cells[:, 1]].tolist()
     gap = " " * (25 - 2 * name_length)
     conne = [f"{a}{b}{gap}{i:>5d}{p}{q}{s}{t}" for a, b, i, p, q, s, t
              in zip(first, second, isot.tolist(), d1, d2, area, cos)]
@@ -378,6 +441,163 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
         f.write("\n".join(conne))
         f.write("\n\n")
     return names
+
+
+# --------------------------------------------------------------------------- wells
+def _per_well(value: Any, wells: list, what: str) -> list[float | None]:
+    """One number (or None) per well from a number, a sequence or a name mapping."""
+    if value is None:
+        return [None] * len(wells)
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - {w.name for w in wells})
+        if unknown:
+            raise OptionError(f"{what} names unknown well(s) {unknown}")
+        out = [value.get(w.name) for w in wells]
+    elif np.ndim(value) == 0:
+        out = [value] * len(wells)
+    else:
+        out = list(value)
+        if len(out) != len(wells):
+            raise OptionError(
+                f"{what} needs one value per well ({len(wells)}), got {len(out)}")
+    vals: list[float | None] = []
+    for w, v in zip(wells, out):
+        if v is None or (isinstance(v, float) and np.isnan(v)):
+            vals.append(None)
+            continue
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise OptionError(f"{what} of well {w.name!r} must be a number, got {v!r}") \
+                from None
+        if not np.isfinite(f):
+            raise OptionError(f"{what} of well {w.name!r} must be finite, got {v!r}")
+        vals.append(f)
+    return vals
+
+
+def _source_names(wells: list) -> list[list[str]]:
+    """5-character source names: the well's first three letters or digits and the
+    completion's number in two digits (``INJ00``, ``INJ01``); the ``A0000`` scheme of the
+    element names when those would not be unique (long wells, like prefixes)."""
+    named = []
+    for w in wells:
+        stem = "".join(ch for ch in w.name.upper() if ch.isascii() and ch.isalnum())[:3]
+        named.append([f"{stem:W<3}{j:02d}" for j in range(w.cells.size)])
+    flat = [n for names in named for n in names]
+    if all(w.cells.size <= 100 for w in wells) and len(set(flat)) == len(flat):
+        return named
+    generic = element_names(len(flat)).tolist()
+    out, k = [], 0
+    for w in wells:
+        out.append(generic[k:k + w.cells.size])
+        k += w.cells.size
+    return out
+
+
+def write_tough_gener(path: str | os.PathLike, completions: Sequence, names: ArrayLike, *,
+                      rate: Any = None, pressure: Any = None, enthalpy: Any = None,
+                      generation_type: str = "MASS") -> int:
+    """Write the ``GENER`` block of wells, one record per completed cell.
+
+    A well is either *rate-controlled* (``rate`` [kg/s], > 0 injects, < 0 produces): its
+    rate is shared among its cells in proportion to their well indices, as a well in a
+    homogeneous formation takes fluid, written as ``generation_type`` records (``MASS``,
+    ``COM1``, ``WATE``, ``HEAT`` [W], ...) with GX the cell's share and EX the specific
+    enthalpy of injected fluid; or *on deliverability* (``pressure`` [Pa], the flowing
+    bottom-hole pressure): ``DELV`` records with GX the cell's productivity index, that is
+    its Peaceman well index [m^3] (TOUGH multiplies it by the mobility and density), and
+    EX the pressure.
+
+    Columns (1-based): element 1-5 (longer names shift the rest), source name 6-10, type
+    36-39, GX 41-50, EX 51-60.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write (overwritten): a ``GENER`` block to paste in, or include in, a
+        TOUGH input file.
+    completions : sequence of WellCompletion
+        From :func:`pebigrid.well_completions` on the grid the ``MESH`` was written from.
+    names : array_like of str
+        The element names :func:`write_tough_mesh` returned (cell ``i`` is ``names[i]``).
+    rate, pressure, enthalpy : float, sequence of float, or mapping of well name to float
+        For all wells, one per well (``None`` where not set), or by well name; every well
+        has exactly one of ``rate`` and ``pressure``.
+    generation_type : str
+        TOUGH's TYPE of the rate records, up to 4 characters, default ``"MASS"``.
+
+    Returns
+    -------
+    int
+        The number of GENER records written.
+
+    Raises
+    ------
+    OptionError
+        If a well has both or neither of rate and pressure, a value is not a finite
+        number, a mapping names an unknown well, a well has no cells or a zero total well
+        index, or a cell is not among ``names``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
+    >>> from pebigrid.flow.wells import well_completions, vertical_well
+    >>> g = cartesian_grid_3d((3, 3, 2), (300.0, 300.0, 20.0))
+    >>> w = well_completions(g, [vertical_well(g, (150, 150))], names=["INJ"],
+    ...                      permeability=1e-13)
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     names = write_tough_mesh(g, os.path.join(d, "MESH"))
+    ...     _ = write_tough_gener(os.path.join(d, "GENER"), w, names, rate=2.0,
+    ...                           enthalpy=1e5)
+    ...     print(open(os.path.join(d, "GENER")).read())  # doctest: +NORMALIZE_WHITESPACE
+    GENER----1----*----2----*----3----*----4----*----5----*----6----*----7----*----8
+    A0004INJ00                         MASS  1.0000000 100000.00
+    A0013INJ01                         MASS  1.0000000 100000.00
+    <BLANKLINE>
+    <BLANKLINE>
+    """
+    wells = list(completions)
+    names = np.asarray(names)
+    rates = _per_well(rate, wells, "rate")
+    pressures = _per_well(pressure, wells, "pressure")
+    enthalpies = _per_well(enthalpy, wells, "enthalpy")
+    kind = str(generation_type).upper()
+    if not 1 <= len(kind) <= 4 or not kind.isascii() or not kind.isprintable():
+        raise OptionError(f"generation_type has 1 to 4 characters, got {generation_type!r}")
+    sources = _source_names(wells)
+    lines = []
+    for w, q, p, h, src in zip(wells, rates, pressures, enthalpies, sources):
+        if (q is None) == (p is None):
+            raise OptionError(
+                f"well {w.name!r} needs exactly one of rate and pressure, got "
+                f"{'both' if q is not None else 'neither'}")
+        if w.cells.size == 0:
+            raise OptionError(f"well {w.name!r} has no completed cells")
+        if np.any(w.cells >= names.size):
+            raise OptionError(
+                f"well {w.name!r} completes cell {int(w.cells.max())}, beyond the "
+                f"{names.size} element names given")
+        wi = np.asarray(w.well_index, dtype=np.float64)
+        if q is not None:
+            total = wi.sum()
+            if not total > 0:
+                raise OptionError(f"well {w.name!r} has a zero total well index")
+            gx, ex, t = q * wi / total, h, kind
+        else:
+            gx, ex, t = wi, p, "DELV"
+        gx_s = format_fields(gx)
+        ex_s = format_fields(np.full(w.cells.size, ex)) if ex is not None \
+            else [" " * _WIDTH] * w.cells.size
+        for c, sname, g_s, e_s in zip(w.cells.tolist(), src, gx_s, ex_s):
+            lines.append(f"{names[c]}{sname}{' ' * 25}{t:<4} {g_s}{e_s}".rstrip())
+    ruler = "----1----*----2----*----3----*----4----*----5----*----6----*----7----*----8"
+    with open(path, "w", encoding="ascii", newline="\n") as f:
+        f.write(f"GENER{ruler}\n")
+        f.write("".join(f"{line}\n" for line in lines))
+        f.write("\n")
+    return len(lines)
 
 
 def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
