@@ -28,8 +28,10 @@ def test_every_public_name_is_documented_and_in_the_changelog():
         assert name in changelog, f"{name} is not mentioned in CHANGELOG.md"
 
 
-def test_simulation_page_code_runs(capsys):
-    """The ten-line two-point solve of docs/simulation.md reproduces its linear field."""
+def test_simulation_page_code_runs(capsys, tmp_path, monkeypatch):
+    """The ten-line two-point solve of docs/simulation.md reproduces its linear field; the
+    export examples run (in a scratch folder)."""
+    monkeypatch.chdir(tmp_path)
     import re
 
     text = (ROOT / "docs" / "simulation.md").read_text()
@@ -39,3 +41,4 @@ def test_simulation_page_code_runs(capsys):
         exec(compile(code, "docs/simulation.md", "exec"), {})
     err = float(capsys.readouterr().out.split()[-1])
     assert err < 1e-6  # Pa, on a 1.4e6 Pa span
+    assert (tmp_path / "MESH").exists() and (tmp_path / "grid_west.ex").exists()

@@ -424,3 +424,47 @@ def test_tough_gener_of_the_geothermal_wells(tmp_path):
         write_tough_gener(tmp_path / "G2", ws, names, rate=rate)
     with pytest.raises(OptionError, match="unknown well"):
         write_tough_gener(tmp_path / "G2", ws, names, rate=1.0, pressure={"nope": 1.0})
+
+
+@pytest.mark.parametrize("layered", [False, True])
+def test_pflotran_boundary_regions_give_an_exact_two_point_solve(layered, tmp_path):
+    """The .uge and its boundary region (.ex), read back, with PFLOTRAN's distances
+    (|point - centre| at a boundary face): a two-point solve with a linear field on the
+    boundary points gives it in every cell to round-off; the well regions list the
+    completed cells."""
+    from pebigrid.io.pflotran import read_pflotran_region, read_pflotran_uge
+
+    grid = fig112()
+    if layered:
+        grid = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0])
+    path = tmp_path / "grid.uge"
+    files = pebigrid.write_pflotran_uge(grid, path, boundaries={"all": True}, wells=True)
+    ws = pebigrid.well_completions(grid)
+    assert set(files) == {"all", *(w.name.replace(" ", "_") for w in ws)}
+    for w in ws:
+        back = read_pflotran_region(files[w.name.replace(" ", "_")])
+        assert np.array_equal(back["cells"], w.cells)
+    uge = read_pflotran_uge(path)
+    ex = read_pflotran_region(files["all"])
+    n = uge["centers"].shape[0]
+    c = uge["centers"]
+    i, j = uge["cells"].T
+    # PFLOTRAN's interior distances: the two centres' projections on the face point
+    t = uge["areas"] / np.linalg.norm(c[i] - c[j], axis=1)
+    tb = ex["areas"] / np.linalg.norm(ex["points"] - c[ex["cells"]], axis=1)
+    grad = np.array([1.0, 0.37, 0.23])
+    origin = np.zeros(3)
+    origin[:grid.dim] = grid.nodes.min(axis=0)
+
+    def p_exact(x):
+        return (x - origin) @ grad
+
+    a = sp.csr_matrix((np.r_[t, t, -t, -t], (np.r_[i, j, i, j], np.r_[i, j, j, i])),
+                      shape=(n, n)) + sp.diags(np.bincount(ex["cells"], tb, n))
+    p = spla.spsolve(a.tocsc(), np.bincount(ex["cells"], tb * p_exact(ex["points"]), n))
+    exact = p_exact(c)
+    assert np.abs(p - exact).max() / np.ptp(exact) < 1e-9
+    with pytest.raises(OptionError, match="needs a name"):
+        pebigrid.write_pflotran_uge(grid, path, boundaries={" ": True})
+    with pytest.raises(OptionError, match="segment label 999"):
+        pebigrid.write_pflotran_uge(grid, path, boundaries={"x": 999})

@@ -31,23 +31,27 @@ raises :class:`~pebigrid.errors.ReadError`, as the file holds no nodes or faces.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ReadError
+from ..errors import OptionError, ReadError
 from ..grid.core import Grid
 from ._common import check_readable
 from ..flow.connections import connections
 
-__all__ = ["read", "read_pflotran_uge", "write", "write_pflotran_uge"]
+__all__ = ["read", "read_pflotran_region", "read_pflotran_uge", "write",
+           "write_pflotran_boundary", "write_pflotran_cells", "write_pflotran_uge"]
 
 
 def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
                        thickness: float | None = None,
-                       centers: str | ArrayLike = "sites") -> None:
-    """Write ``grid`` as a PFLOTRAN explicit unstructured grid (``.uge``) file.
+                       centers: str | ArrayLike = "sites",
+                       boundaries: Any = None, wells: Any = None) -> dict[str, Path]:
+    """Write ``grid`` as a PFLOTRAN explicit unstructured grid (``.uge``) file, and
+    optionally its boundary and well regions beside it.
 
     Parameters
     ----------
@@ -59,6 +63,26 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
         2D grids only: the slab thickness [m], default 1.
     centers : {"sites", "centroids"} or (num_cells, dim) array_like of float
         The cell coordinates; default the sites.
+    boundaries : True or mapping of str to boundary selection, optional
+        Boundary regions to write, each as ``<stem>_<name>.ex`` next to ``path``
+        (:func:`write_pflotran_boundary`): a mapping from region name to the faces (any
+        selection :meth:`~pebigrid.flow.connections.BoundaryFaces.where` takes: ``True``,
+        segment labels, ``"top"``, ...), or ``True`` for one region ``boundary`` of all
+        boundary faces.
+    wells : True or sequence of WellCompletion, optional
+        Well regions, each as ``<stem>_<well name>.txt`` (:func:`write_pflotran_cells`;
+        characters other than letters, digits, ``_`` and ``-`` in a name become ``_``):
+        the completions given, or ``True`` for those of the grid's own well paths
+        (:func:`pebigrid.well_completions`).
+
+    Returns
+    -------
+    dict of str to Path
+        The region files written, by (cleaned) region name (empty without ``boundaries`` and
+        ``wells``).  The PFLOTRAN input names each one, e.g.
+        ``REGION west / FILE grid_west.ex / END`` for a boundary (used by a
+        ``BOUNDARY_CONDITION``), ``REGION INJ1 / FILE grid_INJ1.txt / END`` for a well
+        (used by a ``SOURCE_SINK``).
 
     Raises
     ------
@@ -67,6 +91,8 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
         wrong side of a face.
     InvalidGeometryError
         For a bad thickness.
+    OptionError
+        For a bad boundary selection or region name.
 
     Examples
     --------
@@ -74,7 +100,8 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
     >>> from pebigrid.builders.cartesian import cartesian_grid_2d
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     path = os.path.join(folder, "grid.uge")
-    ...     write_pflotran_uge(cartesian_grid_2d((2, 1), (2.0, 1.0)), path, thickness=3.0)
+    ...     _ = write_pflotran_uge(cartesian_grid_2d((2, 1), (2.0, 1.0)), path,
+    ...                            thickness=3.0)
     ...     print(open(path).read())
     CELLS 2
     1 0.5 0.5 0.0 3.0
@@ -101,6 +128,153 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
         f.write(f"CONNECTIONS {m}\n")
         f.writelines(f"{int(a)} {int(b)} {x!r} {y!r} {z!r} {s!r}\n"
                      for a, b, x, y, z, s in links)
+    return _regions(grid, Path(path), conn, boundaries, wells, thickness)
+
+
+def _region_name(name: Any) -> str:
+    """A region name fit for a file name and a REGION card: other characters than
+    letters, digits, '_' and '-' become '_' (``well 0`` -> ``well_0``)."""
+    text = "".join(ch if ch.isascii() and (ch.isalnum() or ch in "_-") else "_"
+                   for ch in str(name))
+    if not text.strip("_"):
+        raise OptionError(f"a PFLOTRAN region needs a name with a letter or digit, got "
+                          f"{str(name)!r}")
+    return text
+
+
+def _regions(grid: Grid, path: Path, conn, boundaries: Any, wells: Any,
+             thickness: float | None) -> dict[str, Path]:
+    out: dict[str, Path] = {}
+    if boundaries is not None and boundaries is not False:
+        chosen = {"boundary": True} if boundaries is True else dict(boundaries)
+        for name, which in chosen.items():
+            key = _region_name(name)
+            file = path.with_name(f"{path.stem}_{key}.ex")
+            _write_faces(file, conn.boundary, conn.boundary.where(which), grid.dim)
+            out[key] = file
+    if wells is not None and wells is not False:
+        if wells is True:
+            from ..flow.wells import well_completions
+
+            wells = well_completions(grid, thickness=thickness)
+        for w in wells:
+            key = _region_name(w.name)
+            if key in out:
+                raise OptionError(f"two regions are named {key!r}")
+            file = path.with_name(f"{path.stem}_{key}.txt")
+            write_pflotran_cells(file, w.cells)
+            out[key] = file
+    return out
+
+
+def _write_faces(path: Path, bnd, chosen: NDArray, dim: int) -> None:
+    pts = np.zeros((chosen.size, 3))
+    pts[:, :dim] = bnd.points[chosen]
+    rows = np.column_stack([bnd.cells[chosen] + 1, pts, bnd.areas[chosen]]).tolist()
+    with open(path, "w", encoding="ascii", newline="\n") as f:
+        f.write(f"CONNECTIONS {chosen.size}\n")
+        f.writelines(f"{int(i)} {x!r} {y!r} {z!r} {a!r}\n" for i, x, y, z, a in rows)
+
+
+def write_pflotran_boundary(grid: Grid, path: str | os.PathLike, boundary: Any = True, *,
+                            thickness: float | None = None,
+                            centers: str | ArrayLike = "sites") -> int:
+    """Write boundary faces as a PFLOTRAN explicit face-set region file (``.ex``).
+
+    The format PFLOTRAN reads for a ``REGION`` of an explicit unstructured grid::
+
+        CONNECTIONS <number of faces>
+        <cell id> <x> <y> <z> <area>        one line per face, cell ids 1-based
+
+    The point is the foot of the perpendicular from the cell's centre (site) to the face
+    plane, not the face centroid: PFLOTRAN takes the distance of a boundary connection
+    as ``|point - centre|``, which is then the distance along the face normal, and the
+    two-point flux of a linear field exact.  2D grids are a slab of ``thickness``.
+
+    Parameters
+    ----------
+    grid : Grid
+    path : str or os.PathLike
+    boundary : bool, int, str or sequence
+        The faces (:meth:`~pebigrid.flow.connections.BoundaryFaces.where`); default all.
+    thickness : float, optional
+        2D grids only: the slab thickness [m], default 1.
+    centers : {"sites", "centroids"} or array_like
+        As :func:`write_pflotran_uge`; the same as the grid's file.
+
+    Returns
+    -------
+    int
+        The number of faces written.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = os.path.join(folder, "west.ex")
+    ...     write_pflotran_boundary(cartesian_grid_2d((2, 2), (2.0, 2.0)), path, 3)
+    ...     print(open(path).read())
+    2
+    CONNECTIONS 2
+    1 0.0 0.5 0.0 1.0
+    3 0.0 1.5 0.0 1.0
+    <BLANKLINE>
+    """
+    bnd = connections(grid, centers=centers, thickness=thickness).boundary
+    chosen = bnd.where(boundary)
+    _write_faces(Path(path), bnd, chosen, grid.dim)
+    return int(chosen.size)
+
+
+def write_pflotran_cells(path: str | os.PathLike, cells: ArrayLike) -> None:
+    """Write a cell region file: one 1-based cell id per line (PFLOTRAN's format of a
+    ``REGION`` read from a file by cell ids), e.g. the completed cells of a well for a
+    ``SOURCE_SINK``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     write_pflotran_cells(os.path.join(folder, "well.txt"), [4, 13])
+    ...     print(open(os.path.join(folder, "well.txt")).read())
+    5
+    14
+    <BLANKLINE>
+    """
+    ids = np.asarray(cells, dtype=np.int64).ravel()
+    if ids.size == 0 or np.any(ids < 0):
+        raise OptionError("a cell region needs at least one cell and no negative index")
+    with open(path, "w", encoding="ascii", newline="\n") as f:
+        f.writelines(f"{int(i) + 1}\n" for i in ids)
+
+
+def read_pflotran_region(path: str | os.PathLike) -> dict[str, NDArray]:
+    """Read a region file :func:`write_pflotran_boundary` or :func:`write_pflotran_cells`
+    wrote: ``cells`` (0-based) and, for a face set, ``points`` (n, 3) and ``areas``.
+
+    Raises
+    ------
+    ReadError
+        If the file is missing or not one of the two formats.
+    """
+    p = check_readable(path)
+    prefix = f"cannot read {str(p)!r} as a PFLOTRAN region"
+    lines = [line for line in p.read_text(encoding="ascii", errors="replace").splitlines()
+             if line.strip()]
+    if lines and lines[0].split()[0].upper() == "CONNECTIONS":
+        n = _header(lines[0], "CONNECTIONS", prefix, 1)
+        rows = _table(lines[1:1 + n], 5, "a face", prefix, 2)
+        if rows.shape[0] != n:
+            raise ReadError(f"{prefix}: CONNECTIONS says {n} faces, the file has "
+                            f"{rows.shape[0]}")
+        return {"cells": rows[:, 0].astype(np.int64) - 1, "points": rows[:, 1:4],
+                "areas": rows[:, 4]}
+    try:
+        ids = np.array([int(line.split()[0]) for line in lines], dtype=np.int64)
+    except ValueError:
+        raise ReadError(f"{prefix}: expected CONNECTIONS or one cell id per line") from None
+    return {"cells": ids - 1}
 
 
 def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
@@ -173,7 +347,7 @@ def read_pflotran_uge(path: str | os.PathLike) -> dict[str, NDArray]:
     >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     path = os.path.join(folder, "grid.uge")
-    ...     write_pflotran_uge(cartesian_grid_3d((2, 2, 2), (1.0, 1.0, 1.0)), path)
+    ...     _ = write_pflotran_uge(cartesian_grid_3d((2, 2, 2), (1.0, 1.0, 1.0)), path)
     ...     uge = read_pflotran_uge(path)
     >>> uge["ids"].tolist(), uge["cells"].shape, round(float(uge["volumes"].sum()), 12)
     ([1, 2, 3, 4, 5, 6, 7, 8], (12, 2), 1.0)
