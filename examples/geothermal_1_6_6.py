@@ -3,7 +3,10 @@
 outline + three faults + eight wells with near-well refinement -> ``pebi_grid_2d`` ->
 compartments -> 23 layers -> erosion per compartment -> layered lognormal permeability
 sampled per compartment -> folding with ``peaks`` -> ``.vtu``, MRST ``.mat``, TOUGH
-``MESH``, MODFLOW 6 ``.disv`` and a PNG of the areal grid.
+``MESH``, MODFLOW 6 ``.disv`` and a PNG of the areal grid -> simulation inputs with the
+eight wells and a hydrostatic boundary on the sides: MRST ``.mat`` with ``W``, ``rock`` and
+``bc``, TOUGH ``MESH_bc`` (boundary elements) and ``GENER``, PFLOTRAN ``.uge`` with
+regions, MODFLOW 6 GHB and WEL, a completion table (docs/simulation.md).
 
 Run ``python examples/geothermal_1_6_6.py [--out DIR] [--cell-size H] [--small]``.
 """
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import pebigrid
+from pebigrid.flow import write_completions_csv
 from pebigrid.grid.cells import compartments
 from pebigrid.geomodel import (erode_layers, lognormal_layers, peaks, sample_from_box,
                                shift_depth)
@@ -31,6 +35,8 @@ PERM_LAYERS = [0, 4, 12, 14, 19, 23]               # the chapter's [1,5,13,15,20
 BNDS = np.array([[0, 8], [1, 7], [1, 7], [5, 3], [2, 6], [5, 3]])
 Z_TOP = 1000.0                                     # depth of the top surface [m]
 FOLD_AMPLITUDE = 5.0                               # m per unit of peaks (peaks: -6.5..8.1)
+MILLIDARCY = 9.869233e-16                          # m^2
+WATER_DENSITY, WATER_VISCOSITY, GRAVITY = 1000.0, 1e-3, 9.81   # kg/m^3, Pa s, m/s^2
 
 
 def _extend_to_outline(fault: np.ndarray, boundary, gap: float) -> np.ndarray:
@@ -110,17 +116,54 @@ def write_all(model: dict, out: Path) -> list[Path]:
     pebigrid.write(G, out / "MESH", gravity=(0.0, 0.0, 1.0), centers="centroids",
                    material=[f"CMP{c:02d}" for c in G.info["compartment"]])
     files.append(out / "MESH")
-    try:   # MODFLOW 6 DISV: full layers of the folded (uneroded) model, elevation = -depth
-        z = Z_TOP + np.concatenate([[0.0], np.cumsum(LAYER_THICKNESS)])
-        f = model["fold"](g2.sites[:, 0], g2.sites[:, 1])
-        elev = -(z[:, None] + f[None, :])
-        pebigrid.write(g2, out / "modflow" / "geothermal.disv", top=elev[0], botm=list(elev[1:]))
-        files.append(out / "modflow" / "geothermal.disv")
-    except ImportError:   # flopy not installed
-        pass
+    files += write_simulation_inputs(model, out)
     pebigrid.save_grid_png(g2, out / "geothermal_2d.png", cell_values=model["compartments"],
                            cmap="tab10", title="geothermal 1.6.6: compartments, faults, wells")
     files.append(out / "geothermal_2d.png")
+    return files
+
+
+def hydrostatic(points: np.ndarray) -> np.ndarray:
+    """Hydrostatic pressure [Pa] at the points (z is depth [m])."""
+    return 1e5 + WATER_DENSITY * GRAVITY * points[:, 2]
+
+
+def write_simulation_inputs(model: dict, out: Path) -> list[Path]:
+    """The model with its eight wells and a hydrostatic outer boundary, for MRST, TOUGH,
+    PFLOTRAN and MODFLOW 6 (docs/simulation.md): the first four wells inject, the others
+    produce; the sides of the reservoir are held at hydrostatic pressure, top and bottom
+    are closed."""
+    G, g2 = model["grid"], model["grid_2d"]
+    k = model["perm"] * MILLIDARCY                                   # m^2
+    wells = pebigrid.well_completions(G, permeability=k)
+    files = [out / "geothermal_wells.csv", out / "geothermal_sim.mat", out / "MESH_bc",
+             out / "GENER", out / "geothermal.uge"]
+    write_completions_csv(wells, files[0], G)
+    # MRST: G, rock.perm, W (addWell's fields; set W(k).type / W(k).val), bc (addBC's)
+    pebigrid.write(G, files[1], wells=wells, permeability=k, bc={"sides": hydrostatic})
+    # TOUGH: boundary elements on the sides, injection at 10 kg/s and 95 C water
+    # (4e5 J/kg), production on deliverability at 5 bar below hydrostatic
+    names = pebigrid.write_tough_mesh(G, files[2], centers="centroids", boundary="sides",
+                                      material=[f"CMP{c:02d}" for c in G.info["compartment"]])
+    p_well = {w.name: float(hydrostatic(G.sites[w.cells[:1]])[0]) - 5e5 for w in wells[4:]}
+    pebigrid.write_tough_gener(files[3], wells, names,
+                               rate={w.name: 10.0 for w in wells[:4]}, pressure=p_well,
+                               enthalpy={w.name: 4e5 for w in wells[:4]})
+    # PFLOTRAN: the grid, a boundary region of the sides, a cell region per well
+    files += list(pebigrid.write_pflotran_uge(G, files[4], centers="centroids",
+                                              boundaries={"sides": "sides"},
+                                              wells=wells).values())
+    try:   # MODFLOW 6 DISV: the eroded, folded model (removed cells inactive), elevation
+        (out / "modflow").mkdir(exist_ok=True)   # = -depth; heads in m, K in m/day
+        conductivity = k * WATER_DENSITY * GRAVITY / WATER_VISCOSITY * 86400.0
+        pebigrid.write(G, out / "modflow" / "geothermal.disv", areal=g2, k=conductivity,
+                       centers="centroids",
+                       ghb={"sides": lambda x: -x[:, 2] + hydrostatic(x) /
+                            (WATER_DENSITY * GRAVITY)},
+                       wells=wells, well_rates=[864.0] * 4 + [-864.0] * 4)
+        files.append(out / "modflow" / "geothermal.disv")
+    except ImportError:   # flopy not installed
+        pass
     return files
 
 

@@ -468,3 +468,225 @@ def test_pflotran_boundary_regions_give_an_exact_two_point_solve(layered, tmp_pa
         pebigrid.write_pflotran_uge(grid, path, boundaries={" ": True})
     with pytest.raises(OptionError, match="segment label 999"):
         pebigrid.write_pflotran_uge(grid, path, boundaries={"x": 999})
+
+
+# --------------------------------------------------------------------------- MODFLOW 6
+def _mf6_solve(gwf, k):
+    """Heads from the loaded DISU/DISV + GHB of a flopy model, with MODFLOW 6's own
+    conductances (confined: vertical hwva k / (cl1 + cl2), horizontal hwva k t1 t2 /
+    (t1 cl2 + t2 cl1)), k uniform; returns the heads by MODFLOW node number."""
+    dis = gwf.disu
+    iac = np.asarray(dis.iac.array)
+    ja = np.asarray(dis.ja.array)
+    ihc = np.asarray(dis.ihc.array)
+    cl12, hwva = np.asarray(dis.cl12.array), np.asarray(dis.hwva.array)
+    thick = np.asarray(dis.top.array) - np.asarray(dis.bot.array)
+    n = thick.size
+    ptr = np.r_[0, np.cumsum(iac)]
+    rows = np.repeat(np.arange(n), iac)
+    assert np.array_equal(ja[ptr[:-1]], np.arange(n))  # each row starts with the cell
+    off = np.ones(ja.size, bool)
+    off[ptr[:-1]] = False
+    r, c = rows[off], ja[off]
+    where = {(a, b): e for e, (a, b) in enumerate(zip(r.tolist(), c.tolist()))}
+    back = np.array([where[(b, a)] for a, b in zip(r.tolist(), c.tolist())])
+    cl1, cl2, hw = cl12[off], cl12[off][back], hwva[off]
+    assert np.array_equal(hw, hw[back]) and np.array_equal(ihc[off], ihc[off][back])
+    t1, t2 = thick[r], thick[c]
+    cond = np.where(ihc[off] == 0, hw * k / (cl1 + cl2),
+                    hw * k * t1 * t2 / (t1 * cl2 + t2 * cl1))
+    a = sp.csr_matrix((cond, (r, c)), shape=(n, n))
+    a = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
+    ghb = gwf.get_package("ghb").stress_period_data.get_data(0)
+    cells = np.array([cid[0] for cid in ghb["cellid"]], dtype=np.int64)
+    a = a + sp.diags(np.bincount(cells, ghb["cond"], n))
+    return spla.spsolve(a.tocsc(), np.bincount(cells, ghb["cond"] * ghb["bhead"], n))
+
+
+@pytest.mark.parametrize("name", ["composite_3d", "eroded"])
+def test_modflow_disu_is_exact_for_a_linear_head(name, tmp_path):
+    """DISU of a 3D PEBI grid (a fault and a deviated well) and of an eroded layered
+    grid (pinch-outs DISV cannot hold), loaded back by flopy: MODFLOW's conductances from
+    the file's numbers and the GHB on every boundary face reproduce a linear head to
+    round-off; the cell volumes sum to the grid's; WEL and HFB hold the wells and the
+    fault faces."""
+    flopy = pytest.importorskip("flopy")
+    from pebigrid.io.modflow import write_modflow_disu
+
+    if name == "composite_3d":
+        grid = composite_3d()
+        ws = pebigrid.well_completions(grid, radius=0.01)
+    else:
+        layered = pebigrid.make_layered_grid(geothermal(), [5.0, 12.0, 3.0, 6.0])
+        comp = np.arange(geothermal().num_cells) % 3
+        grid, _ = pebigrid.erode_layers(layered, comp, [0, 1, 2], [1, 0, 1])
+        ws = pebigrid.well_completions(grid)
+    grad = np.array([1.0, 0.37, 0.23])
+    sign = -1.0 if grid.info.get("vertical") == "depth" else 1.0
+
+    def head(x):
+        return x @ (grad * [1.0, 1.0, sign])   # a linear field of the elevation
+
+    write_modflow_disu(grid, tmp_path, name="m", k=3.0, ghb={"all": head}, wells=ws,
+                       well_rates={ws[0].name: -7.5}, hfb=1e-4)
+    gwf = flopy.mf6.MFSimulation.load(sim_ws=str(tmp_path), verbosity_level=0).get_model()
+    dis = gwf.disu
+    vol = np.asarray(dis.area.array) * (np.asarray(dis.top.array) - np.asarray(dis.bot.array))
+    assert vol.sum() == pytest.approx(grid.geometry.cell_volumes.sum(), rel=1e-12)
+    h = _mf6_solve(gwf, 3.0)
+    exact = head(grid.sites)
+    assert np.abs(h - exact).max() / np.ptp(exact) < 1e-9
+    wel = gwf.get_package("wel").stress_period_data.get_data(0)
+    assert wel["q"].sum() == pytest.approx(-7.5, rel=1e-12)
+    assert sorted(c[0] for c in wel["cellid"]) == sorted(ws[0].cells.tolist())
+    nb = grid.neighbors
+    fault = (grid.face_constraint >= 0) & (nb >= 0).all(axis=1) & \
+        (np.abs(grid.geometry.face_normals[:, 2]) <= 0.5)
+    hfb = gwf.get_package("hfb").stress_period_data.get_data(0)
+    assert len(hfb) == int(fault.sum()) > 0
+
+
+def test_modflow_disv_of_an_eroded_grid_from_the_cli(tmp_path):
+    """`pebigrid build` of a layered case with erosion, to .disv: the removed cells are
+    inactive (idomain 0) and the active ones are the other files' cells."""
+    flopy = pytest.importorskip("flopy")
+    from pebigrid.cli import main
+
+    case = tmp_path / "case.toml"
+    text = (ROOT / "examples" / "geothermal_1_6_6.toml").read_text()
+    case.write_text(text + "\n[layers]\nthickness = [5.0, 12.0, 3.0]\n"
+                    "erode_top = [0, 1, 1, 0, 2, 1]\n")
+    (tmp_path / "ws").mkdir()
+    assert main(["build", str(case), "-o", str(tmp_path / "ws" / "geo.disv"), "-q"]) == 0
+    assert main(["build", str(case), "-o", str(tmp_path / "geo.npz"), "-q"]) == 0
+    grid = pebigrid.read(tmp_path / "geo.npz")
+    gwf = flopy.mf6.MFSimulation.load(sim_ws=str(tmp_path / "ws"),
+                                      verbosity_level=0).get_model()
+    idomain = np.asarray(gwf.disv.idomain.array)
+    assert int((idomain > 0).sum()) == grid.num_cells < idomain.size
+
+
+def test_modflow_disv_boundary_and_wells_on_a_2d_grid(tmp_path):
+    """A 2D grid under uniform layers: GHB on the west edge, CHD on the east, the grid's
+    wells in WEL, its faults as HFB, in (layer, cell) ids flopy loads."""
+    flopy = pytest.importorskip("flopy")
+    grid = fig112()
+    b2 = pebigrid.connections(grid).boundary
+    west = int(b2.segment[np.argmin(b2.face_centers[:, 0])])
+    east = int(b2.segment[np.argmax(b2.face_centers[:, 0])])
+    pebigrid.write_modflow_disv(grid, tmp_path, name="m", top=0.0, botm=[-10.0, -30.0],
+                                ghb={west: 100.0}, chd=[(east, 90.0)],
+                                wells=[WELLS[1][0] * 1000.0 + [4.5e5, 6.2e6]],
+                                well_rates=-50.0, hfb={0: 1e-3, 2: 0.0})
+    gwf = flopy.mf6.MFSimulation.load(sim_ws=str(tmp_path), verbosity_level=0).get_model()
+    ghb = gwf.get_package("ghb").stress_period_data.get_data(0)
+    chd = gwf.get_package("chd").stress_period_data.get_data(0)
+    n_west = int((b2.segment == west).sum())
+    assert len(ghb) == 2 * n_west and set(ghb["bhead"].tolist()) == {100.0}
+    assert {c[0] for c in ghb["cellid"]} == {0, 1}
+    # GHB conductance K A / d with A = length x layer thickness
+    conds = np.sort(ghb["cond"])
+    expect = np.sort(np.concatenate([b2.transmissibilities[b2.segment == west] * t
+                                     for t in (10.0, 20.0)]))
+    assert np.allclose(conds, expect, rtol=1e-12)
+    assert len({tuple(c) for c in chd["cellid"]}) == len(chd)
+    wel = gwf.get_package("wel").stress_period_data.get_data(0)
+    assert wel["q"].sum() == pytest.approx(-50.0)
+    hfb = gwf.get_package("hfb").stress_period_data.get_data(0)
+    on = (grid.face_constraint >= 0) & (grid.neighbors >= 0).all(axis=1)
+    assert len(hfb) == 2 * int((on & np.isin(grid.face_constraint, [0, 2])).sum())
+    with pytest.raises(OptionError, match="uniform layers"):
+        pebigrid.write_modflow_disv(grid, tmp_path / "x", top=np.zeros(grid.num_cells) +
+                                    np.arange(grid.num_cells) * 1e-3, botm=-10.0,
+                                    ghb={west: 1.0})
+    with pytest.raises(OptionError, match="needs wells"):
+        pebigrid.write_modflow_disv(grid, tmp_path / "x", top=0.0, botm=-1.0,
+                                    well_rates=1.0, chd={east: 1.0})
+
+
+def test_modflow_disu_through_write(tmp_path):
+    flopy = pytest.importorskip("flopy")
+    from pebigrid.errors import ReadError
+
+    grid = composite_3d()
+    pebigrid.write(grid, tmp_path / "run" / "box.disu", k=2.0, chd={"top": 1.0})
+    gwf = flopy.mf6.MFSimulation.load(sim_ws=str(tmp_path / "run"),
+                                      verbosity_level=0).get_model("box")
+    assert gwf.disu.nodes.get_data() == grid.num_cells
+    chd = gwf.get_package("chd").stress_period_data.get_data(0)
+    top = pebigrid.connections(grid).boundary
+    assert len(chd) == np.unique(top.cells[top.where("top")]).size
+    with pytest.raises(ReadError, match="flopy"):
+        pebigrid.read(tmp_path / "run" / "box.disu")
+    with pytest.raises(InvalidGridError, match="3D grid"):
+        pebigrid.write(fig112(), tmp_path / "run" / "flat.disu")
+
+
+# --------------------------------------------------------------------------- worked example
+MRST_SIM = """
+load('geothermal_sim.mat');
+G = computeGeometry(G);
+rock = makeRock(G, rock.perm, 0.2);
+for k = 1:numel(W)
+  W(k).type = 'bhp';
+  W(k).val = 1e5 + 1000 * 9.81 * W(k).dZ(1) + 5e5 * (2 * (k <= 4) - 1);
+end
+fluid = initSingleFluid('mu', 1e-3, 'rho', 1000);
+state = incompTPFA(initResSol(G, 1e7), G, computeTrans(G, rock), fluid, 'wells', W, 'bc', bc);
+qw = 0; for k = 1:numel(W), qw = qw + sum(state.wellSol(k).flux); end
+N = G.faces.neighbors(bc.face, :); s = 1 - 2 * (N(:, 1) == 0);
+qb = sum(s .* state.flux(bc.face));
+printf('inj %.6e prod %.6e\\n', sum(state.wellSol(1).flux), sum(state.wellSol(5).flux));
+printf('balance %.3e\\n', abs(qw - qb) / abs(sum(state.wellSol(5).flux)));
+printf('nbc %d pmin %.6e pmax %.6e\\n', numel(bc.face), min(state.pressure), max(state.pressure));
+"""
+
+
+@functools.lru_cache(maxsize=None)
+def _geothermal_example():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "geothermal_1_6_6", ROOT / "examples" / "geothermal_1_6_6.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod, mod.build(cell_size=60.0)
+
+
+@pytest.mark.slow
+def test_worked_example_simulation_inputs(tmp_path):
+    """examples/geothermal_1_6_6.py's simulation inputs (eight wells, hydrostatic sides),
+    read back by each simulator's reader; and where Octave and MRST are here, MRST's
+    incompTPFA runs on the .mat with its W and bc: injectors inject, producers produce and
+    the wells balance the boundary inflow."""
+    import flopy
+    import toughio
+
+    from pebigrid.io.pflotran import read_pflotran_region, read_pflotran_uge
+
+    ex, model = _geothermal_example()
+    files = ex.write_simulation_inputs(model, tmp_path)
+    G = model["grid"]
+    sides = pebigrid.connections(G, centers="centroids").boundary.where("sides")
+    mesh = toughio.read_input(str(tmp_path / "MESH_bc"), file_format="tough")
+    assert len(mesh["elements"]) == G.num_cells + sides.size
+    gens = toughio.read_input(str(tmp_path / "GENER"), file_format="tough")["generators"]
+    ws = pebigrid.well_completions(G, permeability=model["perm"] * ex.MILLIDARCY)
+    assert len(ws) == 8 and len(gens) == sum(w.cells.size for w in ws)
+    assert {g["type"] for g in gens} == {"MASS", "DELV"}
+    assert read_pflotran_uge(tmp_path / "geothermal.uge")["centers"].shape[0] == G.num_cells
+    assert read_pflotran_region(tmp_path / "geothermal_sides.ex")["cells"].size == sides.size
+    gwf = flopy.mf6.MFSimulation.load(sim_ws=str(tmp_path / "modflow"),
+                                      verbosity_level=0).get_model()
+    assert int((np.asarray(gwf.disv.idomain.array) > 0).sum()) == G.num_cells
+    assert len(gwf.get_package("ghb").stress_period_data.get_data(0)) == sides.size
+    wel = gwf.get_package("wel").stress_period_data.get_data(0)
+    assert wel["q"].sum() == pytest.approx(0.0, abs=1e-9)
+    assert (tmp_path / "geothermal_wells.csv") in files
+    if shutil.which("octave-cli") is None or not Path("/tmp/mrst-src/startup.m").exists():
+        pytest.skip("GNU Octave with MRST (../shared/tools/mrst-octave.sh setup) not here")
+    out = _octave(MRST_SIM, tmp_path)
+    inj, prod = (float(v) for v in out.split("inj")[1].split()[:3:2])
+    assert inj > 0 > prod, out
+    assert float(out.split("balance")[1].split()[0]) < 1e-8, out
+    assert int(out.split("nbc")[1].split()[0]) == sides.size, out

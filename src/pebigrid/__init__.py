@@ -45,6 +45,7 @@ _LAZY = {
     "write_pflotran_cells": "pebigrid.io.pflotran",
     "read_pflotran_region": "pebigrid.io.pflotran",
     "write_modflow_disv": "pebigrid.io.modflow",
+    "write_modflow_disu": "pebigrid.io.modflow",
     "connections": "pebigrid.flow.connections",
     "Connections": "pebigrid.flow.connections",
     "BoundaryFaces": "pebigrid.flow.connections",

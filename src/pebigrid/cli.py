@@ -460,6 +460,9 @@ def _run_build(args: argparse.Namespace) -> int:
         options = dict(case.write_options)
         if out.suffix.lower() == ".vtu":  # per-cell quality fields unless quality = false
             options.setdefault("quality", True)
+        if out.suffix.lower() == ".disv" and grid.dim == 3 and grid_2d is not None \
+                and grid.num_cells != grid_2d.num_cells * case.layers.num_layers:
+            options.setdefault("areal", grid_2d)  # eroded: removed cells inactive
         t0 = time.perf_counter()
         try:
             write(grid, out, **options)

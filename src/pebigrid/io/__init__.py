@@ -11,6 +11,7 @@ suffix       format                                                      module
 ``.uge``     PFLOTRAN explicit unstructured grid (cells, connections)     :mod:`.pflotran`
 ``.disv``    MODFLOW 6 simulation (DISV) in the folder of the file, via   :mod:`.modflow`
              flopy; the file name is the model name
+``.disu``    MODFLOW 6 simulation (DISU, unstructured: any 3D grid)       :mod:`.modflow`
 ===========  ==========================================================  =================
 
 Every format module defines ``write(grid, path, **options)`` and ``read(path) -> Grid``;
@@ -72,6 +73,8 @@ _FORMATS: tuple[_Format, ...] = (
             description="PFLOTRAN explicit unstructured grid"),
     _Format("disv", "pebigrid.io.modflow", (".disv",),
             description="MODFLOW 6 simulation (DISV) via flopy"),
+    _Format("disu", "pebigrid.io.modflow", (".disu",),
+            description="MODFLOW 6 simulation (DISU, any 3D grid) via flopy"),
 )
 
 

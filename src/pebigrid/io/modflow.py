@@ -44,7 +44,7 @@ from ..grid.core import Csr, Grid
 from ._common import check_readable
 from ..flow.connections import cell_centers
 
-__all__ = ["read", "write", "write_modflow_disv"]
+__all__ = ["disu_arrays", "read", "write", "write_modflow_disu", "write_modflow_disv"]
 
 
 #: thickness [m] given to removed (inactive) cells above or below a column's active ones
@@ -142,8 +142,10 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
                        name: str = "model", centers: str | ArrayLike = "sites",
                        k: ArrayLike = 1.0, strt: ArrayLike | None = None,
                        length_units: str = "meters", exe_name: str = "mf6",
-                       areal: Grid | None = None) -> Any:
-    """Write a minimal MODFLOW 6 simulation on the 2D grid ``grid`` (DISV) with flopy.
+                       areal: Grid | None = None, ghb: Any = None, chd: Any = None,
+                       wells: Any = None, well_rates: Any = None, hfb: Any = None) -> Any:
+    """Write a MODFLOW 6 simulation on the 2D grid ``grid`` (DISV) with flopy, with its
+    boundary conditions, wells and fault barriers where asked.
 
     Parameters
     ----------
@@ -168,13 +170,18 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     centers : {"sites", "centroids"} or (num_cells, 2) array_like of float
         The cell centres ``(xc, yc)`` of ``cell2d``; default the sites.
     k : float or array_like
-        Hydraulic conductivity for NPF [m/d in the model's units], default 1.
+        Hydraulic conductivity for NPF [m/d in the model's units], default 1: one value,
+        one per cell of every layer, or (layered grids) one per cell of ``grid``.
     strt : float or array_like, optional
         Starting heads for IC; default ``top``.
     length_units : str
         DISV ``LENGTH_UNITS``, default ``"meters"``.
     exe_name : str
         The MODFLOW 6 executable flopy would run (not run here).
+    ghb, chd, wells, well_rates, hfb : optional
+        Boundary conditions, wells and barriers (see :func:`write_modflow_disu`, which
+        takes the same); they need the 3D cells: a layered grid, or a 2D grid with one
+        ``top`` and one bottom per layer (uniform layers).
 
     Returns
     -------
@@ -206,6 +213,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
 
     if not isinstance(grid, Grid):
         raise TypeError(f"expected a pebigrid.Grid, got {type(grid).__name__}")
+    grid_3d = grid if grid.dim == 3 else None
     if grid.dim == 3:
         # a layered grid (make_layered_grid, folded or not): its areal grid and, unless
         # given, its layer surfaces (MODFLOW elevations are minus our depths)
@@ -234,9 +242,6 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
         idomain = None
     if top is None or botm is None:
         raise InvalidGeometryError("a 2D grid needs top and botm (the layer elevations)")
-    if not isinstance(name, str) or not name or any(ch in name for ch in " /\\"):
-        raise OptionError(f"name must be a non-empty word (a file name), got "
-                                   f"{name!r}")
     ncpl = grid.num_cells
     t, b = _layers(top, botm, ncpl)
     xy = cell_centers(grid, centers)
@@ -256,15 +261,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     cell2d = [[c, float(xy[c, 0]), float(xy[c, 1]), int(counts[c]), *row.tolist()]
               for c, row in enumerate(cw_rows)]
 
-    ws = Path(workspace)
-    ws.mkdir(parents=True, exist_ok=True)
-    sim = flopy.mf6.MFSimulation(sim_name=name, sim_ws=str(ws), exe_name=exe_name,
-                                 verbosity_level=0)
-    sim.simulation_data.float_precision = 16
-    sim.simulation_data.float_characters = 26
-    flopy.mf6.ModflowTdis(sim, time_units="days", nper=1, perioddata=[(1.0, 1, 1.0)])
-    flopy.mf6.ModflowIms(sim)
-    gwf = flopy.mf6.ModflowGwf(sim, modelname=name)
+    sim, gwf = _simulation(workspace, name, exe_name)
     nlay = b.shape[0]
     top_data = _constant_or_array(t)
     flopy.mf6.ModflowGwfdisv(gwf, length_units=length_units, nlay=nlay, ncpl=ncpl,
@@ -275,25 +272,250 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
     if strt is None:
         strt = top_data if np.ndim(top_data) == 0 else np.broadcast_to(t, (nlay, ncpl)).copy()
     flopy.mf6.ModflowGwfic(gwf, strt=strt)
+    stress = any(v is not None and v is not False for v in (ghb, chd, wells, hfb))
+    if stress and grid_3d is None:
+        grid_3d = _uniform_layers(grid, t, b)
+    k3 = np.asarray(k, dtype=np.float64)
+    if grid_3d is not None:
+        c2 = np.asarray(grid_3d.cell_data.get("cell_2d", np.arange(grid_3d.num_cells)
+                                              % ncpl), dtype=np.int64)
+        lay = np.asarray(grid_3d.cell_layer, dtype=np.int64)
+        if k3.ndim and k3.size == grid_3d.num_cells != nlay * ncpl:
+            k_full = np.ones((nlay, ncpl))   # one value per (active) cell of the grid
+            k_full[lay, c2] = k3
+            k = k_full
+        elif k3.ndim:
+            if k3.size != nlay * ncpl:
+                raise OptionError(f"k must be one value, one per cell of the grid "
+                                  f"({grid_3d.num_cells}) or one per cell of every layer "
+                                  f"({nlay} x {ncpl}), got {k3.size} values")
+            k3 = k3.reshape(-1)[lay * ncpl + c2]
     flopy.mf6.ModflowGwfnpf(gwf, k=k)
+    if stress:
+        from ._modflow_bc import add_packages, stress_data
+
+        cellid = list(zip(lay.tolist(), c2.tolist()))
+        add_packages(gwf, stress_data(grid_3d, cellid, k=k3, ghb=ghb, chd=chd, wells=wells,
+                                      well_rates=well_rates, hfb=hfb,
+                                      centers=centers if isinstance(centers, str)
+                                      else "sites"))
+    sim.write_simulation(silent=True)
+    return sim
+
+
+def _uniform_layers(grid: Grid, t: NDArray, b: NDArray) -> Grid:
+    """The layered grid of a 2D grid under uniform layers (z = depth = -elevation)."""
+    from ..grid.layered import make_layered_grid
+
+    surfaces = np.vstack([t, b])
+    if not np.all(surfaces == surfaces[:, :1]):
+        raise OptionError(
+            "boundary conditions, wells and barriers on a 2D grid need uniform layers (one "
+            "top and one bottom elevation per layer); for other layers give a layered grid "
+            "(pebigrid.make_layered_grid, pebigrid.geomodel)")
+    z = -surfaces[:, 0]
+    return make_layered_grid(grid, np.diff(z), z_top=float(z[0]))
+
+
+def _simulation(workspace: str | os.PathLike, name: str, exe_name: str) -> tuple[Any, Any]:
+    """A MODFLOW 6 simulation (TDIS one steady day, IMS) and its empty GWF model."""
+    import flopy  # heavy: only here
+
+    if not isinstance(name, str) or not name or any(ch in name for ch in " /\\"):
+        raise OptionError(f"name must be a non-empty word (a file name), got {name!r}")
+    ws = Path(workspace)
+    ws.mkdir(parents=True, exist_ok=True)
+    sim = flopy.mf6.MFSimulation(sim_name=name, sim_ws=str(ws), exe_name=exe_name,
+                                 verbosity_level=0)
+    sim.simulation_data.float_precision = 16
+    sim.simulation_data.float_characters = 26
+    flopy.mf6.ModflowTdis(sim, time_units="days", nper=1, perioddata=[(1.0, 1, 1.0)])
+    flopy.mf6.ModflowIms(sim)
+    return sim, flopy.mf6.ModflowGwf(sim, modelname=name)
+
+
+def disu_arrays(grid: Grid, centers: str | ArrayLike = "sites") -> dict[str, Any]:
+    """The DISU package data of a 3D grid (see :func:`write_modflow_disu`).
+
+    Returns
+    -------
+    dict
+        flopy ``ModflowGwfdisu`` keywords: ``nodes``, ``nja``, ``top``, ``bot``, ``area``,
+        ``iac``, ``ja``, ``ihc``, ``cl12``, ``hwva``, ``angldegx`` (0-based cell numbers).
+
+    Examples
+    --------
+    >>> from pebigrid.builders.cartesian import cartesian_grid_3d
+    >>> d = disu_arrays(cartesian_grid_3d((2, 1, 2), (2.0, 1.0, 2.0)))
+    >>> d["nja"], d["ja"][:3].tolist(), d["ihc"][1:3].tolist(), d["hwva"][1:3].tolist()
+    (12, [0, 1, 2], [1, 0], [1.0, 1.0])
+    """
+    from ..flow.connections import connections
+
+    if grid.dim != 3:
+        raise InvalidGridError(f"DISU takes a 3D grid here (2D grids: DISV), got a "
+                               f"{grid.dim}D grid")
+    conn = connections(grid, centers=centers)
+    n = grid.num_cells
+    sign = -1.0 if grid.info.get("vertical") == "depth" else 1.0
+    cn = grid.cell_nodes
+    zn = sign * grid.nodes[cn.indices, 2]
+    row = cn.row_of_entry
+    top = np.full(n, -np.inf)
+    bot = np.full(n, np.inf)
+    np.maximum.at(top, row, zn)
+    np.minimum.at(bot, row, zn)
+    thick = top - bot
+    if np.any(thick <= 0):
+        raise InvalidGridError("a cell has no vertical extent: DISU needs top > bot")
+    area = conn.volumes / thick
+    i, j = conn.cells.T
+    nrm = conn.normals * np.array([1.0, 1.0, sign])
+    vertical = np.abs(nrm[:, 2]) > 0.5
+    cl1, cl2 = conn.distances.T
+    a = conn.areas
+    # one connection per pair of cells: faces between the same two cells add up, as
+    # conductances per unit K: A / (cl1 + cl2)
+    key = np.minimum(i, j) * n + np.maximum(i, j)
+    uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    g = np.bincount(inverse, a / (cl1 + cl2))
+    i, j, vertical, nrm = i[first], j[first], vertical[first], nrm[first]
+    cl1, cl2 = cl1[first], cl2[first]
+    t1, t2 = thick[i], thick[j]
+    # MODFLOW: vertical C = hwva k / (cl1 + cl2); horizontal C = hwva k t1 t2 /
+    # (t1 cl2 + t2 cl1) (confined, each cell's own thickness): both equal g k
+    hw = np.where(vertical, g * (cl1 + cl2), g * (t1 * cl2 + t2 * cl1) / (t1 * t2))
+    ang = np.degrees(np.arctan2(nrm[:, 1], nrm[:, 0])) % 360.0
+    ang = np.where(vertical, 0.0, ang)
+    m = uniq.size
+    src = np.concatenate([i, j, np.arange(n)])
+    dst = np.concatenate([j, i, np.arange(n)])
+    diag = np.concatenate([np.zeros(2 * m, bool), np.ones(n, bool)])
+    layer = np.asarray(grid.cell_layer, dtype=np.int64) + 1 \
+        if grid.cell_layer is not None and np.all(grid.cell_layer >= 0) else np.ones(n, int)
+    ihc = np.concatenate([np.where(vertical, 0, 1), np.where(vertical, 0, 1), layer])
+    cl12 = np.concatenate([cl1, cl2, np.arange(1, n + 1)])
+    hwva = np.concatenate([hw, hw, np.arange(1, n + 1)])
+    angle = np.concatenate([ang, np.where(vertical, 0.0, (ang + 180.0) % 360.0),
+                            np.arange(1, n + 1)])
+    order = np.lexsort((np.where(diag, -1, dst), src))  # per cell: itself, then increasing
+    iac = np.bincount(src, minlength=n)
+    return {"nodes": n, "nja": int(src.size), "top": top, "bot": bot, "area": area,
+            "iac": iac, "ja": dst[order], "ihc": ihc[order], "cl12": cl12[order],
+            "hwva": hwva[order], "angldegx": angle[order].astype(np.float64)}
+
+
+def write_modflow_disu(grid: Grid, workspace: str | os.PathLike, *, name: str = "model",
+                       k: ArrayLike = 1.0, k33: ArrayLike | None = None,
+                       strt: ArrayLike | None = None, centers: str | ArrayLike = "sites",
+                       length_units: str = "meters", exe_name: str = "mf6",
+                       ghb: Any = None, chd: Any = None, wells: Any = None,
+                       well_rates: Any = None, hfb: Any = None) -> Any:
+    """Write a MODFLOW 6 simulation on any 3D grid (DISU, unstructured) with flopy.
+
+    For 3D PEBI grids (``clipped_pebi_3d``, ``composite_pebi_grid_3d``, the hierarchy)
+    and for layered grids with removed or pinched-out cells, which DISV cannot hold.
+    What is written:
+
+    * every cell a node, ``top`` / ``bot`` its highest and lowest elevation (minus the
+      depth on grids whose z is depth), ``area = volume / (top - bot)`` (so MODFLOW's cell
+      volume is the cell's volume);
+    * one connection per pair of cells sharing faces: vertical (``ihc = 0``) where the
+      face normal is within 60 degrees of vertical, else horizontal (``ihc = 1``);
+      ``cl12`` the distance from the cell's site to the face plane; ``hwva`` chosen so
+      that MODFLOW's conductance equals the two-point transmissibility ``K A / (d1 + d2)``
+      for a uniform K: the face area for vertical connections, and ``A (t1 d2 + t2 d1) /
+      (t1 t2 (d1 + d2))`` for horizontal ones (MODFLOW multiplies the width by each cell's
+      thickness ``t`` for a confined cell), ``A / t`` where both cells are ``t`` thick;
+      ``angldegx`` the direction of the face normal in the x-y plane.
+    * IC (``strt``, default the cell tops), NPF (``k``, ``k33``, confined cells), and the
+      stress packages asked for.
+
+    Parameters
+    ----------
+    grid : Grid
+        A 3D grid.
+    workspace : str or os.PathLike
+        Folder of the simulation (created if missing).
+    name : str
+        Simulation and model name.
+    k, k33 : float or (num_cells,) array_like
+        Horizontal and vertical hydraulic conductivity [L/T]; ``k33`` defaults to ``k``.
+    strt : float or array_like, optional
+        Starting heads, default the cell tops.
+    centers : {"sites", "centroids"} or array_like
+        The cell centres ``cl12`` is measured from; default the sites.
+    length_units, exe_name : str
+        DISU ``LENGTH_UNITS``; the MODFLOW 6 program flopy would run (not run here).
+    ghb : mapping of boundary selection to head, or list of (selection, head), optional
+        General-head boundaries on faces (selections as
+        :meth:`~pebigrid.flow.connections.BoundaryFaces.where`; a head is a number or a
+        function of the face points): one GHB per face, conductance ``K A / d`` from the
+        site to the foot of the perpendicular on the face, where the head is given, so
+        that the flux of a linear head field is exact.
+    chd : same as ``ghb``, optional
+        Constant heads in the cells that own the selected faces (a function gets the
+        sites).
+    wells : True, sequence of WellCompletion, or sequence of paths, optional
+        WEL wells: the grid's own well paths (``True``), the completions given, or paths
+        (polylines, or ``(x, y)`` for a vertical well) completed here.
+    well_rates : float, sequence or mapping of well name to float
+        Pumping rate of every well [L^3/T; negative extracts], shared among its cells by
+        Peaceman well index; a well without a rate (``None``) is left out.
+    hfb : float or mapping of fault index to float, optional
+        HFB barriers on the fault faces between horizontally connected cells, with that
+        hydraulic characteristic [1/T] (barrier K / barrier thickness).
+
+    Returns
+    -------
+    flopy.mf6.MFSimulation
+        The simulation, already written.
+
+    Raises
+    ------
+    InvalidGridError
+        If the grid is not 3D or a cell has no vertical extent.
+    OptionError
+        For bad package options.
+    """
+    from ._modflow_bc import add_packages, stress_data
+
+    if not isinstance(grid, Grid):
+        raise TypeError(f"expected a pebigrid.Grid, got {type(grid).__name__}")
+    d = disu_arrays(grid, centers)
+    import flopy
+
+    sim, gwf = _simulation(workspace, name, exe_name)
+    flopy.mf6.ModflowGwfdisu(gwf, length_units=length_units, **{
+        key: (v.tolist() if isinstance(v, np.ndarray) and key in ("iac", "ja", "ihc")
+              else v) for key, v in d.items()})
+    flopy.mf6.ModflowGwfic(gwf, strt=d["top"] if strt is None else strt)
+    flopy.mf6.ModflowGwfnpf(gwf, k=k, k33=k if k33 is None else k33)
+    cellid = [(c,) for c in range(grid.num_cells)]
+    add_packages(gwf, stress_data(grid, cellid, k=k, ghb=ghb, chd=chd, wells=wells,
+                                  well_rates=well_rates, hfb=hfb, centers=centers))
     sim.write_simulation(silent=True)
     return sim
 
 
 def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
-    """Write a MODFLOW 6 simulation whose DISV file is ``path`` (``folder/name.disv``).
+    """Write a MODFLOW 6 simulation whose DISV file is ``path`` (``folder/name.disv``), or
+    whose DISU file is (``folder/name.disu``: :func:`write_modflow_disu`, 3D grids).
 
     The workspace is the folder of ``path`` and the model name its stem; other options go
     to :func:`write_modflow_disv`, with ``top=0.0`` and ``botm=-1.0`` unless given (2D
     grids; a layered grid brings its own layer surfaces).
     """
     p = Path(path)
+    if "name" in options or "workspace" in options:
+        raise TypeError(f"the path names the workspace and the model (folder/name"
+                        f"{p.suffix}); do not pass name or workspace")
+    if p.suffix.lower() == ".disu":
+        write_modflow_disu(grid, p.parent, name=p.stem, **options)
+        return
     if grid.dim == 2:
         options.setdefault("top", 0.0)
         options.setdefault("botm", -1.0)
-    if "name" in options or "workspace" in options:
-        raise TypeError("the path names the workspace and the model (folder/name.disv); "
-                        "do not pass name or workspace")
     write_modflow_disv(grid, p.parent, name=p.stem, **options)
 
 
@@ -311,6 +533,11 @@ def read(path: str | os.PathLike) -> Grid:
         The folder holds no loadable simulation or no DISV model.
     """
     p = check_readable(path)
+    if p.suffix.lower() == ".disu":
+        raise ReadError(
+            f"cannot read {str(p)!r} as a grid: a DISU model holds cells and connections, "
+            f"not the faces of a grid; load it with flopy.mf6.MFSimulation.load("
+            f"sim_ws={str(p.parent)!r})")
     import flopy
 
     try:

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import PebigridError, ReadError
+from ..errors import OptionError, PebigridError, ReadError
 from ..grid.core import Csr, Grid
 from ._common import check_readable, grid_from_arrays
 
@@ -141,7 +141,7 @@ def to_mrst(grid: Grid) -> dict[str, Any]:
 
 
 def write(grid: Grid, path: str | os.PathLike, *, wells=None,
-          permeability=None) -> None:
+          permeability=None, bc=None) -> None:
     """Write ``grid`` as the variable ``G`` of a MATLAB v5 ``.mat`` file.
 
     ``load(path)`` in MATLAB or Octave then gives an MRST grid that ``computeGeometry(G)``
@@ -162,6 +162,26 @@ def write(grid: Grid, path: str | os.PathLike, *, wells=None,
         Also write ``rock.perm`` (MRST's ``makeRock`` layout: one column, or ``dim``
         columns for a diagonal), as :func:`pebigrid.flow.permeability_tensors` reads it;
         used for ``wells=True``.
+    bc : mapping of boundary selection to pressure, or list of (selection, pressure)
+        Also write ``bc``, MRST's boundary-condition structure as ``addBC`` makes it
+        (``face`` 1-based, ``type = 'pressure'``, ``value`` [Pa], ``sat = 1``): the faces
+        a selection picks (:meth:`~pebigrid.flow.connections.BoundaryFaces.where`:
+        ``True``, segment labels, ``"top"``, ...) at that pressure, a number or a function
+        of the face centroids; pass it as ``incompTPFA(..., 'bc', bc)``.  A face picked
+        twice keeps its first pressure.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from scipy.io import loadmat
+    >>> from pebigrid.builders.cartesian import cartesian_grid_2d
+    >>> g = cartesian_grid_2d((3, 2), (3.0, 2.0))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     write(g, os.path.join(d, "g.mat"), bc={3: 2e7, 1: 1e7})
+    ...     m = loadmat(os.path.join(d, "g.mat"))
+    >>> bc = m["bc"][0, 0]
+    >>> bc["face"].ravel().astype(int).tolist(), bc["value"].ravel().tolist()
+    ([1, 4, 5, 8], [20000000.0, 10000000.0, 20000000.0, 10000000.0])
     """
     from scipy.io import savemat
 
@@ -175,8 +195,42 @@ def write(grid: Grid, path: str | os.PathLike, *, wells=None,
             wells = well_completions(grid, permeability=1.0 if permeability is None
                                      else permeability)
         content["W"] = _mrst_wells(grid, wells)
+    if bc is not None and bc is not False:
+        content["bc"] = _mrst_bc(grid, bc)
     with open(path, "wb") as f:
         savemat(f, content, format="5", oned_as="column", do_compression=False)
+
+
+def _mrst_bc(grid: Grid, bc) -> dict:
+    """MRST's ``addBC`` structure: pressure on the selected boundary faces."""
+    from collections.abc import Mapping
+
+    from ..flow.connections import connections
+
+    b = connections(grid, centers="centroids").boundary   # faces only: any centres do
+    pairs = list(bc.items()) if isinstance(bc, Mapping) else [tuple(p) for p in bc]
+    value = np.full(b.faces.size, np.nan)
+    for which, pressure in pairs:
+        sel = b.where(which)
+        sel = sel[np.isnan(value[sel])]
+        if callable(pressure):
+            v = np.asarray(pressure(b.face_centers[sel]), dtype=np.float64).reshape(-1)
+            if v.shape != sel.shape:
+                raise OptionError(f"the bc pressure function must return one value per "
+                                  f"face ({sel.size}), got shape {v.shape}")
+        else:
+            v = np.full(sel.size, float(pressure))
+        if not np.all(np.isfinite(v)):
+            raise OptionError("bc pressures must be finite")
+        value[sel] = v
+    keep = np.flatnonzero(~np.isnan(value))
+    if keep.size == 0:
+        raise OptionError("bc selects no boundary face")
+    order = keep[np.argsort(b.faces[keep], kind="stable")]
+    types = np.empty((1, order.size), dtype=object)
+    types[0, :] = "pressure"
+    return {"face": (b.faces[order] + 1).astype(np.float64).reshape(-1, 1), "type": types,
+            "value": value[order].reshape(-1, 1), "sat": np.ones((order.size, 1))}
 
 
 def _mrst_perm(grid: Grid, permeability) -> NDArray[np.float64]:
