@@ -533,7 +533,7 @@ def test_build_layered_case_writes_3d_vtu_report_and_info(case_dir, capsys):
     G = pebigrid.read(case_dir / "g.vtu")
     assert G.dim == 3 and G.kind == "layeredGrid"
     assert f"cells {G.num_cells}," in out and "4 layers" in out
-    text = (case_dir / "g.vtu").read_text()
+    text = (case_dir / "g.vtu").read_bytes().split(b"<AppendedData")[0].decode("ascii")
     for name in ("cell_constraint", "site_index", "cell_layer", "compartment", "cell_2d",
                  "centroid_offset", "max_orthogonality_angle", "num_faces"):
         assert f'Name="{name}"' in text, name  # quality fields on by default in build
@@ -556,7 +556,7 @@ def test_build_vtu_quality_can_be_turned_off(case_dir):
                                                      'file = "g.vtu"\noptions = {quality = '
                                                      'false}'))
     assert main(["build", "case.toml", "-q"]) == 0
-    text = (case_dir / "g.vtu").read_text()
+    text = (case_dir / "g.vtu").read_bytes().split(b"<AppendedData")[0].decode("ascii")
     assert 'Name="cell_constraint"' in text and 'Name="centroid_offset"' not in text
 
 

@@ -358,9 +358,10 @@ def test_tough_boundary_elements_hold_a_linear_field(layered, tmp_path):
         return (x - origin) @ grad
 
     p = _tpfa_from_mesh(mesh, np.arange(nc, nc + nb), p_exact)
-    exact = p_exact(grid.sites)
+    exact = p_exact(grid.sites * ([1.0, 1.0, -1.0] if layered else 1.0))  # as written
     assert np.abs(p[:nc] - exact).max() / np.ptp(exact) < 1e-5
-    if layered:  # z is depth: a top boundary element lies above its cell
+    if layered:  # z is depth, written as elevation; a top boundary element lies above
+        assert np.allclose(mesh["centers"][:nc, 2], -grid.sites[:, 2], rtol=1e-6)
         top = nc + np.flatnonzero(np.isin(np.arange(nb), b.where("top")))
         conn_top = np.isin(mesh["cells"][:, 1], top)
         assert (mesh["gravity_cosines"][conn_top] < -0.9).all()

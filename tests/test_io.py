@@ -9,7 +9,7 @@ import pytest
 
 import pebigrid
 from pebigrid import Csr, Grid, PebigridError, ReadError
-from pebigrid.errors import WriteError
+from pebigrid.errors import OptionError, WriteError
 from pebigrid.io import mrst as mrst_io
 from pebigrid.io import supported_formats
 from pebigrid.io import vtk as vtu_io
@@ -513,7 +513,7 @@ def _field(struct, *names):
 @pytest.mark.parametrize("make", [labelled_2d, labelled_3d])
 def test_mrst_structure(tmp_path, make):
     g = make()
-    pebigrid.write(g, tmp_path / "g.mat")
+    pebigrid.write(g, tmp_path / "g.mat", vertical="as-is")
     G = _loadmat(tmp_path / "g.mat")
     geo = g.geometry
     assert _field(G, "griddim")[0, 0] == g.dim
@@ -760,3 +760,36 @@ def test_cell_quality_fields_nan_without_interior_faces():
     assert np.isnan(q["max_orthogonality_angle"]).all()
     assert np.isnan(q["max_bisector_offset"]).all()
     assert q["num_faces"].tolist() == [6] and q["centroid_offset"][0] < 1e-12
+
+
+@pytest.mark.parametrize("layered", [False, True])
+def test_depth_and_elevation_in_the_files(tmp_path, layered):
+    """MRST files hold depth, VTU files elevation, whatever the grid's z: the grid whose z
+    means the other is mirrored (faces re-oriented, volumes and normals consistent) and
+    read back as it was, bit for bit."""
+    if layered:
+        g = pebigrid.make_layered_grid(pebigrid.cartesian_grid_2d((3, 2), (3.0, 2.0)),
+                                       [1.0, 2.0], z_top=100.0)
+    else:
+        g = labelled_3d()
+    own = g.info.get("vertical", "elevation")
+    for name, file_z in (("g.mat", "depth"), ("g.vtu", "elevation")):
+        pebigrid.write(g, tmp_path / name)
+        back = pebigrid.read(tmp_path / name)
+        assert np.array_equal(back.nodes, g.nodes), name
+        assert np.array_equal(back.face_nodes.indices, g.face_nodes.indices), name
+        assert back.info.get("vertical", "elevation") == own, name
+        flipped = file_z != own
+        if name == "g.mat":
+            G = _loadmat(tmp_path / name)
+            z = _field(G, "nodes", "coords")[:, 2]
+            np.testing.assert_array_equal(z, -g.nodes[:, 2] if flipped else g.nodes[:, 2])
+            np.testing.assert_allclose(_field(G, "cells", "volumes")[:, 0],
+                                       g.geometry.cell_volumes, rtol=1e-12)
+            n = _field(G, "faces", "normals")
+            want = g.geometry.face_normals * g.geometry.face_areas[:, None]
+            if flipped:
+                want = want * [1.0, 1.0, -1.0]
+            np.testing.assert_allclose(n, want, atol=1e-12 * np.abs(want).max())
+    with pytest.raises(OptionError, match="vertical"):
+        pebigrid.write(g, tmp_path / "x.vtu", vertical="up")

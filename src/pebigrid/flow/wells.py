@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError
 from ..grid.core import Grid
+from ..grid.vertical import grid_vertical
 from .connections import permeability_tensors, slab_thickness
 
 __all__ = ["WellCompletion", "peaceman_well_index", "vertical_well", "well_completions",
@@ -99,9 +100,10 @@ def vertical_well(grid: Grid, xy: ArrayLike, top: float | None = None,
         A 3D grid.
     xy : (2,) array_like of float [m]
     top, bottom : float, optional
-        The ``z`` where the path starts and ends; default the smallest and the largest
-        ``z`` of the grid's nodes (in a layered grid, where ``z`` is depth, from the top
-        of the reservoir down through every layer).
+        The ``z`` where the path starts and ends; default the top and the bottom of the
+        grid: on grids whose z is depth (layered grids, ``G.info["vertical"] ==
+        "depth"``) the smallest and the largest ``z`` of the nodes, otherwise (z is
+        elevation) the largest and the smallest.  The path runs down either way.
 
     Returns
     -------
@@ -111,7 +113,7 @@ def vertical_well(grid: Grid, xy: ArrayLike, top: float | None = None,
     --------
     >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> vertical_well(cartesian_grid_3d((2, 2, 3), (2.0, 2.0, 3.0)), (0.5, 0.5)).tolist()
-    [[0.5, 0.5, 0.0], [0.5, 0.5, 3.0]]
+    [[0.5, 0.5, 3.0], [0.5, 0.5, 0.0]]
     """
     if grid.dim != 3:
         raise InvalidGridError(f"vertical_well needs a 3D grid, got dim={grid.dim}")
@@ -119,8 +121,10 @@ def vertical_well(grid: Grid, xy: ArrayLike, top: float | None = None,
     if p.shape != (2,) or not np.isfinite(p).all():
         raise InvalidGeometryError(f"xy must be one finite point (x, y), got {xy!r}")
     z = grid.nodes[:, 2]
-    z0 = float(z.min()) if top is None else float(top)
-    z1 = float(z.max()) if bottom is None else float(bottom)
+    high, low = (float(z.min()), float(z.max())) if grid_vertical(grid) == "depth" \
+        else (float(z.max()), float(z.min()))
+    z0 = high if top is None else float(top)
+    z1 = low if bottom is None else float(bottom)
     return np.array([[p[0], p[1], z0], [p[0], p[1], z1]])
 
 

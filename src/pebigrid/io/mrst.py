@@ -20,7 +20,7 @@ field                        size             content
 ``faces.neighbors``          num_faces x 2    the two cells, 0 outside; the normal points
                                               from column 1 to column 2 (pebigrid's convention)
 ``nodes.num``                1                number of nodes
-``nodes.coords``             num_nodes x dim  coordinates, as in the Grid (z is not flipped)
+``nodes.coords``             num_nodes x dim  coordinates; in 3D z is depth, MRST's convention (see write)
 ``griddim``                  1                2 or 3
 ``type``                     1x1 cell         MRST name of the constructor, e.g.
                                               ``{'clippedPebi2D'}`` (``Grid.kind`` otherwise)
@@ -55,12 +55,14 @@ from __future__ import annotations
 
 import os
 import zlib
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import OptionError, PebigridError, ReadError
+from ..grid.vertical import grid_vertical, in_vertical
 from ..grid.core import Csr, Grid
 from ._common import check_readable, grid_from_arrays
 
@@ -141,7 +143,7 @@ def to_mrst(grid: Grid) -> dict[str, Any]:
 
 
 def write(grid: Grid, path: str | os.PathLike, *, wells=None,
-          permeability=None, bc=None) -> None:
+          permeability=None, bc=None, vertical: str = "depth") -> None:
     """Write ``grid`` as the variable ``G`` of a MATLAB v5 ``.mat`` file.
 
     ``load(path)`` in MATLAB or Octave then gives an MRST grid that ``computeGeometry(G)``
@@ -169,6 +171,13 @@ def write(grid: Grid, path: str | os.PathLike, *, wells=None,
         ``True``, segment labels, ``"top"``, ...) at that pressure, a number or a function
         of the face centroids; pass it as ``incompTPFA(..., 'bc', bc)``.  A face picked
         twice keeps its first pressure.
+    vertical : {"depth", "elevation", "as-is"}
+        What the file's z means; default depth, MRST's convention (its gravity points to
+        +z): a 3D grid whose z is elevation (every 3D grid but layered ones, which say
+        ``G.info["vertical"] == "depth"``) is written mirrored, z = -elevation, with its
+        faces re-oriented; ``"as-is"`` keeps the grid's z.  The variable
+        ``pebigrid_vertical`` (``file``, ``grid``) records both, so that :func:`read` gives
+        the grid back as it was.
 
     Examples
     --------
@@ -185,7 +194,11 @@ def write(grid: Grid, path: str | os.PathLike, *, wells=None,
     """
     from scipy.io import savemat
 
-    content = {"G": to_mrst(grid)}
+    own = grid_vertical(grid)
+    shown = in_vertical(grid, vertical)
+    content = {"G": to_mrst(shown)}
+    if shown.dim == 3:
+        content["pebigrid_vertical"] = {"file": grid_vertical(shown), "grid": own}
     if permeability is not None:
         content["rock"] = {"perm": _mrst_perm(grid, permeability)}
     if wells is not None and wells is not False:
@@ -194,7 +207,7 @@ def write(grid: Grid, path: str | os.PathLike, *, wells=None,
 
             wells = well_completions(grid, permeability=1.0 if permeability is None
                                      else permeability)
-        content["W"] = _mrst_wells(grid, wells)
+        content["W"] = _mrst_wells(shown, wells)
     if bc is not None and bc is not False:
         content["bc"] = _mrst_bc(grid, bc)
     with open(path, "wb") as f:
@@ -427,6 +440,15 @@ def read(path: str | os.PathLike) -> Grid:
     grid = grid_from_arrays(arrays, kind, p, " as an MRST .mat file")
     if not ours and grid.dim == 2:
         grid = _counter_clockwise(grid)
+    if "pebigrid_vertical" in data and grid.dim == 3:
+        try:
+            v = _Struct(data["pebigrid_vertical"], "pebigrid_vertical", prefix)
+            in_file, own = (str(np.asarray(v.get(k)).ravel()[0]) for k in ("file", "grid"))
+        except (ReadError, IndexError) as err:
+            raise ReadError(f"{prefix}: corrupt pebigrid_vertical ({err})") from err
+        if in_file != own or in_file == "depth":
+            grid = in_vertical(replace(grid, _info={**grid._info, "vertical": in_file}),
+                               own)
     return grid
 
 

@@ -21,6 +21,8 @@ in metres.  What this module writes:
   point, half way between the sites, so the face centroid is exact.
 * 2D grids become a slab of ``thickness`` (default 1 m) at z = 0: volumes are areas times
   the thickness, areas face lengths times the thickness.
+* z is elevation (``vertical="elevation"``, default), as PFLOTRAN's gravity assumes: grids
+  whose z is depth (layered grids) are written at z = -depth.
 * Numbers are written with the shortest text that reads back to the same float (Python's
   ``repr``), so a round trip is exact.
 
@@ -39,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import OptionError, ReadError
 from ..grid.core import Grid
+from ..grid.vertical import in_vertical
 from ._common import check_readable
 from ..flow.connections import connections
 
@@ -49,7 +52,8 @@ __all__ = ["read", "read_pflotran_region", "read_pflotran_uge", "write",
 def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
                        thickness: float | None = None,
                        centers: str | ArrayLike = "sites",
-                       boundaries: Any = None, wells: Any = None) -> dict[str, Path]:
+                       boundaries: Any = None, wells: Any = None,
+                       vertical: str = "elevation") -> dict[str, Path]:
     """Write ``grid`` as a PFLOTRAN explicit unstructured grid (``.uge``) file, and
     optionally its boundary and well regions beside it.
 
@@ -69,6 +73,10 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
         selection :meth:`~pebigrid.flow.connections.BoundaryFaces.where` takes: ``True``,
         segment labels, ``"top"``, ...), or ``True`` for one region ``boundary`` of all
         boundary faces.
+    vertical : {"elevation", "depth", "as-is"}
+        What the file's z means; default elevation, PFLOTRAN's own (its gravity points
+        to -z): a grid whose z is depth (layered grids) is written at z = -depth, the
+        right way up.  The region files follow.
     wells : True or sequence of WellCompletion, optional
         Well regions, each as ``<stem>_<well name>.txt`` (:func:`write_pflotran_cells`;
         characters other than letters, digits, ``_`` and ``-`` in a name become ``_``):
@@ -114,6 +122,8 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
     --------
     read_pflotran_uge : read the file back as arrays.
     """
+    own = grid
+    grid = in_vertical(grid, vertical)
     conn = connections(grid, centers=centers, thickness=thickness)
     nc, m = grid.num_cells, conn.faces.size
     xyz = np.zeros((nc, 3))
@@ -128,7 +138,7 @@ def write_pflotran_uge(grid: Grid, path: str | os.PathLike, *,
         f.write(f"CONNECTIONS {m}\n")
         f.writelines(f"{int(a)} {int(b)} {x!r} {y!r} {z!r} {s!r}\n"
                      for a, b, x, y, z, s in links)
-    return _regions(grid, Path(path), conn, boundaries, wells, thickness)
+    return _regions(own, Path(path), conn, boundaries, wells, thickness)
 
 
 def _region_name(name: Any) -> str:
@@ -144,6 +154,8 @@ def _region_name(name: Any) -> str:
 
 def _regions(grid: Grid, path: Path, conn, boundaries: Any, wells: Any,
              thickness: float | None) -> dict[str, Path]:
+    """The region files: faces from ``conn`` (as written), wells completed on ``grid``
+    (the grid's own coordinates; cells are the same either way)."""
     out: dict[str, Path] = {}
     if boundaries is not None and boundaries is not False:
         chosen = {"boundary": True} if boundaries is True else dict(boundaries)
@@ -178,7 +190,8 @@ def _write_faces(path: Path, bnd, chosen: NDArray, dim: int) -> None:
 
 def write_pflotran_boundary(grid: Grid, path: str | os.PathLike, boundary: Any = True, *,
                             thickness: float | None = None,
-                            centers: str | ArrayLike = "sites") -> int:
+                            centers: str | ArrayLike = "sites",
+                            vertical: str = "elevation") -> int:
     """Write boundary faces as a PFLOTRAN explicit face-set region file (``.ex``).
 
     The format PFLOTRAN reads for a ``REGION`` of an explicit unstructured grid::
@@ -201,6 +214,8 @@ def write_pflotran_boundary(grid: Grid, path: str | os.PathLike, boundary: Any =
         2D grids only: the slab thickness [m], default 1.
     centers : {"sites", "centroids"} or array_like
         As :func:`write_pflotran_uge`; the same as the grid's file.
+    vertical : {"elevation", "depth", "as-is"}
+        As :func:`write_pflotran_uge`; the same as the grid's file.
 
     Returns
     -------
@@ -221,7 +236,8 @@ def write_pflotran_boundary(grid: Grid, path: str | os.PathLike, boundary: Any =
     3 0.0 1.5 0.0 1.0
     <BLANKLINE>
     """
-    bnd = connections(grid, centers=centers, thickness=thickness).boundary
+    bnd = connections(in_vertical(grid, vertical), centers=centers,
+                      thickness=thickness).boundary
     chosen = bnd.where(boundary)
     _write_faces(Path(path), bnd, chosen, grid.dim)
     return int(chosen.size)

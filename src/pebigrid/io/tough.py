@@ -41,6 +41,8 @@ Geometry
 * 2D grids become a slab of ``thickness`` (default 1 m): volumes are areas times the
   thickness, interface areas face lengths times the thickness, and the centres are written
   as (x, y, 0).
+* The ELEME z is elevation (``vertical="elevation"``, default): grids whose z is depth
+  (layered grids) are written at z = -depth.
 * Numbers are written in 10-character fields, a blank and then as many significant digits
   as 9 characters hold (6 to 8 for most values, e.g. ``0.0500000``, ``1.23456e5``,
   ``-1.235e-5``), rounded.
@@ -83,6 +85,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import (InvalidGeometryError, InvalidGridError, OptionError, ReadError,
                       WriteError)
 from ..grid.core import Grid
+from ..grid.vertical import in_vertical
 from ._common import check_readable
 from ..flow.connections import connections
 
@@ -287,7 +290,8 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
                      name_length: int | None = None, boundary: Any = None,
                      boundary_material: str | int | Mapping = "BOUND",
                      boundary_volume: float = 1e50,
-                     boundary_distance: float = 1e-9) -> NDArray[np.str_]:
+                     boundary_distance: float = 1e-9,
+                     vertical: str = "elevation") -> NDArray[np.str_]:
     """Write ``grid`` as a TOUGH2/TOUGH3 ``MESH`` file (ELEME and CONNE blocks).
 
     Parameters
@@ -330,6 +334,10 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
         last, as they are.
     boundary_distance : float
         D2 of the boundary connections [m], default 1e-9: the state is given on the face.
+    vertical : {"elevation", "depth", "as-is"}
+        What the ELEME z coordinates mean; default elevation (TOUGH's z points up): a
+        grid whose z is depth (layered grids) gets z = -depth.  BETAX does not change (it
+        is the same physical direction either way).
 
     Returns
     -------
@@ -372,8 +380,12 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
     --------
     read_tough_mesh : read the file back as arrays.
     """
-    conn = connections(grid, centers=centers, thickness=thickness)
     g = _gravity(gravity, grid.dim, grid.info)
+    shown = in_vertical(grid, vertical)
+    if shown is not grid and g is not None:  # mirrored in z: so is gravity
+        g = g * [1.0, 1.0, -1.0]
+    grid = shown
+    conn = connections(grid, centers=centers, thickness=thickness)
     nc = grid.num_cells
     bnd = conn.boundary
     chosen = bnd.where(boundary)

@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from ..errors import PebigridError, ReadError, WriteError
 from ..grid.core import Grid
+from ..grid.vertical import grid_vertical, in_vertical
 from ._common import check_readable, grid_from_arrays
 
 __all__ = ["cell_quality_fields", "polygon_nodes_2d", "polyhedron_face_stream", "read",
@@ -438,7 +439,7 @@ def _data_fields(grid: Grid, _data_array) -> tuple[list[str], list[str]]:
 
 
 def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
-          compress: bool = True) -> None:
+          compress: bool = True, vertical: str = "elevation") -> None:
     """Write ``grid`` as a VTK XML unstructured grid (``.vtu``).
 
     Parameters
@@ -452,6 +453,13 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
     compress : bool, default True
         Arrays as zlib-compressed raw binary appended after the XML (VTK's own default
         layout; 4-5 times smaller); False writes them inline as uncompressed base64.
+    vertical : {"elevation", "depth", "as-is"}
+        What the file's z means.  Default ``"elevation"``: ParaView draws +z up, so a grid
+        whose z is depth (layered grids, ``G.info["vertical"] == "depth"``) is written
+        mirrored, z = -depth (faces re-oriented, volumes unchanged) and shows the right
+        way up; ``"as-is"`` writes the grid's own z.  FieldData ``vertical`` says what the
+        file's z is and ``grid_vertical`` what the grid's was, so :func:`read` gives the
+        grid back as it was.
 
     Raises
     ------
@@ -466,6 +474,8 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
     ``G.info`` and quality fields, is not read back).
     """
     _data_array = _Arrays(compress)
+    own = grid_vertical(grid)
+    grid = in_vertical(grid, vertical)
     if grid.dim == 2:
         try:
             indptr, connectivity = polygon_nodes_2d(grid)
@@ -509,6 +519,8 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
         _data_array("face_constraint", grid.face_constraint, tuples=True),
         _data_array("boundary_segment", grid.boundary_segment, tuples=True),
         _string_array("kind", grid.kind),
+        _string_array("vertical", grid_vertical(grid)),
+        _string_array("grid_vertical", own),
         *data_fields,
     ]
     compressor = ' compressor="vtkZLibDataCompressor"' if compress else ""
@@ -826,5 +838,22 @@ def _read(p: Path, prefix: str) -> Grid:
                 extra[c["kind"]][c["key"]] = value.reshape(-1, *c["shape"])
         except (ValueError, KeyError, TypeError) as err:
             raise ReadError(f"{prefix}: corrupt pebigrid_data ({err})") from err
-    return grid_from_arrays(arrays, kind_text, p, " as a pebigrid VTK XML file",
+    grid = grid_from_arrays(arrays, kind_text, p, " as a pebigrid VTK XML file",
                             cell_data=extra["cell"], face_data=extra["face"])
+    return _restore_vertical(grid, field)
+
+
+def _restore_vertical(grid: Grid, field: dict[str, NDArray]) -> Grid:
+    """The grid with the z it had before :func:`write` (FieldData ``vertical`` and
+    ``grid_vertical``; files without them are taken as written)."""
+    from dataclasses import replace
+
+    def text(name: str) -> str | None:
+        v = field.get(name)
+        return str(v[0]) if v is not None and v.size else None
+
+    in_file, own = text("vertical"), text("grid_vertical")
+    if in_file is None or own is None or in_file == own == "elevation":
+        return grid
+    grid = replace(grid, _info={**grid._info, "vertical": in_file})
+    return in_vertical(grid, own)

@@ -5,8 +5,10 @@
 face constraints (fault surfaces, one colour per surface, ``"face_constraints"``) and the
 outer surface of the cells on cell constraints (well cells, ``"cell_constraints"``).  A
 ``cutaway`` plane hides the cells on one side of it, so the picture opens the grid up the
-way the chapter's Figures 1.23 and 1.24 do.  For large grids or interactive work write a
-``.vtu`` (:func:`pebigrid.write`) and open it in ParaView.
+way the chapter's Figures 1.23 and 1.24 do (given in the grid's coordinates).  Grids whose
+z is depth (layered grids) are drawn the right way up, at z = -depth, the axis labelled
+``-depth``.  For large grids or interactive work write a ``.vtu`` (:func:`pebigrid.write`)
+and open it in ParaView.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._deprecation import renamed
 from ..errors import PebigridError
 from ..grid.core import Grid
+from ..grid.vertical import grid_vertical
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -190,7 +193,8 @@ def plot_grid_3d(
     ax.computed_zorder = False
 
     fn = grid.face_nodes
-    polygons = np.split(grid.nodes[fn.indices], fn.indptr[1:-1]) if grid.num_faces else []
+    nodes = _drawn_nodes(grid)
+    polygons = np.split(nodes[fn.indices], fn.indptr[1:-1]) if grid.num_faces else []
 
     def add(mask: NDArray[np.bool_], label: str, **style: Any) -> None:
         idx = np.flatnonzero(mask)
@@ -220,20 +224,25 @@ def plot_grid_3d(
     if cmask.any():
         add(_surface_of(grid, cmask), "cell_constraints", facecolors=well_color)
 
-    lo = grid.nodes.min(axis=0) if grid.num_nodes else np.zeros(3)
-    hi = grid.nodes.max(axis=0) if grid.num_nodes else np.ones(3)
+    lo = nodes.min(axis=0) if grid.num_nodes else np.zeros(3)
+    hi = nodes.max(axis=0) if grid.num_nodes else np.ones(3)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-12 * max(float(np.ptp(grid.nodes)), 1.0))))
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    ax.set_zlabel("-depth" if grid_vertical(grid) == "depth" else "z")
     if view is not None:
         ax.view_init(*view)
     if title is not None:
         ax.set_title(title)
     return ax
+
+
+def _drawn_nodes(grid: Grid) -> NDArray[np.float64]:
+    """The nodes as drawn: up is up, so a grid whose z is depth is drawn at z = -depth."""
+    return grid.nodes * [1.0, 1.0, -1.0] if grid_vertical(grid) == "depth" else grid.nodes
 
 
 @renamed(G="grid")
@@ -313,7 +322,7 @@ def save_grid_3d_png(
         nodes = fn.indices[starts + within]
         lengths = counts[idx]
         cell_arr = np.insert(nodes, np.cumsum(np.r_[0, lengths[:-1]]), lengths)
-        return pv.PolyData(grid.nodes, faces=cell_arr.astype(np.int64))
+        return pv.PolyData(_drawn_nodes(grid), faces=cell_arr.astype(np.int64))
 
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     surface = _surface_of(grid, keep)
