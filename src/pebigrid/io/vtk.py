@@ -6,7 +6,13 @@ What the file holds
 * ``Cells``: one ``VTK_POLYGON`` (type 7) per 2D cell, its nodes counter-clockwise; one
   ``VTK_POLYHEDRON`` (type 42) per 3D cell, its distinct nodes in ``connectivity`` and its
   faces, oriented outward, in the ``faces``/``faceoffsets`` face stream (the layout of VTK
-  XML file version 1.0, which VTK 8, VTK 9 and ParaView 5 all read).
+  XML file version 1.0, which VTK 8, VTK 9 and ParaView 5 all read).  A face that is not
+  planar (folded layered grids) is written as the triangles pebigrid measures it by, a
+  fan from a point at its centre (the mean of its nodes), appended after the grid's nodes
+  (FieldData ``num_grid_nodes`` counts those): VTK, which takes faces as planar, then
+  measures the volumes pebigrid does.
+* z is elevation by default (``vertical=``): grids whose z is depth are mirrored, see
+  :func:`write`.
 * ``CellData``: ``cell_volumes`` (Float64), ``sites`` (Float64, three components),
   ``cell_constraint``, ``site_index``, ``cell_layer`` (Int64, -1 where the grid has no
   layers), ``adjacent_face_constraint`` (Int64: the smallest face-constraint index among
@@ -52,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import PebigridError, ReadError, WriteError
-from ..grid.core import Grid
+from ..grid.core import Csr, Grid
 from ..grid.vertical import grid_vertical, in_vertical
 from ._common import check_readable, grid_from_arrays
 
@@ -234,19 +240,95 @@ def polyhedron_face_stream(grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.in
     """
     if grid.dim != 3:
         raise PebigridError(f"polyhedron_face_stream expects a 3D grid, got dim={grid.dim}")
-    cf = grid.cell_faces
+    return _face_stream(grid.cell_faces, grid.face_nodes, grid.neighbors, grid.num_nodes,
+                        grid.num_cells)
+
+
+def nonplanar_faces(grid: Grid, rtol: float = 1e-10) -> NDArray[np.int64]:
+    """The faces of a 3D grid whose nodes leave their plane by more than ``rtol`` times
+    the face's size (the square root of its area): faces of folded layered grids.
+
+    The plane is the one through the face centre (node mean) normal to its area vector.
+    """
     fn = grid.face_nodes
+    geo = grid.geometry
+    row = fn.row_of_entry
+    centre = np.add.reduceat(grid.nodes[fn.indices], fn.indptr[:-1], axis=0) / \
+        np.maximum(fn.counts, 1)[:, None]
+    off = np.abs(np.einsum("ij,ij->i", grid.nodes[fn.indices] - centre[row],
+                           geo.face_normals[row]))
+    worst = np.maximum.reduceat(off, fn.indptr[:-1]) if off.size else np.zeros(0)
+    size = np.sqrt(np.maximum(geo.face_areas, 0.0))
+    return np.flatnonzero((fn.counts > 3) & (worst > rtol * size)).astype(np.int64)
+
+
+def split_nonplanar(grid: Grid, rtol: float = 1e-10
+                    ) -> tuple[NDArray[np.float64], Csr, Csr, NDArray[np.int64]]:
+    """Nodes, face nodes, cell faces and neighbours of ``grid`` with every non-planar
+    face (:func:`nonplanar_faces`) replaced by the triangles pebigrid's geometry uses for
+    it: a fan from a new node at the face centre (the mean of its nodes).  Written so, a
+    reader that measures planar faces (VTK) measures the same areas and volumes."""
+    bent = nonplanar_faces(grid, rtol)
+    fn, cf = grid.face_nodes, grid.cell_faces
+    nn, nf = grid.num_nodes, grid.num_faces
+    if bent.size == 0:
+        return grid.nodes, fn, cf, grid.neighbors
+    counts = fn.counts[bent]
+    centres = np.add.reduceat(grid.nodes[fn.indices], fn.indptr[:-1], axis=0)[bent] / \
+        counts[:, None]
+    # triangle t of bent face k: (centre, node t, node t+1), numbered after the faces
+    k = np.repeat(np.arange(bent.size), counts)
+    t = np.arange(k.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    a = fn.indices[fn.indptr[bent[k]] + t]
+    b = fn.indices[fn.indptr[bent[k]] + (t + 1) % counts[k]]
+    tri = np.column_stack([nn + k, a, b])
+    keep = np.ones(nf, dtype=bool)
+    keep[bent] = False
+    kept = np.flatnonzero(keep)
+    new_id = np.full(nf, -1, dtype=np.int64)
+    new_id[kept] = np.arange(kept.size)
+    first_tri = kept.size + np.cumsum(counts) - counts  # new id of each bent face's first
+    lens = np.concatenate([fn.counts[kept], np.full(k.size, 3)])
+    idx = np.concatenate([_rows(fn, kept), tri.ravel()])
+    face_nodes = Csr(np.concatenate([[0], np.cumsum(lens)]).astype(np.int64), idx)
+    neighbors = np.concatenate([grid.neighbors[kept], grid.neighbors[bent[k]]])
+    # cell faces: a bent face becomes its triangles
+    f = cf.indices
+    rep = np.where(keep[f], 1, 0)
+    rep[~keep[f]] = counts[np.searchsorted(bent, f[~keep[f]])]
+    pos = np.searchsorted(bent, f)
+    base = np.where(keep[f], new_id[f], first_tri[np.minimum(pos, bent.size - 1)])
+    e = np.repeat(np.arange(f.size), rep)
+    within = np.arange(e.size) - np.repeat(np.cumsum(rep) - rep, rep)
+    cell_faces = Csr(np.concatenate([[0], np.cumsum(np.add.reduceat(rep, cf.indptr[:-1])
+                                                    if f.size else [])]).astype(np.int64)
+                     if grid.num_cells else np.zeros(1, np.int64),
+                     (base[e] + within).astype(np.int64))
+    return np.vstack([grid.nodes, centres]), face_nodes, cell_faces, neighbors
+
+
+def _rows(csr: Csr, rows: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The entries of ``rows`` of ``csr``, concatenated."""
+    counts = csr.counts[rows]
+    r = np.repeat(rows, counts)
+    j = np.arange(r.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return csr.indices[csr.indptr[r] + j]
+
+
+def _face_stream(cf: Csr, fn: Csr, neighbors: NDArray, num_nodes: int, num_cells: int
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
+                            NDArray[np.int64]]:
     faces = cf.indices
     cell = cf.row_of_entry
     nfn = fn.counts[faces]  # nodes of the face of each (cell, face) entry
-    outward = grid.neighbors[faces, 0] == cell
+    outward = neighbors[faces, 0] == cell
 
     # Token positions.  Before entry e sit the streams of all earlier entries (1 + nodes
     # each) and the headers of cells 0..cell[e].
     length = 1 + nfn
     excl = np.cumsum(length) - length
     head = excl + cell + 1  # position of the entry's "num_nodes" token
-    cell_len = 1 + np.bincount(cell, weights=length, minlength=grid.num_cells).astype(np.int64)
+    cell_len = 1 + np.bincount(cell, weights=length, minlength=num_cells).astype(np.int64)
     faceoffsets = np.cumsum(cell_len)
     stream = np.empty(int(faceoffsets[-1]) if faceoffsets.size else 0, dtype=np.int64)
     stream[faceoffsets - cell_len] = cf.counts
@@ -259,10 +341,10 @@ def polyhedron_face_stream(grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.in
     node = fn.indices[fn.indptr[faces[entry]] + jj]
     stream[head[entry] + 1 + j] = node
 
-    key = np.unique(cell[entry] * np.int64(max(grid.num_nodes, 1)) + node)
-    conn_cell = key // max(grid.num_nodes, 1)
-    connectivity = key - conn_cell * max(grid.num_nodes, 1)
-    offsets = np.cumsum(np.bincount(conn_cell, minlength=grid.num_cells))
+    key = np.unique(cell[entry] * np.int64(max(num_nodes, 1)) + node)
+    conn_cell = key // max(num_nodes, 1)
+    connectivity = key - conn_cell * max(num_nodes, 1)
+    offsets = np.cumsum(np.bincount(conn_cell, minlength=num_cells))
     return connectivity, offsets.astype(np.int64), stream, faceoffsets.astype(np.int64)
 
 
@@ -476,6 +558,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
     _data_array = _Arrays(compress)
     own = grid_vertical(grid)
     grid = in_vertical(grid, vertical)
+    points = grid.nodes
     if grid.dim == 2:
         try:
             indptr, connectivity = polygon_nodes_2d(grid)
@@ -488,7 +571,9 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
                        _data_array("offsets", offsets),
                        _data_array("types", types)]
     else:
-        connectivity, offsets, faces, faceoffsets = polyhedron_face_stream(grid)
+        points, fn_out, cf_out, nb_out = split_nonplanar(grid)
+        connectivity, offsets, faces, faceoffsets = _face_stream(
+            cf_out, fn_out, nb_out, points.shape[0], grid.num_cells)
         types = np.full(grid.num_cells, VTK_POLYHEDRON, dtype=np.uint8)
         cell_arrays = [_data_array("connectivity", connectivity),
                        _data_array("offsets", offsets),
@@ -518,6 +603,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
         _data_array("neighbors", grid.neighbors, components=2, tuples=True),
         _data_array("face_constraint", grid.face_constraint, tuples=True),
         _data_array("boundary_segment", grid.boundary_segment, tuples=True),
+        _data_array("num_grid_nodes", np.array([grid.num_nodes], np.int64), tuples=True),
         _string_array("kind", grid.kind),
         _string_array("vertical", grid_vertical(grid)),
         _string_array("grid_vertical", own),
@@ -530,9 +616,9 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
         f'header_type="UInt64"{compressor}>\n'
         "  <UnstructuredGrid>\n"
         "    <FieldData>\n" + _lines(field_data, "      ") + "    </FieldData>\n"
-        f'    <Piece NumberOfPoints="{grid.num_nodes}" NumberOfCells="{grid.num_cells}">\n'
+        f'    <Piece NumberOfPoints="{points.shape[0]}" NumberOfCells="{grid.num_cells}">\n'
         "      <Points>\n"
-        + _lines([_data_array("Points", _xyz(grid.nodes), components=3)], "        ")
+        + _lines([_data_array("Points", _xyz(points), components=3)], "        ")
         + "      </Points>\n"
         "      <Cells>\n" + _lines(cell_arrays, "        ") + "      </Cells>\n"
         '      <CellData Scalars="cell_volumes" Vectors="sites">\n'
@@ -804,6 +890,8 @@ def _read(p: Path, prefix: str) -> Grid:
     if points_array is None:
         raise ReadError(f"{prefix}: the piece has no <Points> array")
     nodes = decoder.decode(points_array).reshape(-1, 3)
+    if "num_grid_nodes" in field:  # face centres of split non-planar faces follow
+        nodes = nodes[:int(field["num_grid_nodes"].ravel()[0])]
     cells = _arrays(piece.find("CellData"), decoder)
     for name in ("sites", "cell_constraint", "site_index", "cell_layer"):
         if name not in cells:
