@@ -691,3 +691,33 @@ def test_worked_example_simulation_inputs(tmp_path):
     assert inj > 0 > prod, out
     assert float(out.split("balance")[1].split()[0]) < 1e-8, out
     assert int(out.split("nbc")[1].split()[0]) == sides.size, out
+
+
+def test_case_file_writes_the_completion_table_and_writer_options(tmp_path):
+    """A case with [output] wells = "wells.csv" and writer options for the .mat file:
+    `pebigrid build` writes the completion table and MRST's W and bc."""
+    from scipy.io import loadmat
+
+    from pebigrid.cli import main
+
+    case = tmp_path / "case.toml"
+    text = (ROOT / "examples" / "geothermal_1_6_6.toml").read_text()
+    import re
+
+    text = re.sub(r"\[output\][^\[]*", "", text)   # the example's own outputs
+    case.write_text(text + '\n[output]\nfile = "g.mat"\nwells = "wells.csv"\n'
+                    'options = {wells = true, bc = {0 = 2e7, 50 = 1e7}}\n')
+    assert main(["build", str(case), "-q"]) == 0
+    rows = (tmp_path / "wells.csv").read_text().splitlines()
+    grid = pebigrid.read(tmp_path / "g.mat")
+    ws = pebigrid.well_completions(load_built(case))
+    assert len(rows) == 1 + sum(w.cells.size for w in ws)
+    m = loadmat(tmp_path / "g.mat")
+    assert m["W"].size == len(ws) and m["bc"][0, 0]["face"].size > 0
+    assert grid.num_cells == load_built(case).num_cells
+
+
+def load_built(case):
+    from pebigrid.cases.casefile import build_case, load_case
+
+    return _quiet(build_case, load_case(case))

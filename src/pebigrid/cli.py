@@ -472,6 +472,13 @@ def _run_build(args: argparse.Namespace) -> int:
             raise PebigridError(f"{case.source}: output.options: {e}") from None
         timings.append((f"write {out.name}", time.perf_counter() - t0))
         _say(args, f"  wrote {out} ({_seconds(timings[-1][1])})")
+    if case.wells_file is not None:
+        from .flow import well_completions, write_completions_csv
+
+        t0 = time.perf_counter()
+        write_completions_csv(well_completions(grid), case.wells_file, grid)
+        timings.append((f"wells {case.wells_file.name}", time.perf_counter() - t0))
+        _say(args, f"  wrote {case.wells_file} ({_seconds(timings[-1][1])})")
     if png is not None:
         t0 = time.perf_counter()
         _save_png(grid, png, name)

@@ -38,6 +38,7 @@ every key, its type and default, is ``docs/case-files.md``.  In short::
     file = "grid.vtu"             # format by extension (.vtu, .mat, .npz, MESH, ...)
     plot = "grid.png"
     report = "grid.md"            # or .html
+    wells = "wells.csv"           # completion table: cells, lengths, well index per well
 
 The same structure in JSON (``.json``) is accepted.  Relative paths are relative to the
 folder of the case file.  Every problem raises :class:`CaseFileError` (a
@@ -103,7 +104,7 @@ _CALLABLE_ONLY = ("fc_rho", "cc_rho", "size_function")
 # cpg_2d parameters that the builder sets itself
 _NOT_OPTIMIZE_OPTIONS = ("sites", "boundary", "fixed_points", "forbidden_circles",
                          "callback", "density")
-_OUTPUT_KEYS = ("file", "plot", "report", "options")
+_OUTPUT_KEYS = ("file", "plot", "report", "wells", "options")
 _LAYER_KEYS = ("thickness", "count", "z_top", "fold", "fold_amplitude", "fold_scale",
                "erode_top", "erode_bottom")
 FOLDS = ("peaks",)
@@ -180,6 +181,9 @@ class Case:
         (``algorithm`` is its ``method``); None for no optimisation.
     output_file, plot, report : Path or None
         Outputs, resolved against ``folder``.
+    wells_file : Path or None
+        ``[output] wells``: the completion table of the grid's wells, as CSV
+        (:func:`pebigrid.flow.write_completions_csv`).
     write_options : dict
         Options of the writer (``[output.options]``, e.g. ``thickness`` for TOUGH).
     title : str
@@ -205,6 +209,7 @@ class Case:
     output_file: Path | None = None
     plot: Path | None = None
     report: Path | None = None
+    wells_file: Path | None = None
     write_options: dict[str, Any] = field(default_factory=dict)
     title: str = ""
     layers: Layers | None = None
@@ -995,14 +1000,15 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
     out = _table(ctx, "output", data.get("output", {}))
     _unknown(ctx, "output", out, _OUTPUT_KEYS)
     paths = {k: ctx.path(f"output.{k}", out[k]) if k in out else None
-             for k in ("file", "plot", "report")}
+             for k in ("file", "plot", "report", "wells")}
     wopts = _table(ctx, "output.options", out.get("options", {}))
     return Case(source=source, folder=ctx.folder, builder=builder, cell_size=cell_size,
                 domain_size=domain_size, boundary=boundary,
                 faults=[p for _, p in faults], fault_names=[n for n, _ in faults],
                 wells=[p for _, p in wells], well_names=[n for n, _ in wells],
                 options=options, optimize=optimize, output_file=paths["file"],
-                plot=paths["plot"], report=paths["report"], write_options=dict(wopts),
+                plot=paths["plot"], report=paths["report"], wells_file=paths["wells"],
+                write_options=dict(wopts),
                 title=title, layers=layers, origin=origin)
 
 

@@ -91,7 +91,8 @@ class BoundaryFaces:
             top and bottom); ``"top"``, ``"bottom"``, ``"sides"`` (3D): the faces whose
             outward normal points up (within 60 degrees), down, or neither, "up" being
             +z or, on grids whose z is depth, -z; a boolean mask over the boundary
-            faces; or a sequence of labels and names, whose faces are joined.
+            faces; or a sequence of labels and names, whose faces are joined.  A label may
+            be given as text (``"3"``), as the keys of a case file's tables are.
 
         Returns
         -------
@@ -131,6 +132,8 @@ class BoundaryFaces:
         return np.flatnonzero(keep).astype(np.int64)
 
     def _one(self, item: Any) -> NDArray[np.bool_]:
+        if isinstance(item, str) and item.strip().lstrip("-").isdigit():
+            item = int(item)   # a label written as text (TOML keys are strings)
         if isinstance(item, str):
             names = ("top", "bottom", "sides", "all")
             if item not in names:
