@@ -600,7 +600,7 @@ def test_modflow_disv_boundary_and_wells_on_a_2d_grid(tmp_path):
         pebigrid.write_modflow_disv(grid, tmp_path / "x", top=np.zeros(grid.num_cells) +
                                     np.arange(grid.num_cells) * 1e-3, botm=-10.0,
                                     ghb={west: 1.0})
-    with pytest.raises(OptionError, match="needs wells"):
+    with pytest.raises(OptionError, match="need wells"):
         pebigrid.write_modflow_disv(grid, tmp_path / "x", top=0.0, botm=-1.0,
                                     well_rates=1.0, chd={east: 1.0})
 
@@ -721,3 +721,43 @@ def load_built(case):
     from pebigrid.cases.casefile import build_case, load_case
 
     return _quiet(build_case, load_case(case))
+
+
+def test_modflow_maw_wells(tmp_path):
+    """MAW multi-aquifer wells on DISU and DISV, loaded back by flopy: one well per
+    completion table, a connection per completed cell with the conductance K x Peaceman
+    index, a rate or a head per well."""
+    flopy = pytest.importorskip("flopy")
+    from pebigrid.io.modflow import write_modflow_disu
+
+    grid = pebigrid.make_layered_grid(geothermal(), [10.0, 5.0, 20.0])
+    ws = pebigrid.well_completions(grid, permeability=4.0)
+    heads = {w.name: -990.0 for w in ws[4:]}
+    rates = {w.name: 300.0 for w in ws[:4]}
+    for kind in ("disu", "disv"):
+        folder = tmp_path / kind
+        if kind == "disu":
+            write_modflow_disu(grid, folder, name="m", k=4.0, wells=True,
+                               well_package="maw", well_rates=rates, well_heads=heads)
+        else:
+            pebigrid.write_modflow_disv(grid, folder, name="m", k=4.0, wells=True,
+                                        well_package="maw", well_rates=rates,
+                                        well_heads=heads)
+        gwf = flopy.mf6.MFSimulation.load(sim_ws=str(folder), verbosity_level=0).get_model()
+        maw = gwf.get_package("maw")
+        pk = maw.packagedata.get_data()
+        conn = maw.connectiondata.get_data()
+        period = maw.perioddata.get_data(0)
+        assert len(pk) == len(ws)
+        assert {c.upper() for c in pk["condeqn"].tolist()} == {"SPECIFIED"}
+        assert len(conn) == sum(w.cells.size for w in ws)
+        wi = np.concatenate([w.well_index for w in ws])
+        np.testing.assert_allclose(conn["hk_skin"], wi, rtol=1e-12)
+        settings = sorted(str(v).upper() for v in period[period.dtype.names[1]].tolist())
+        assert settings == ["RATE"] * 4 + ["WELL_HEAD"] * 4
+    with pytest.raises(OptionError, match="exactly one of a rate"):
+        write_modflow_disu(grid, tmp_path / "x", wells=True, well_package="maw",
+                           well_rates=rates)
+    with pytest.raises(OptionError, match="well_package"):
+        write_modflow_disu(grid, tmp_path / "x", wells=True, well_package="mnw",
+                           well_rates=1.0)

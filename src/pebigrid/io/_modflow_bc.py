@@ -14,6 +14,9 @@ turns the user's selections into flopy package data:
 * ``wells`` (``True``: the grid's own, completions, or paths as
   :func:`pebigrid.well_completions` takes them) with ``well_rates``: WEL entries, each well's rate shared among its completed
   cells in proportion to their Peaceman well index (:func:`pebigrid.well_completions`).
+* ``well_package="maw"``: MAW multi-aquifer wells instead, one per completion table,
+  every completed cell a connection with the conductance K x Peaceman index (CONDEQN
+  SPECIFIED), the well controlled by a rate or a head (``well_heads``).
 * ``hfb``: horizontal-flow barriers on the fault faces (``G.face_constraint >= 0``)
   between horizontally connected cells, with a hydraulic characteristic (K / thickness of
   the barrier [1/T]) per fault or for all.
@@ -76,8 +79,10 @@ def _xyz(points: NDArray) -> NDArray[np.float64]:
 def stress_data(grid: Grid, cellid: list[tuple[int, ...]], *, k: Any = 1.0,
                 ghb: Any = None, chd: Any = None, wells: Any = None,
                 well_rates: Any = None, hfb: Any = None, centers: Any = "sites",
+                well_package: str = "wel", well_heads: Any = None, maw_radius: Any = None,
+                elevations: tuple[NDArray, NDArray] | None = None,
                 vertical_faces: Callable[[NDArray], NDArray] | None = None
-                ) -> dict[str, list]:
+                ) -> dict[str, Any]:
     """flopy ``stress_period_data`` (GHB, CHD, WEL) and HFB data of the model's cells.
 
     Parameters
@@ -90,6 +95,15 @@ def stress_data(grid: Grid, cellid: list[tuple[int, ...]], *, k: Any = 1.0,
         Hydraulic conductivity of every cell (the conductances of GHB, the well indices).
     centers : {"sites", "centroids"} or array_like
         The cell centres the GHB distances are measured from.
+    well_package : {"wel", "maw"}
+        WEL (rates shared by well index) or MAW (multi-aquifer wells: each completed cell
+        a connection with the conductance K x Peaceman index, CONDEQN SPECIFIED; a well
+        takes a rate or, with ``well_heads``, a head).
+    well_heads, maw_radius : optional
+        MAW: heads of head-controlled wells (per well, by name or for all); the well
+        radius (default the completions').
+    elevations : (top, bottom) of (num_cells,) ndarray, optional
+        The MODFLOW elevations of every cell (MAW screens and well bottoms).
     vertical_faces : callable, optional
         ``mask = vertical_faces(normals)`` of the faces that are vertical connections (no
         HFB across them); default ``|n_z| > 0.5``.
@@ -103,7 +117,7 @@ def stress_data(grid: Grid, cellid: list[tuple[int, ...]], *, k: Any = 1.0,
 
     conn = connections(grid, permeability=k, centers=centers)
     bnd = conn.boundary
-    out: dict[str, list] = {"ghb": [], "chd": [], "wel": [], "hfb": []}
+    out: dict[str, Any] = {"ghb": [], "chd": [], "wel": [], "hfb": [], "maw": None}
     for which, head in _pairs(ghb, "ghb"):
         sel = bnd.where(which)
         if np.any(bnd.distances[sel] <= 0):
@@ -122,50 +136,100 @@ def stress_data(grid: Grid, cellid: list[tuple[int, ...]], *, k: Any = 1.0,
             seen.add(c)
             out["chd"].append([cellid[c], hv])
     if wells is not None and wells is not False:
-        out["wel"] = _wel(grid, cellid, k, wells, well_rates)
-    elif well_rates is not None:
-        raise OptionError("well_rates needs wells (True, or the completions)")
+        ws = _completions(grid, k, wells)
+        if well_package == "wel":
+            if well_heads is not None:
+                raise OptionError("well_heads needs well_package='maw' (WEL takes rates)")
+            out["wel"] = _wel(ws, cellid, well_rates)
+        elif well_package == "maw":
+            if elevations is None:  # pragma: no cover - the writers pass them
+                raise OptionError("MAW needs the cells' top and bottom elevations")
+            out["maw"] = _maw(ws, cellid, well_rates, well_heads, maw_radius, elevations)
+        else:
+            raise OptionError(f"well_package must be 'wel' or 'maw', got {well_package!r}")
+    elif well_rates is not None or well_heads is not None:
+        raise OptionError("well_rates / well_heads need wells (True, or the completions)")
     if hfb is not None and hfb is not False:
         out["hfb"] = _hfb(conn, cellid, hfb, vertical_faces)
     return out
 
 
-def _wel(grid: Grid, cellid: list, k: Any, wells: Any, rates: Any) -> list:
+def _completions(grid: Grid, k: Any, wells: Any) -> list:
     from ..flow.wells import well_completions
 
     if wells is True:
-        ws = well_completions(grid, permeability=k)
-    else:
-        ws = list(wells)
-        if not all(hasattr(w, "well_index") for w in ws):  # paths: complete them here
-            ws = well_completions(grid, ws, permeability=k)
+        return well_completions(grid, permeability=k)
+    ws = list(wells)
+    if not all(hasattr(w, "well_index") for w in ws):  # paths: complete them here
+        ws = well_completions(grid, ws, permeability=k)
+    return ws
+
+
+def _per_well(values: Any, ws: list, what: str) -> list:
+    """One value (or None) per well from a number, a sequence or a name mapping."""
+    names = [w.name for w in ws]
+    if values is None:
+        return [None] * len(ws)
+    if isinstance(values, Mapping):
+        unknown = sorted(set(values) - set(names))
+        if unknown:
+            raise OptionError(f"{what} names unknown well(s) {unknown}; the wells are "
+                              f"{names}")
+        return [values.get(n) for n in names]
+    if np.ndim(values) == 0:
+        return [values] * len(ws)
+    per = list(values)
+    if len(per) != len(ws):
+        raise OptionError(f"{what} needs one value per well ({len(ws)}), got {len(per)}")
+    return per
+
+
+def _well_index(w) -> NDArray[np.float64]:
+    wi = np.asarray(w.well_index, dtype=np.float64)
+    if w.cells.size == 0 or not wi.sum() > 0:
+        raise OptionError(f"well {w.name!r} has no completed cell with a well index")
+    return wi
+
+
+def _wel(ws: list, cellid: list, rates: Any) -> list:
     if rates is None:
         raise OptionError("wells need well_rates: a rate per well [L^3/T, negative "
                           "extracts], by name or one for all")
-    names = [w.name for w in ws]
-    if isinstance(rates, Mapping):
-        unknown = sorted(set(rates) - set(names))
-        if unknown:
-            raise OptionError(f"well_rates names unknown well(s) {unknown}; the wells are "
-                              f"{names}")
-        per = [rates.get(n) for n in names]
-    elif np.ndim(rates) == 0:
-        per = [rates] * len(ws)
-    else:
-        per = list(rates)
-        if len(per) != len(ws):
-            raise OptionError(f"well_rates needs one rate per well ({len(ws)}), got "
-                              f"{len(per)}")
     rows = []
-    for w, q in zip(ws, per):
+    for w, q in zip(ws, _per_well(rates, ws, "well_rates")):
         if q is None:
             continue
-        wi = np.asarray(w.well_index, dtype=np.float64)
-        if w.cells.size == 0 or not wi.sum() > 0:
-            raise OptionError(f"well {w.name!r} has no completed cell with a well index")
+        wi = _well_index(w)
         share = float(q) * wi / wi.sum()
         rows.extend([cellid[c], s] for c, s in zip(w.cells.tolist(), share.tolist()))
     return rows
+
+
+def _maw(ws: list, cellid: list, rates: Any, heads: Any, radius: Any,
+         elevations: tuple[NDArray, NDArray]) -> dict[str, list]:
+    """MAW package data: one multi-aquifer well per completion table, its connections the
+    completed cells with the Peaceman conductance (CONDEQN SPECIFIED: K x well index),
+    controlled by a rate (RATE) or a head (WELL_HEAD)."""
+    top, bot = elevations
+    q = _per_well(rates, ws, "well_rates")
+    h = _per_well(heads, ws, "well_heads")
+    packagedata, connectiondata, perioddata = [], [], []
+    for n, (w, qn, hn) in enumerate(zip(ws, q, h)):
+        if (qn is None) == (hn is None):
+            raise OptionError(f"MAW well {w.name!r} needs exactly one of a rate "
+                              f"(well_rates) and a head (well_heads)")
+        wi = _well_index(w)
+        cells = w.cells.tolist()
+        r = float(w.radius if radius is None else radius)
+        bottom = float(bot[w.cells].min())
+        start = float(top[w.cells].max()) if hn is None else max(float(hn), bottom)
+        packagedata.append([n, r, bottom, start, "SPECIFIED", len(cells)])
+        connectiondata.extend([n, j, cellid[c], float(top[c]), float(bot[c]), float(g), r]
+                              for j, (c, g) in enumerate(zip(cells, wi.tolist())))
+        perioddata.append([n, "RATE", float(qn)] if hn is None
+                          else [n, "WELL_HEAD", float(hn)])
+    return {"packagedata": packagedata, "connectiondata": connectiondata,
+            "perioddata": perioddata}
 
 
 def _hfb(conn, cellid: list, hfb: Any, vertical_faces) -> list:
@@ -198,7 +262,7 @@ def _hfb(conn, cellid: list, hfb: Any, vertical_faces) -> list:
 
 
 def add_packages(gwf: Any, data: dict[str, list]) -> None:
-    """Add the GHB, CHD, WEL and HFB packages that have data to the flopy model."""
+    """Add the GHB, CHD, WEL, HFB and MAW packages that have data to the flopy model."""
     import flopy
 
     if data["ghb"]:
@@ -213,3 +277,9 @@ def add_packages(gwf: Any, data: dict[str, list]) -> None:
     if data["hfb"]:
         flopy.mf6.ModflowGwfhfb(gwf, stress_period_data={0: data["hfb"]},
                                 maxhfb=len(data["hfb"]))
+    if data.get("maw"):
+        maw = data["maw"]
+        flopy.mf6.ModflowGwfmaw(gwf, nmawwells=len(maw["packagedata"]),
+                                packagedata=maw["packagedata"],
+                                connectiondata=maw["connectiondata"],
+                                perioddata={0: maw["perioddata"]})

@@ -143,7 +143,9 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
                        k: ArrayLike = 1.0, strt: ArrayLike | None = None,
                        length_units: str = "meters", exe_name: str = "mf6",
                        areal: Grid | None = None, ghb: Any = None, chd: Any = None,
-                       wells: Any = None, well_rates: Any = None, hfb: Any = None) -> Any:
+                       wells: Any = None, well_rates: Any = None, hfb: Any = None,
+                       well_package: str = "wel", well_heads: Any = None,
+                       maw_radius: float | None = None) -> Any:
     """Write a MODFLOW 6 simulation on the 2D grid ``grid`` (DISV) with flopy, with its
     boundary conditions, wells and fault barriers where asked.
 
@@ -178,7 +180,7 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
         DISV ``LENGTH_UNITS``, default ``"meters"``.
     exe_name : str
         The MODFLOW 6 executable flopy would run (not run here).
-    ghb, chd, wells, well_rates, hfb : optional
+    ghb, chd, wells, well_rates, hfb, well_package, well_heads, maw_radius : optional
         Boundary conditions, wells and barriers (see :func:`write_modflow_disu`, which
         takes the same); they need the 3D cells: a layered grid, or a 2D grid with one
         ``top`` and one bottom per layer (uniform layers).
@@ -295,10 +297,13 @@ def write_modflow_disv(grid: Grid, workspace: str | os.PathLike, *,
         from ._modflow_bc import add_packages, stress_data
 
         cellid = list(zip(lay.tolist(), c2.tolist()))
+        above = np.vstack([t, b[:-1]])
         add_packages(gwf, stress_data(grid_3d, cellid, k=k3, ghb=ghb, chd=chd, wells=wells,
                                       well_rates=well_rates, hfb=hfb,
                                       centers=centers if isinstance(centers, str)
-                                      else "sites"))
+                                      else "sites", well_package=well_package,
+                                      well_heads=well_heads, maw_radius=maw_radius,
+                                      elevations=(above[lay, c2], b[lay, c2])))
     sim.write_simulation(silent=True)
     return sim
 
@@ -410,7 +415,8 @@ def write_modflow_disu(grid: Grid, workspace: str | os.PathLike, *, name: str = 
                        strt: ArrayLike | None = None, centers: str | ArrayLike = "sites",
                        length_units: str = "meters", exe_name: str = "mf6",
                        ghb: Any = None, chd: Any = None, wells: Any = None,
-                       well_rates: Any = None, hfb: Any = None) -> Any:
+                       well_rates: Any = None, hfb: Any = None, well_package: str = "wel",
+                       well_heads: Any = None, maw_radius: float | None = None) -> Any:
     """Write a MODFLOW 6 simulation on any 3D grid (DISU, unstructured) with flopy.
 
     For 3D PEBI grids (``clipped_pebi_3d``, ``composite_pebi_grid_3d``, the hierarchy)
@@ -465,6 +471,15 @@ def write_modflow_disu(grid: Grid, workspace: str | os.PathLike, *, name: str = 
     hfb : float or mapping of fault index to float, optional
         HFB barriers on the fault faces between horizontally connected cells, with that
         hydraulic characteristic [1/T] (barrier K / barrier thickness).
+    well_package : {"wel", "maw"}
+        ``"maw"`` writes the wells as MAW multi-aquifer wells instead of WEL: one per
+        well, a connection per completed cell with the conductance K x Peaceman index
+        (CONDEQN SPECIFIED), so MODFLOW shares the rate among the cells by their heads;
+        a well takes a rate (``well_rates``) or a head (``well_heads``).
+    well_heads : float, sequence or mapping of well name to float, optional
+        MAW: the head of head-controlled wells [L] (``None`` where the well takes a rate).
+    maw_radius : float, optional
+        MAW well radius [L]; default the completions' radius.
 
     Returns
     -------
@@ -493,7 +508,9 @@ def write_modflow_disu(grid: Grid, workspace: str | os.PathLike, *, name: str = 
     flopy.mf6.ModflowGwfnpf(gwf, k=k, k33=k if k33 is None else k33)
     cellid = [(c,) for c in range(grid.num_cells)]
     add_packages(gwf, stress_data(grid, cellid, k=k, ghb=ghb, chd=chd, wells=wells,
-                                  well_rates=well_rates, hfb=hfb, centers=centers))
+                                  well_rates=well_rates, hfb=hfb, centers=centers,
+                                  well_package=well_package, well_heads=well_heads,
+                                  maw_radius=maw_radius, elevations=(d["top"], d["bot"])))
     sim.write_simulation(silent=True)
     return sim
 
