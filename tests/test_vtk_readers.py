@@ -7,7 +7,8 @@ ParaView does):
   coordinates (10^6 m) VTK's sum of tetrahedra from the origin carries its own round-off,
   eps (|x| / h)^2 (~1e-5): the same grid written near the origin agrees to 1e-9.
 * ``vtkCellValidator`` finds no invalid cell but "Nonconvex" ones: the cells that hold
-  the reflex edge of an L-shaped prism, every cell of a folded grid (a bent face is
+  the reflex edge of an L-shaped prism from ``clipped_pebi_3d`` (the 2.5D route,
+  ``clipped_pebi_2d(convex_corners=True)`` then layers, has none), every cell of a folded grid (a bent face is
   concave on one side), and cells convex to round-off (no node 1e-9 h outside a face
   plane) that VTK's tight test flags.  In map coordinates its tests lose the digits they
   need (false "IntersectingEdges", "FacesOrientedIncorrectly"): it is run near the origin.
@@ -75,6 +76,12 @@ def _grid(name):
         L = np.array(L_SHAPE) * 1000.0 + [4.5e5, 6.2e6]
         return pebigrid.clipped_pebi_3d(_prism_sites(L_SHAPE, 300, 1),
                                         (L, -2000.0, -1000.0))
+    if name == "L_layered_convex":   # the 2.5D route to an L-shaped prism, corners kept
+        rng = np.random.default_rng(2)   # convex (clipped_pebi_2d(convex_corners=True))
+        L = np.array(L_SHAPE, float) * 1000.0 + [4.5e5, 6.2e6]
+        g2 = pebigrid.clipped_pebi_2d(rng.random((400, 2)) * 2000.0 + [4.5e5, 6.2e6], L,
+                                      convex_corners=True)
+        return pebigrid.make_layered_grid(g2, [100.0, 200.0], z_top=1000.0)
     if name == "composite":
         fault = np.array([[0.5, 0.0, 0.0], [0.6, 1.0, 0.0], [0.6, 1.0, 1.0], [0.5, 0.0, 1.0]])
         well = np.array([[0.2, 0.3, 0.15], [0.25, 0.5, 0.5], [0.3, 0.7, 0.85]])
@@ -111,7 +118,8 @@ def _read_with_vtk(grid, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["cartesian", "clipped_box", "mirrored_box", "L_prism",
-                                  "composite", "hierarchy", "layered", "folded", "eroded"])
+                                  "L_layered_convex", "composite", "hierarchy", "layered",
+                                  "folded", "eroded"])
 def test_vtk_measures_our_cells(name, tmp_path):
     from dataclasses import replace
 

@@ -620,6 +620,14 @@ def clipped_pebi_3d(sites: ArrayLike, boundary, *, duplicate_tol: float = 1e-9,
         non-convex polyhedron, ``z_top <= z_bottom``, a self-intersecting polygon, a
         tolerance out of range.
 
+    Notes
+    -----
+    A cell of a non-convex prism that holds a reflex vertical edge is not convex (VTK's
+    ``vtkCellValidator`` calls it "Nonconvex"; volumes from the divergence theorem, ours
+    and VTK's ``ComputeVolume``, are right).  For a prism grid whose cells are all convex
+    take the 2.5D route: :func:`clipped_pebi_2d` with ``convex_corners=True`` and
+    :func:`pebigrid.make_layered_grid`.
+
     See Also
     --------
     mirrored_pebi_3d : the same grid of a convex polyhedron, by mirror sites and Qhull.
