@@ -18,6 +18,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
+from .._options import numbers, random_generator
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, rectangle
 from ..grid.core import Grid
@@ -49,10 +50,7 @@ def _domain(domain_size, boundary, origin=(0.0, 0.0)):
 
 
 def _cell_size(cell_size, bnd, per_axis: bool):
-    try:
-        h = np.asarray(cell_size, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise OptionError(f"cell_size must be a number, got {cell_size!r}") from None
+    h = numbers("cell_size", cell_size)
     if h.size == 1:
         h = np.repeat(h, 2)
     if h.shape != (2,) or not per_axis and h[0] != h[1] and np.isfinite(h).all():
@@ -76,7 +74,10 @@ def _check_optimize(optimize):
 
 
 def _check_factor(name, value, lo=0.0, hi=np.inf, lo_open=True, hi_open=False):
-    v = float(value)
+    arr = numbers(name, value)
+    if arr.size != 1:
+        raise OptionError(f"{name} must be one number, got {value!r}")
+    v = float(arr[0])
     ok = np.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
         raise OptionError(f"{name} must lie in {'(' if lo_open else '['}{lo}, "
@@ -1337,7 +1338,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     if background == "cvt":
         origin = None
         if seed:
-            origin = np.array([x0, y0]) + np.random.default_rng(seed).random(2) * h
+            origin = np.array([x0, y0]) + random_generator(seed).random(2) * h
         bg, info, lattice = _graded_background(cons, bnd, field_, h, kind="hex",
                                                max_iter=iters, callback=callback,
                                                origin=origin)

@@ -28,6 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._options import numbers
 from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..geometry.polyhedra import box_domain
@@ -47,11 +48,7 @@ _PROT_CLEAR = 1.6
 
 
 def _cell_size_3d(cell_size, size):
-    try:
-        h = np.asarray(cell_size, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise OptionError(f"cell_size must be a number or (dx, dy, dz), got "
-                                   f"{cell_size!r}") from None
+    h = numbers("cell_size", cell_size, "a number or (dx, dy, dz)")
     if h.size == 1:
         h = np.repeat(h, 3)
     if h.shape != (3,) or not np.all(np.isfinite(h) & (h > 0)):

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._options import random_generator
 from ..errors import PebigridError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -203,6 +204,6 @@ def demo_grid(name: str = "branets", num_sites: int = 3000, seed: int | None = 0
 
     lo = boundary.min(axis=0)
     hi = boundary.max(axis=0)
-    rng = np.random.default_rng(seed)
+    rng = random_generator(seed)
     sites = lo + (hi - lo) * rng.random((int(num_sites), 2))
     return clipped_pebi_2d(sites, boundary)

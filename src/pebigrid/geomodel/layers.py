@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._options import random_generator
 from .._deprecation import renamed
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError
 from ..grid.cells import IndexMaps, remove_cells
@@ -276,7 +277,7 @@ def erode_layers(grid: Grid, compartment: ArrayLike, remove_top: ArrayLike,
 
 
 def _rng(seed):
-    return np.random.default_rng(seed)
+    return random_generator(seed)
 
 
 def _standard_fields(rng, shape: tuple[int, ...], sigma: tuple[float, ...]) -> NDArray:

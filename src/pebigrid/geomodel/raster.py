@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._options import non_negative, positive
+from .._options import non_negative, positive, random_generator
 from ..errors import InvalidGeometryError, OptionError
 
 __all__ = ["RasterSizeFunction", "channelised_field", "raster_contours",
@@ -493,7 +493,7 @@ def channelised_field(shape: tuple[int, int], *, seed: int = 0,
     kc = positive("k_channel", k_channel)
     kb = positive("k_background", k_background)
     sd = non_negative("std_log", std_log)
-    rng = np.random.default_rng(seed)
+    rng = random_generator(seed)
     w = gaussian_filter(rng.standard_normal((ny, nx)), tuple(sig), mode="wrap")
     w = np.abs(w - w.mean())
     channel = w <= np.quantile(w, f)

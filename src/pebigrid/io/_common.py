@@ -97,6 +97,10 @@ def grid_from_arrays(arrays: Mapping[str, NDArray], kind: str, path: str | os.Pa
     if nodes.ndim != 2 or nodes.shape[1] not in (2, 3) or nodes.dtype.kind not in "fiu":
         raise ReadError(f"{prefix}: nodes must be a (num_nodes, 2 or 3) "
                         f"array of float, got shape {nodes.shape} and dtype {nodes.dtype}")
+    if not np.all(np.isfinite(nodes)):
+        bad = int(np.flatnonzero(~np.isfinite(nodes).all(axis=1))[0])
+        raise ReadError(f"{prefix}: node {bad} has a NaN or infinite coordinate "
+                        f"{nodes[bad].tolist()}")
     ints = {name: _as_int(name, arrays[name], prefix)
             for name, (dtype, _) in GRID_ARRAYS.items() if dtype is np.int64}
     try:

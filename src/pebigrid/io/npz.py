@@ -62,6 +62,14 @@ def read(path: str | os.PathLike) -> Grid:
             missing = sorted((set(GRID_ARRAYS) | {"kind"}) - names)
             if missing:
                 raise ReadError(f"{prefix}: missing arrays {', '.join(missing)}")
+            _check_members(p, prefix)
+            if "pebigrid_npz_version" in names:
+                version = np.asarray(data["pebigrid_npz_version"])
+                if version.size != 1 or version.dtype.kind not in "iu" or \
+                        int(version.ravel()[0]) > FORMAT_VERSION:
+                    raise ReadError(f"{prefix}: pebigrid_npz_version {version.tolist()} is "
+                                    f"not one this reader knows (<= {FORMAT_VERSION}); "
+                                    f"upgrade pebigrid")
             arrays = {name: data[name] for name in GRID_ARRAYS}
             kind = str(data["kind"])
             extra = {p: {n[len(p):]: data[n] for n in data.files if n.startswith(p)}
@@ -72,3 +80,29 @@ def read(path: str | os.PathLike) -> Grid:
         raise ReadError(f"{prefix}: corrupt or truncated file ({err})") from err
     return grid_from_arrays(arrays, kind, p, " as a pebigrid .npz archive",
                             cell_data=extra["cell_data."], face_data=extra["face_data."])
+
+
+def _check_members(path, prefix: str) -> None:
+    """Refuse an archive whose array headers claim more data than their members hold (a
+    corrupt or hostile header would otherwise make numpy allocate it first)."""
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with z.open(info) as f:
+                try:
+                    version = np.lib.format.read_magic(f)
+                    if version not in ((1, 0), (2, 0)):
+                        continue   # numpy reads and checks other versions itself
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(f)
+                except (ValueError, OSError, EOFError) as err:
+                    raise ReadError(f"{prefix}: corrupt header of "
+                                    f"{info.filename[:-4]!r} ({err})") from None
+                header = f.tell()
+            claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if claimed > info.file_size - header:
+                raise ReadError(
+                    f"{prefix}: array {info.filename[:-4]!r} claims shape {shape} "
+                    f"({claimed} bytes) but its member holds {info.file_size - header}")

@@ -786,11 +786,22 @@ class _Decoder:
         else:
             raise ReadError(f"{self.prefix}: array {name!r} has unknown format {fmt!r} "
                             f"(expected ascii, binary or appended)")
-        ncomp = int(elem.get("NumberOfComponents", "1"))
+        try:
+            ncomp = int(elem.get("NumberOfComponents", "1"))
+            ntup = elem.get("NumberOfTuples")
+            ntup = None if ntup is None else int(ntup)
+        except ValueError as err:
+            raise ReadError(f"{self.prefix}: array {name!r} has a non-integer "
+                            f"NumberOfComponents or NumberOfTuples ({err})") from None
+        if ncomp < 1:
+            raise ReadError(f"{self.prefix}: array {name!r} has NumberOfComponents={ncomp}")
+        if values.size % ncomp:
+            raise ReadError(f"{self.prefix}: array {name!r} has {values.size} values, "
+                            f"not a multiple of its {ncomp} components")
+        if ntup is not None and dtype.kind != "U" and ntup * ncomp != values.size:
+            raise ReadError(f"{self.prefix}: array {name!r} declares {ntup} tuples of "
+                            f"{ncomp} but holds {values.size} values")
         if ncomp > 1:
-            if values.size % ncomp:
-                raise ReadError(f"{self.prefix}: array {name!r} has {values.size} values, "
-                                f"not a multiple of its {ncomp} components")
             values = values.reshape(-1, ncomp)
         return values
 

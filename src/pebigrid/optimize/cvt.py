@@ -63,6 +63,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._options import random_generator
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..grid.core import Grid
@@ -658,7 +659,7 @@ def _as_circles(forbidden_circles, dom: _Domain):
 
 
 def _random_sites(n: int, dom: _Domain, feas: _Feasible, seed) -> NDArray[np.float64]:
-    rng = np.random.default_rng(0 if seed is None else seed)
+    rng = random_generator(0 if seed is None else seed)
     lo = dom.hull.xy.min(axis=0)
     hi = dom.hull.xy.max(axis=0)
     frac = dom.bnd.area / float(np.prod(hi - lo))

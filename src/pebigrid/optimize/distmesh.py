@@ -66,7 +66,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from .._options import positive
+from .._options import positive, random_generator
 from ..errors import ConvergenceWarning, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
 from ..geometry.triangulation import MovingDelaunay as _Triangulation
@@ -692,7 +692,7 @@ def _lattice_points(fd, fh, bbox, centre, h0, geps, seed, fixed):
     lo = (x0 - centre[0], y0 - centre[1])
     hi = (x1 - centre[0], y1 - centre[1])
     free, d_free = _lattice(fd, lo, hi, h0, geps)
-    rng = np.random.default_rng(seed)
+    rng = random_generator(seed)
     if free.shape[0]:
         h_free = fh(free)
         h_min = h_free.min()

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .._options import flags
 from .._deprecation import renamed
 from ..errors import OptionError
 
@@ -77,7 +78,7 @@ def line_sites_2d(cell_constraints, cell_size, *, prot_layer: bool = False, prot
     if not (np.isfinite(h0) and h0 > 0):
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     cell_constraints = as_polylines(cell_constraints, "cell_constraints", allow_points=True)
-    interp = np.broadcast_to(np.asarray(interpolate_cc, dtype=bool), (len(cell_constraints),))
+    interp = flags("interpolate_cc", interpolate_cc, len(cell_constraints))
     sites, spacing, owner, normals = [], [], [], []
     for c, path in enumerate(cell_constraints):
         path = np.asarray(path, dtype=float).reshape(-1, 2)

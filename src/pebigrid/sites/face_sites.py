@@ -28,6 +28,7 @@ import shapely
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from .._options import flags
 from .._deprecation import renamed
 from ..errors import ConstraintConflictError, OptionError
 from ..geometry.graph import lowest_in_component
@@ -461,8 +462,7 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     face_constraints = as_polylines(face_constraints, "face_constraints")
     nlines = len(face_constraints)
-    interp = np.broadcast_to(np.asarray(interpolate_fc, dtype=bool), (nlines,)).copy() \
-        if nlines else np.zeros(0, bool)
+    interp = flags("interpolate_fc", interpolate_fc, nlines)
     bnd = as_boundary(boundary) if boundary is not None else None
     if pieces is None:
         split = split_at_intersections_2d(face_constraints, (), boundary=boundary)

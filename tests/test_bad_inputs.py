@@ -1,0 +1,119 @@
+"""Bad input gets a pebigrid error (a ValueError) naming the problem, at once: options that
+are not numbers, seeds that are not seeds, per-constraint flags of the wrong length, and
+corrupt files (issue 15)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import pebigrid
+from pebigrid.errors import OptionError, ReadError
+
+FAULT = [[[0.2, 0.3], [0.7, 0.6]]]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: pebigrid.pebi_grid_2d("0.1", (1, 1)), "cell_size must be a number, got '0.1'"),
+    (lambda: pebigrid.composite_pebi_grid_2d("0.1", (1, 1)), "cell_size must be a number"),
+    (lambda: pebigrid.composite_pebi_grid_3d("0.1", (1, 1, 1)), "cell_size must be a number"),
+    (lambda: pebigrid.pebi_grid_2d(True, (1, 1)), "cell_size must be a number"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), seed="x"), "seed must be None"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), seed=-3), "seed must be None"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), seed=1.5), "seed must be None"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), face_constraints=FAULT,
+                                   interpolate_fc=[True, False]),
+     r"interpolate_fc must be one bool or one per constraint \(1\)"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), face_constraints=FAULT,
+                                   interpolate_fc="yes"), "interpolate_fc must be one bool"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), cell_constraints=[[[0.5, 0.5]]],
+                                   interpolate_cc=[1, 1]), "interpolate_cc must be one bool"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), fc_factor="1"), "fc_factor"),
+])
+def test_bad_options_are_named_at_once(call, match):
+    t0 = time.perf_counter()
+    with pytest.raises(OptionError, match=match) as info:
+        call()
+    assert isinstance(info.value, ValueError)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_seeds_that_are_seeds_give_the_same_grid():
+    a = pebigrid.pebi_grid_2d(0.2, (1, 1), seed=np.int64(7))
+    b = pebigrid.pebi_grid_2d(0.2, (1, 1), seed=7)
+    assert np.array_equal(a.nodes, b.nodes)
+
+
+# --------------------------------------------------------------------------- corrupt files
+def _grid():
+    return pebigrid.cartesian_grid_3d((2, 2, 2), (2.0, 2.0, 2.0))
+
+
+def _npz_with(tmp_path, **changes):
+    path = tmp_path / "g.npz"
+    pebigrid.write(_grid(), path)
+    data = dict(np.load(path, allow_pickle=False))
+    data.update(changes)
+    np.savez(path, **data)
+    return path
+
+
+def _quick_read_error(path, match):
+    t0 = time.perf_counter()
+    with pytest.raises(ReadError, match=match):
+        pebigrid.read(path)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_npz_with_nan_nodes(tmp_path):
+    nodes = _grid().nodes.copy()
+    nodes[3, 1] = np.nan
+    _quick_read_error(_npz_with(tmp_path, nodes=nodes), "node 3 has a NaN")
+
+
+def test_npz_of_a_future_version(tmp_path):
+    path = _npz_with(tmp_path, pebigrid_npz_version=np.array(99, dtype=np.int64))
+    _quick_read_error(path, "pebigrid_npz_version 99")
+
+
+def test_npz_whose_header_claims_a_huge_shape(tmp_path):
+    import zipfile
+
+    path = tmp_path / "g.npz"
+    pebigrid.write(_grid(), path)
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    raw = members["nodes.npy"]
+    n = _grid().num_nodes
+    members["nodes.npy"] = raw.replace(f"({n}, 3)".encode(), b"(40000000000, 3)", 1)
+    with zipfile.ZipFile(path, "w") as z:
+        for name, blob in members.items():
+            z.writestr(name, blob)
+    _quick_read_error(path, "claims shape")
+
+
+def test_mat_with_nan_coordinates(tmp_path):
+    from scipy.io import loadmat, savemat
+
+    path = tmp_path / "g.mat"
+    pebigrid.write(_grid(), path, vertical="as-is")
+    m = loadmat(path)
+    m["G"][0, 0]["nodes"][0, 0]["coords"][2, 0] = np.nan
+    savemat(path, {"G": m["G"]})
+    _quick_read_error(path, "node 2 has a NaN")
+
+
+def test_vtu_whose_tuple_counts_lie(tmp_path):
+    path = tmp_path / "g.vtu"
+    pebigrid.write(_grid(), path, compress=False)
+    text = path.read_text()
+    n = _grid().num_faces
+    lie = text.replace(f'Name="face_constraint" NumberOfComponents="1" '
+                       f'NumberOfTuples="{n}"',
+                       f'Name="face_constraint" NumberOfComponents="1" '
+                       f'NumberOfTuples="{n + 5}"', 1)
+    assert lie != text
+    path.write_text(lie)
+    _quick_read_error(path, "declares .* tuples")
