@@ -117,3 +117,37 @@ def test_vtu_whose_tuple_counts_lie(tmp_path):
     assert lie != text
     path.write_text(lie)
     _quick_read_error(path, "declares .* tuples")
+
+
+# --------------------------------------------------------------------------- work budget
+@pytest.mark.parametrize("call, match", [
+    (lambda: pebigrid.pebi_grid_2d(1e-9, (1, 1)), "cell_size 1e-09 .* about 1e\\+18 cells"),
+    (lambda: pebigrid.composite_pebi_grid_2d(1e-5, (1, 1)), "about 1e\\+10 cells"),
+    (lambda: pebigrid.pebi_grid_2d(0.1, (1, 1), face_constraints=FAULT, fc_factor=1e-8),
+     "fc_factor 1e-08"),
+    (lambda: pebigrid.composite_pebi_grid_3d(1e-4, (1, 1, 1)), "about 1e\\+12 cells"),
+    (lambda: pebigrid.pebi_grid_2d(1.0, (1e6, 1e6), origin=(4e5, 6e6)), "max_cells"),
+    (lambda: pebigrid.pebi_grid_2d(0.05, (1, 1), max_cells=10), "more than max_cells = 10"),
+])
+def test_builds_past_the_cell_budget_are_refused_before_allocating(call, match):
+    t0 = time.perf_counter()
+    with pytest.raises(OptionError, match=match):
+        call()
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_the_budget_can_be_raised():
+    g = pebigrid.pebi_grid_2d(0.25, (1, 1), max_cells=float("inf"))
+    assert g.num_cells > 0
+    with pytest.raises(OptionError, match="max_cells must be"):
+        pebigrid.pebi_grid_2d(0.25, (1, 1), max_cells="many")
+
+
+def test_case_file_cell_size_past_the_budget(tmp_path):
+    from pebigrid.cli import main
+
+    case = tmp_path / "c.toml"
+    case.write_text('[domain]\nsize = [1.0, 1.0]\n[grid]\ncell_size = 1e-9\n')
+    t0 = time.perf_counter()
+    assert main(["build", str(case), "-o", str(tmp_path / "g.vtu"), "-q"]) != 0
+    assert time.perf_counter() - t0 < 5.0

@@ -19,6 +19,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from .._options import numbers, random_generator
+from .budget import check_cells, polyline_length
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, rectangle
 from ..grid.core import Grid
@@ -71,6 +72,16 @@ def _check_optimize(optimize):
     if optimize not in (None, "cvt"):
         raise OptionError(f"optimize must be None or 'cvt', got {optimize!r}")
     return optimize
+
+
+def _check_budget(bnd, hx, hy, faults, fc, wells, cc, max_cells):
+    """Refuse, before allocating, a build estimated past ``max_cells`` (builders.budget)."""
+    x0, y0, x1, y1 = bnd.bounds
+    h = min(hx, hy)
+    estimate = (bnd.polygon.area / (hx * hy) + 2.0 * polyline_length(faults) / (fc * h)
+                + polyline_length(wells) / (cc * h))
+    check_cells(estimate, max_cells, f"cell_size {h:g} (fc_factor {fc:g}, cc_factor "
+                                     f"{cc:g}) on a {x1 - x0:g} x {y1 - y0:g} domain")
 
 
 def _check_factor(name, value, lo=0.0, hi=np.inf, lo_open=True, hi_open=False):
@@ -1019,7 +1030,8 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                            mlq_level_steps=None, optimize=None,
                            optimize_options=None, gradation: float = 0.25,
                            join_gaps: float = 0.25, max_iter: int = 15,
-                           convex_corners: bool = True) -> Grid:
+                           convex_corners: bool = True,
+                           max_cells: float | None = None) -> Grid:
     """PEBI grid with a Cartesian background that conforms to faults and wells.
 
     The background is a quadtree of square cells, as large as ``cell_size`` where
@@ -1077,6 +1089,10 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         Voronoi diagram and each cell there is a convex piece of the corner's wedge
         (:func:`pebigrid.sites.corner_sites.reflex_corner_sites`; MRST's
         ``computeGeometry`` and VTK measure non-convex cells wrongly).
+    max_cells : float, optional
+        Refuse (``OptionError``, before allocating anything) a build estimated to make
+        more cells than this, default :data:`pebigrid.builders.budget.MAX_CELLS` (20
+        million); ``float("inf")`` switches the check off.
     gradation : float, default 0.25
         Largest growth of the cell size per unit length: neighbouring cells differ in
         size by at most about ``1 + gradation``.  The size field starts from
@@ -1115,6 +1131,8 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     h = _cell_size(cell_size, bnd, per_axis=True)
     fc = _check_factor("fc_factor", fc_factor)
     cc = _check_factor("cc_factor", cc_factor)
+    _check_budget(bnd, float(h[0]), float(h[1]), face_constraints, fc, cell_constraints, cc,
+                  max_cells)
     _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
     _check_optimize(optimize)
     grad = _check_factor("gradation", gradation)
@@ -1187,7 +1205,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
                  seed: int = 0, max_iter: int | None = None, callback=None, optimize=None,
                  optimize_options=None, size_function=None, gradation: float = 0.25,
                  join_gaps: float = 0.25, background: str = "cvt",
-                 convex_corners: bool = True) -> Grid:
+                 convex_corners: bool = True, max_cells: float | None = None) -> Grid:
     """PEBI grid with an unstructured, graded background that conforms to faults and
     wells.
 
@@ -1255,6 +1273,10 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         Voronoi diagram and each cell there is a convex piece of the corner's wedge
         (:func:`pebigrid.sites.corner_sites.reflex_corner_sites`; MRST's
         ``computeGeometry`` and VTK measure non-convex cells wrongly).
+    max_cells : float, optional
+        Refuse (``OptionError``, before allocating anything) a build estimated to make
+        more cells than this, default :data:`pebigrid.builders.budget.MAX_CELLS` (20
+        million); ``float("inf")`` switches the check off.
     gradation : float, default 0.25
         Largest growth of the cell size per unit length: neighbouring cells differ in
         size by at most about ``1 + gradation``.  The size field starts from
@@ -1288,6 +1310,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     h = float(_cell_size(cell_size, bnd, per_axis=False)[0])
     fc = _check_factor("fc_factor", fc_factor)
     cc = _check_factor("cc_factor", cc_factor)
+    _check_budget(bnd, h, h, face_constraints, fc, cell_constraints, cc, max_cells)
     _check_factor("circle_factor", circle_factor, 0.5, 1.0, True, True)
     _check_optimize(optimize)
     grad = _check_factor("gradation", gradation)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._options import numbers
+from .budget import check_cells, polyline_length, surface_area
 from .._deprecation import renamed
 from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
 from ..geometry.polyhedra import box_domain
@@ -68,6 +69,22 @@ def _lattice_3d(origin, size, h):
     return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]), n
 
 
+def _check_budget_3d(size, h, faults, fc, wells, cc, max_cells):
+    """Refuse, before allocating, a build estimated past ``max_cells`` (builders.budget)."""
+    try:
+        fc, cc = float(fc), float(cc)
+    except (TypeError, ValueError):
+        return   # the builder names bad factors itself
+    if not (fc > 0 and cc > 0):
+        return
+    hm = float(np.min(h))
+    estimate = (float(np.prod(size)) / float(np.prod(h))
+                + 2.0 * surface_area(faults) / (fc * hm) ** 2
+                + polyline_length(wells) / (cc * hm))
+    check_cells(estimate, max_cells, f"cell_size {hm:g} on a "
+                                     f"{' x '.join(f'{v:g}' for v in size)} box")
+
+
 @renamed(cc_size_function="cc_rho", fc_offset="offset_factor")
 def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike, *,
                            face_constraints: Sequence = (),
@@ -77,7 +94,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
                            prot_layer: bool = False, prot_d: float | None = None,
                            fc_factor: float = 1.0, fc_rho: Callable | None = None,
                            offset_factor: float = 0.3,
-                           origin: ArrayLike = (0.0, 0.0, 0.0)) -> Grid:
+                           origin: ArrayLike = (0.0, 0.0, 0.0),
+                           max_cells: float | None = None) -> Grid:
     """3D PEBI grid of a box with a Cartesian background whose cells trace well paths.
 
     Parameters
@@ -128,6 +146,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         the vertex spheres, :func:`pebigrid.surface_sites_3d`'s ``offset_factor``).
     origin : (3,) float [m], default (0, 0, 0)
         Lower corner of the box (map coordinates need no shifting by the caller).
+    max_cells : float, optional
+        Refuse (``OptionError``, before allocating anything) a build estimated to make
+        more cells than this, default :data:`pebigrid.builders.budget.MAX_CELLS` (20
+        million); ``float("inf")`` switches the check off.
 
     Returns
     -------
@@ -193,6 +215,8 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         raise InvalidGeometryError("face_constraints must be a sequence of surfaces") from None
     o, size = box_domain(domain_size, origin)
     h = _cell_size_3d(cell_size, size)
+    _check_budget_3d(size, h, face_constraints, fc_factor, cell_constraints, cc_factor,
+                     max_cells)
     fcf = float(fc_factor)
     if not (np.isfinite(fcf) and fcf > 0):
         raise OptionError(f"fc_factor must be positive, got {fc_factor!r}")
