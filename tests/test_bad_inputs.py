@@ -151,3 +151,39 @@ def test_case_file_cell_size_past_the_budget(tmp_path):
     t0 = time.perf_counter()
     assert main(["build", str(case), "-o", str(tmp_path / "g.vtu"), "-q"]) != 0
     assert time.perf_counter() - t0 < 5.0
+
+
+# --------------------------------------------------------------------------- no silent loss
+BUILDERS = [pebigrid.pebi_grid_2d, pebigrid.composite_pebi_grid_2d]
+
+
+@pytest.mark.parametrize("builder", BUILDERS)
+@pytest.mark.parametrize("well", [[[0.5, 0.53]], [[0.5, 0.5]], [[0.3, 0.505]],
+                                  [[0.25, 0.5], [0.7, 0.5]]])
+def test_a_well_at_a_fault_keeps_its_cells_and_says_so(builder, well):
+    """A well closer to a fault than the fault's circles (or along it) gets no sites of
+    its own; the fault cells it lies in carry its label, with a warning."""
+    with pytest.warns(UserWarning, match="too close to a face constraint"):
+        g = builder(0.05, (1, 1), face_constraints=[[[0.2, 0.5], [0.8, 0.5]]],
+                    cell_constraints=[well])
+    cells = g.info["well_cells"][0]
+    assert cells.size > 0 and np.all(g.cell_constraint[cells] == 0)
+    assert g.info["wells_in_fault_cells"] == [0]
+    if len(well) == 1:   # the cell holding the point: its site is the nearest
+        d = np.linalg.norm(g.sites - well[0], axis=1)
+        assert cells.tolist() == [int(np.argmin(d))]
+    from pebigrid.testing import assert_valid_grid
+
+    assert_valid_grid(g)
+
+
+@pytest.mark.parametrize("builder", BUILDERS)
+@pytest.mark.parametrize("shift", [0.0, 5e5])
+def test_a_fault_ending_5e_9_from_the_boundary(builder, shift):
+    """It used to stop on an internal topology error; now a valid grid."""
+    from pebigrid.testing import assert_valid_grid
+
+    g = builder(0.05, (1, 1), origin=(shift, shift),
+                face_constraints=[[[5e-9 + shift, 0.3 + shift], [0.7 + shift, 0.6 + shift]]])
+    assert_valid_grid(g, domain_measure=1.0)
+    assert (g.face_constraint == 0).any()

@@ -13,6 +13,7 @@ silently lost conformity.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import shapely
@@ -517,9 +518,54 @@ class _Constraints:
                    cell_constraint=cell_label, boundary_segment=g.boundary_segment,
                    site_index=g.site_index, kind=kind, _info=info)
         if self.num_cells:  # the well cells need the grid itself
+            out = self._keep_lost_wells(out)
             out = dataclasses.replace(out, _info=dict(
-                info, well_cells=self._well_cells(out), well_paths=self._well_paths()))
+                out.info, well_cells=self._well_cells(out), well_paths=self._well_paths()))
         return out
+
+    def _keep_lost_wells(self, g):
+        """A well none of whose sites survived (all inside faults' conformity circles: a
+        point well closer to a fault than its circles' radius) is not lost: the cells it
+        lies in are labelled with it (fault cells; for a point well the cell holding the
+        point, whose site is the nearest), and a warning says so
+        (``G.info["wells_in_fault_cells"]``)."""
+        from scipy.spatial import cKDTree
+
+        label = g.cell_constraint.copy()
+        moved = []
+        for c, path in enumerate(self.paths):
+            if (label == c).any():
+                continue
+            p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+            cells = np.zeros(0, np.int64)
+            if len(p) > 1:
+                from ..grid.paths import path_cells_2d
+
+                cells = np.asarray(path_cells_2d(g, p), dtype=np.int64)
+            if cells.size == 0:  # a point, or a path along faces: the cells of the
+                seg = np.linalg.norm(np.diff(p, axis=0), axis=1)   # nearest sites
+                step = 0.1 * float(np.sqrt(np.min(g.geometry.cell_volumes)))
+                n = np.maximum(2, np.ceil(seg / step).astype(int)) \
+                    if len(p) > 1 else np.zeros(0, int)
+                pts = np.vstack([p[:1]] + [p[k] + np.linspace(0, 1, m)[1:, None] *
+                                           (p[k + 1] - p[k]) for k, m in enumerate(n)])
+                near = np.asarray(cKDTree(g.sites).query(pts)[1]).reshape(-1)
+                cells = near[np.sort(np.unique(near, return_index=True)[1])]
+            cells = cells[label[cells] < 0]
+            if cells.size == 0:
+                continue
+            label[cells] = c
+            moved.append(c)
+            warnings.warn(
+                f"cell constraint {c} (a well at ({p[0, 0]:.10g}, {p[0, 1]:.10g})) lies "
+                f"too close to a face constraint for well sites of its own: its cells are "
+                f"the fault cells {cells[:5].tolist()}{' ...' if cells.size > 5 else ''}, "
+                f"labelled with it (G.info['wells_in_fault_cells'])", UserWarning,
+                stacklevel=4)
+        if not moved:
+            return g
+        return dataclasses.replace(g, cell_constraint=label,
+                                   _info=dict(g.info, wells_in_fault_cells=moved))
 
     def _label_faces(self, g, cell_of_site):
         fs = self.fs
@@ -576,10 +622,17 @@ class _Constraints:
             path_cells_2d = None
         out = []
         for c, path in enumerate(self.paths):
+            cells = np.zeros(0, np.int64)
             if path_cells_2d is not None and len(path) > 1:
-                out.append(np.asarray(path_cells_2d(g, path), dtype=np.int64))
-            else:
-                out.append(np.flatnonzero(g.cell_constraint == c))
+                cells = np.asarray(path_cells_2d(g, path), dtype=np.int64)
+            if cells.size == 0:  # a point well, or a path along faces: its labelled cells,
+                cells = np.flatnonzero(g.cell_constraint == c)   # in order along it
+                p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+                if len(p) > 1 and cells.size > 1:
+                    line = shapely.LineString(p)
+                    along = shapely.line_locate_point(line, shapely.points(g.sites[cells]))
+                    cells = cells[np.argsort(along, kind="stable")]
+            out.append(cells)
         return out
 
 
