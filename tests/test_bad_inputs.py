@@ -187,3 +187,35 @@ def test_a_fault_ending_5e_9_from_the_boundary(builder, shift):
                 face_constraints=[[[5e-9 + shift, 0.3 + shift], [0.7 + shift, 0.6 + shift]]])
     assert_valid_grid(g, domain_measure=1.0)
     assert (g.face_constraint == 0).any()
+
+
+# --------------------------------------------------------------------------- 3D messages
+def test_a_two_vertex_fault_is_not_read_as_a_triangulated_surface():
+    with pytest.raises(pebigrid.InvalidGeometryError, match="has 2 vertices"):
+        pebigrid.composite_pebi_grid_3d(0.2, (1, 1, 1),
+                                        face_constraints=[[[0.2, 0.2, 0.2], [0.8, 0.8, 0.8]]])
+
+
+def test_fracture_grid_3d_advice_names_its_own_options():
+    """The hierarchy's steps take gamma and h0; fracture_grid_3d takes gamma_factors and
+    cell_size, and its messages say so."""
+    surf = [[[0.1, 0.1, 0.5], [0.9, 0.1, 0.5], [0.9, 0.9, 0.5], [0.1, 0.9, 0.5]],
+            [[0.5, 0.5, 0.45], [0.5, 0.52, 0.45], [0.5, 0.52, 0.55], [0.5, 0.5, 0.55]]]
+    with pytest.raises(pebigrid.PebigridError, match="cell_size") as info:
+        pebigrid.fracture_grid_3d(0.1, (1, 1, 1), face_constraints=surf)
+    text = str(info.value)
+    assert "fracture_grid_3d" in text
+    if "gamma" in text:
+        assert "gamma_factors" in text
+
+
+def test_box_angle_message_does_not_contradict_itself():
+    from pebigrid.sites.face_sites_3d import _sharp_box_message
+
+    steep = _sharp_box_message(0, np.array([0.5, 0.5, 0.0]), np.array([0.0, 0.92, 0.38]),
+                               np.zeros(3), np.ones(3))
+    assert "68 degrees" in steep and "60 degrees and more" not in steep
+    assert "edge of the box" in steep
+    flat = _sharp_box_message(0, np.array([0.5, 0.5, 0.0]), np.array([0.0, 0.38, 0.92]),
+                              np.zeros(3), np.ones(3))
+    assert "23 degrees" in flat and "so sharp an angle" in flat

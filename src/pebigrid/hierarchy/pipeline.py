@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InvalidGeometryError, OptionError
+from ..errors import InvalidGeometryError, OptionError, PebigridError
 from ..grid.core import Grid
 from .intersections import surface_intersections_3d
 from .line_grid import line_grid_3d
@@ -88,9 +88,21 @@ def fracture_grid_3d(cell_size: float, domain_size: ArrayLike, *,
         raise OptionError(f"cell_size must be a positive number, got {cell_size!r}")
     surfaces = [np.asarray(s, dtype=float) for s in face_constraints]
     gamma = ds / g
-    inter = surface_intersections_3d(surfaces)
-    g1 = line_grid_3d(inter, gamma[0], ds)
-    g2 = surface_grid_3d(surfaces, g1, inter, ds, gamma[1], seed=seed)
-    G = volume_grid_3d(domain_size, surfaces, g2, ds, gamma[2], origin=origin,
-                       min_gamma=min_gamma)
+    try:
+        inter = surface_intersections_3d(surfaces)
+        g1 = line_grid_3d(inter, gamma[0], ds)
+        g2 = surface_grid_3d(surfaces, g1, inter, ds, gamma[1], seed=seed)
+        G = volume_grid_3d(domain_size, surfaces, g2, ds, gamma[2], origin=origin,
+                           min_gamma=min_gamma)
+    except PebigridError as err:  # the steps' advice names their gamma, ours does not
+        text = str(err)
+        if "gamma" in text and "gamma_factors" not in text:
+            raise type(err)(
+                f"{text} (in fracture_grid_3d: gamma = cell_size / gamma_factors, "
+                f"(line, surface, volume) = ({', '.join(f'{v:.3g}' for v in gamma)}); "
+                f"raise gamma_factors, or give a smaller cell_size)") from err
+        if "h0" in text:
+            raise type(err)(f"{text} (in fracture_grid_3d h0 is cell_size = {ds:g}: give a "
+                            f"smaller cell_size)") from err
+        raise
     return replace(G, _info=dict(G.info, intersections=inter, grids_1d=g1, grids_2d=g2))

@@ -126,6 +126,15 @@ class SurfaceSites3D:
 # ----------------------------------------------------------------------------- input
 def _as_surface(s, k: int):
     """``("polygon", (p, 3))`` or ``("mesh", points, triangles)``."""
+    try:
+        two = np.asarray(s, dtype=float).shape == (2, 3)
+    except (TypeError, ValueError):
+        two = False
+    if two:  # two points, not (points, triangles)
+        raise InvalidGeometryError(
+            f"face_constraints[{k}] has 2 vertices: a fault is a planar polygon of at "
+            f"least 3 vertices (k, 3), or a triangulated surface (points (m, 3), "
+            f"triangles (t, 3))")
     if isinstance(s, (tuple, list)) and len(s) == 2:
         try:
             pts = np.asarray(s[0], dtype=float)
@@ -818,11 +827,15 @@ def _sharp_box_message(k, x, normal, lo, hi):
     j = int(np.argmin(np.abs(gap)))
     axis, value = j % 3, (lo if j < 3 else hi)[j % 3]
     angle = float(np.degrees(np.arcsin(min(1.0, np.sqrt(max(0.0, 1 - normal[axis] ** 2))))))
-    return (f"face_constraints[{k}] meets the box face {'xyz'[axis]} = {value:.6g} at "
-            f"{angle:.0f} degrees near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}): its fault sites "
-            f"cannot be kept inside the domain (or their mirror images out of the vertex "
-            f"spheres) at so sharp an angle; fault-box angles of 60 degrees and more are "
-            f"supported -- end the fault inside the domain or extend the domain")
+    where = (f"face_constraints[{k}] meets the box face {'xyz'[axis]} = {value:.6g} at "
+             f"{angle:.0f} degrees near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}): its fault "
+             f"sites cannot be kept inside the domain (or their mirror images out of the "
+             f"vertex spheres)")
+    if angle < 60.0:
+        return (f"{where} at so sharp an angle (60 degrees and more work) -- end the fault "
+                f"inside the domain or extend the domain")
+    return (f"{where} so close to another box face or an edge of the box -- end the fault "
+            f"farther from the box's edges, or extend the domain")
 
 
 def surface_conflict_removal_3d(points: ArrayLike, centres: ArrayLike,
