@@ -219,3 +219,34 @@ def test_box_angle_message_does_not_contradict_itself():
     flat = _sharp_box_message(0, np.array([0.5, 0.5, 0.0]), np.array([0.0, 0.38, 0.92]),
                               np.zeros(3), np.ones(3))
     assert "23 degrees" in flat and "so sharp an angle" in flat
+
+
+def test_conformity_check_takes_round_off_on_a_short_piece_as_covered():
+    """A fault piece 2e-5 long inside the domain, its face 3e-11 short of the boundary
+    (round-off of the clipping), is conforming; 1e-8 short it is not (the sweep's three
+    'invalid' cases were the former)."""
+    from dataclasses import replace
+
+    from pebigrid.errors import InvalidGridError
+    from pebigrid.testing import assert_face_conformity
+
+    box = [[0, 0], [2, 0], [2, 1], [0, 1]]
+    ny = 50000                            # rows 2e-5 high
+    piece = [[[1.0, 1.0 - 2e-5], [1.0, 1.0 + 1e-5]]]
+    base = pebigrid.cartesian_grid_2d((2, ny), (2.0, 1.0))
+    fn = base.face_nodes.indices.reshape(-1, 2)
+    xy = base.nodes[fn]
+    top_face = int(np.flatnonzero(np.all(np.isclose(xy[:, :, 0], 1.0), axis=1) &
+                                  np.isclose(xy[:, :, 1].max(axis=1), 1.0))[0])
+    for gap, ok in ((3e-11, True), (1e-8, False)):
+        nodes = base.nodes.copy()
+        top = int(np.flatnonzero((nodes[:, 0] == 1.0) & (nodes[:, 1] == 1.0))[0])
+        nodes[top, 1] -= gap
+        label = np.full(base.num_faces, -1)
+        label[top_face] = 0               # the interior face x = 1 of the top row
+        g = replace(base, nodes=nodes, face_constraint=label)
+        if ok:
+            assert_face_conformity(g, piece, boundary=box)
+        else:
+            with pytest.raises(InvalidGridError, match="covered to a fraction"):
+                assert_face_conformity(g, piece, boundary=box)

@@ -551,7 +551,9 @@ def assert_face_conformity(grid: Grid, face_constraints, *, boundary=None, tol: 
     tol : float, default 1e-9
         Relative distance within which a face node lies on its constraint.
     min_fraction : float, default 1 - 1e-9
-        Smallest acceptable covered fraction.
+        Smallest acceptable covered fraction; an uncovered length of at most ``tol``
+        times the bounding-box diagonal passes too (round-off where a short piece of a
+        constraint is cut at the boundary).
 
     Raises
     ------
@@ -599,7 +601,10 @@ def assert_face_conformity(grid: Grid, face_constraints, *, boundary=None, tol: 
               f"lie on it: a node is {d:.6g} from it ({rel:.3g} of the bounding-box "
               f"diagonal, expected <= {tol:.3g}); nodes {tuple(map(tuple, xy.tolist()))}; "
               f"{r.num_off[c]} of the {r.num_faces[c]} faces labelled {c} are off it")
-    low = np.flatnonzero(~(r.fraction >= min_fraction))
+    # a constraint's uncovered length within tol of the diagonal is round-off (a piece of
+    # a fault 1e-5 long inside the domain, cut at the boundary, is "covered to 0.999997")
+    low = np.flatnonzero(~((r.fraction >= min_fraction) |
+                           (r.length - r.covered <= tol * r.diameter)))
     if low.size:
         c = int(low[0])
         miss = r.uncovered[c]
