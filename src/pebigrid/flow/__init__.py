@@ -18,6 +18,7 @@ _NAMES = {
     "WellCompletion": ".wells",
     "well_completions": ".wells",
     "peaceman_well_index": ".wells",
+    "per_well": ".wells",
     "vertical_well": ".wells",
     "write_completions_csv": ".wells",
 }

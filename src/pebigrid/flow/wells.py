@@ -27,18 +27,21 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._options import numbers
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError
 from ..grid.core import Grid
 from ..grid.vertical import grid_vertical
 from .connections import permeability_tensors, slab_thickness
 
-__all__ = ["WellCompletion", "peaceman_well_index", "vertical_well", "well_completions",
-           "write_completions_csv"]
+__all__ = ["WellCompletion", "peaceman_well_index", "per_well", "vertical_well",
+           "well_completions", "write_completions_csv"]
 
 #: MRST's well constant for the two-point inner product: r_e = 2 * 0.14 * ...
 _WELL_CONSTANT = 0.14
@@ -371,8 +374,8 @@ def well_completions(grid: Grid, wells=None, *, names=None,
     >>> from pebigrid.builders.cartesian import cartesian_grid_3d
     >>> g = cartesian_grid_3d((3, 3, 2), (30.0, 30.0, 20.0))
     >>> w, = well_completions(g, [vertical_well(g, (15.0, 15.0))], permeability=1e-13)
-    >>> w.cells.tolist(), w.lengths.tolist(), w.directions[0].tolist()
-    ([4, 13], [10.0, 10.0], [0.0, 0.0, 1.0])
+    >>> w.cells.tolist(), w.lengths.tolist(), w.directions[0].tolist()  # z up: top first
+    ([13, 4], [10.0, 10.0], [0.0, 0.0, -1.0])
     """
     if not isinstance(grid, Grid):
         raise TypeError(f"expected a pebigrid.Grid, got {type(grid).__name__}")
@@ -430,6 +433,55 @@ def well_completions(grid: Grid, wells=None, *, names=None,
         out.append(WellCompletion(name=name, cells=cells, lengths=lengths, segments=vec,
                                   directions=direction, depth_from=first, depth_to=last,
                                   well_index=wi, radius=float(radius), cell_dims=dims))
+    return out
+
+
+def per_well(values: Any, wells: Sequence, what: str) -> list[float | None]:
+    """One number (or None) per well: ``values`` is one number for all, a sequence with
+    one per well (None or NaN where not set), or a mapping of well name to number.
+
+    Used by the writers that take rates, pressures or heads per well (TOUGH's GENER,
+    MODFLOW's WEL and MAW).
+
+    Raises
+    ------
+    OptionError
+        For a mapping naming an unknown well, a sequence of the wrong length, or a value
+        that is not a finite number (a string is not).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as W
+    >>> wells = [W(name="INJ"), W(name="PROD")]
+    >>> per_well(2, wells, "rate"), per_well({"PROD": -1.5}, wells, "rate")
+    ([2.0, 2.0], [None, -1.5])
+    """
+    names = [w.name for w in wells]
+    if values is None:
+        return [None] * len(wells)
+    if isinstance(values, Mapping):
+        unknown = sorted(set(values) - set(names))
+        if unknown:
+            raise OptionError(f"{what} names unknown well(s) {unknown}; the wells are "
+                              f"{names}")
+        raw = [values.get(n) for n in names]
+    elif np.ndim(values) == 0:
+        raw = [values] * len(wells)
+    else:
+        raw = list(values)
+        if len(raw) != len(wells):
+            raise OptionError(f"{what} needs one value per well ({len(wells)}), got "
+                              f"{len(raw)}")
+    out: list[float | None] = []
+    for name, v in zip(names, raw):
+        if v is None or (isinstance(v, float) and np.isnan(v)):
+            out.append(None)
+            continue
+        f = numbers(f"{what} of well {name!r}", v)
+        if f.size != 1 or not np.isfinite(f[0]):
+            raise OptionError(f"{what} of well {name!r} must be one finite number, got "
+                              f"{v!r}")
+        out.append(float(f[0]))
     return out
 
 

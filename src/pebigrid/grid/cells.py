@@ -11,7 +11,7 @@ from .._deprecation import renamed
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError
 from .core import Csr, Grid
 
-__all__ = ["IndexMaps", "compartments", "remove_cells"]
+__all__ = ["IndexMaps", "compartments", "gather_rows", "remove_cells"]
 
 #: ``G.info`` arrays known to hold one value per cell / per face (re-indexed by
 #: :func:`remove_cells` even where the counts of cells, faces and nodes coincide).
@@ -76,9 +76,17 @@ def _removal_mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:
     return out
 
 
-def _gather_rows(csr: Csr, rows: NDArray, reverse: NDArray | None = None):
-    """Counts and concatenated entries of ``rows`` of ``csr`` (rows in ``reverse``
-    reversed)."""
+def gather_rows(csr: Csr, rows: NDArray, reverse: NDArray | None = None):
+    """Counts and concatenated entries of ``rows`` of ``csr`` (rows where ``reverse`` is
+    true reversed, e.g. the node cycles of flipped faces).
+
+    Examples
+    --------
+    >>> c = Csr(np.array([0, 2, 5]), np.array([7, 8, 1, 2, 3]))
+    >>> cnt, entries = gather_rows(c, np.array([1, 0]), np.array([True, False]))
+    >>> cnt.tolist(), entries.tolist()
+    ([3, 2], [3, 2, 1, 7, 8])
+    """
     cnt = csr.counts[rows]
     ptr = np.concatenate([[0], np.cumsum(cnt)])
     pos = np.arange(ptr[-1]) - np.repeat(ptr[:-1], cnt)
@@ -172,11 +180,11 @@ def remove_cells(grid: Grid, mask: ArrayLike, *,
     was_interior = (nb[face] >= 0).all(axis=1)
     cut = np.flatnonzero(was_interior & (nbk[:, 1] < 0))
 
-    fcnt, old_fn = _gather_rows(grid.face_nodes, face, flip)
+    fcnt, old_fn = gather_rows(grid.face_nodes, face, flip)
     node = np.unique(old_fn)
     new_node = np.full(nn, -1, np.int64)
     new_node[node] = np.arange(node.size)
-    ccnt, old_cf = _gather_rows(grid.cell_faces, cell)
+    ccnt, old_cf = gather_rows(grid.cell_faces, cell)
 
     bseg = grid.boundary_segment[face].copy()
     if cut_segment is None:

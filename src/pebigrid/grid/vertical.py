@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import OptionError
+from .cells import gather_rows
 from .core import Csr, Grid
 
 __all__ = ["VERTICAL", "grid_vertical", "in_vertical", "mirrored_z"]
@@ -47,10 +48,8 @@ def mirrored_z(grid: Grid) -> Grid:
         return grid
     flip = np.array([1.0, 1.0, -1.0])
     fn = grid.face_nodes
-    row = np.repeat(np.arange(fn.num_rows), np.diff(fn.indptr))
-    within = np.arange(fn.indices.size) - fn.indptr[row]
-    count = np.diff(fn.indptr)[row]
-    reversed_nodes = fn.indices[fn.indptr[row] + count - 1 - within]
+    every = np.arange(fn.num_rows)
+    _, reversed_nodes = gather_rows(fn, every, np.ones(fn.num_rows, dtype=bool))
     info = dict(grid._info)
     info["vertical"] = "elevation" if grid_vertical(grid) == "depth" else "depth"
     return replace(grid, nodes=grid.nodes * flip,

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import OptionError
+from ..flow.wells import per_well
 from ..grid.core import Grid
 
 
@@ -165,25 +166,6 @@ def _completions(grid: Grid, k: Any, wells: Any) -> list:
     return ws
 
 
-def _per_well(values: Any, ws: list, what: str) -> list:
-    """One value (or None) per well from a number, a sequence or a name mapping."""
-    names = [w.name for w in ws]
-    if values is None:
-        return [None] * len(ws)
-    if isinstance(values, Mapping):
-        unknown = sorted(set(values) - set(names))
-        if unknown:
-            raise OptionError(f"{what} names unknown well(s) {unknown}; the wells are "
-                              f"{names}")
-        return [values.get(n) for n in names]
-    if np.ndim(values) == 0:
-        return [values] * len(ws)
-    per = list(values)
-    if len(per) != len(ws):
-        raise OptionError(f"{what} needs one value per well ({len(ws)}), got {len(per)}")
-    return per
-
-
 def _well_index(w) -> NDArray[np.float64]:
     wi = np.asarray(w.well_index, dtype=np.float64)
     if w.cells.size == 0 or not wi.sum() > 0:
@@ -196,7 +178,7 @@ def _wel(ws: list, cellid: list, rates: Any) -> list:
         raise OptionError("wells need well_rates: a rate per well [L^3/T, negative "
                           "extracts], by name or one for all")
     rows = []
-    for w, q in zip(ws, _per_well(rates, ws, "well_rates")):
+    for w, q in zip(ws, per_well(rates, ws, "well_rates")):
         if q is None:
             continue
         wi = _well_index(w)
@@ -211,8 +193,8 @@ def _maw(ws: list, cellid: list, rates: Any, heads: Any, radius: Any,
     completed cells with the Peaceman conductance (CONDEQN SPECIFIED: K x well index),
     controlled by a rate (RATE) or a head (WELL_HEAD)."""
     top, bot = elevations
-    q = _per_well(rates, ws, "well_rates")
-    h = _per_well(heads, ws, "well_heads")
+    q = per_well(rates, ws, "well_rates")
+    h = per_well(heads, ws, "well_heads")
     packagedata, connectiondata, perioddata = [], [], []
     for n, (w, qn, hn) in enumerate(zip(ws, q, h)):
         if (qn is None) == (hn is None):

@@ -88,6 +88,7 @@ from ..grid.core import Grid
 from ..grid.vertical import in_vertical
 from ._common import check_readable
 from ..flow.connections import connections
+from ..flow.wells import per_well
 
 __all__ = ["element_names", "max_elements", "read", "read_tough_mesh", "write",
            "write_tough_gener", "write_tough_mesh"]
@@ -456,38 +457,6 @@ def write_tough_mesh(grid: Grid, path: str | os.PathLike, *,
 
 
 # --------------------------------------------------------------------------- wells
-def _per_well(value: Any, wells: list, what: str) -> list[float | None]:
-    """One number (or None) per well from a number, a sequence or a name mapping."""
-    if value is None:
-        return [None] * len(wells)
-    if isinstance(value, Mapping):
-        unknown = sorted(set(value) - {w.name for w in wells})
-        if unknown:
-            raise OptionError(f"{what} names unknown well(s) {unknown}")
-        out = [value.get(w.name) for w in wells]
-    elif np.ndim(value) == 0:
-        out = [value] * len(wells)
-    else:
-        out = list(value)
-        if len(out) != len(wells):
-            raise OptionError(
-                f"{what} needs one value per well ({len(wells)}), got {len(out)}")
-    vals: list[float | None] = []
-    for w, v in zip(wells, out):
-        if v is None or (isinstance(v, float) and np.isnan(v)):
-            vals.append(None)
-            continue
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            raise OptionError(f"{what} of well {w.name!r} must be a number, got {v!r}") \
-                from None
-        if not np.isfinite(f):
-            raise OptionError(f"{what} of well {w.name!r} must be finite, got {v!r}")
-        vals.append(f)
-    return vals
-
-
 def _source_names(wells: list) -> list[list[str]]:
     """5-character source names: the well's first three letters or digits and the
     completion's number in two digits (``INJ00``, ``INJ01``); the ``A0000`` scheme of the
@@ -565,16 +534,16 @@ def write_tough_gener(path: str | os.PathLike, completions: Sequence, names: Arr
     ...                           enthalpy=1e5)
     ...     print(open(os.path.join(d, "GENER")).read())  # doctest: +NORMALIZE_WHITESPACE
     GENER----1----*----2----*----3----*----4----*----5----*----6----*----7----*----8
-    A0004INJ00                         MASS  1.0000000 100000.00
-    A0013INJ01                         MASS  1.0000000 100000.00
+    A0013INJ00                         MASS  1.0000000 100000.00
+    A0004INJ01                         MASS  1.0000000 100000.00
     <BLANKLINE>
     <BLANKLINE>
     """
     wells = list(completions)
     names = np.asarray(names)
-    rates = _per_well(rate, wells, "rate")
-    pressures = _per_well(pressure, wells, "pressure")
-    enthalpies = _per_well(enthalpy, wells, "enthalpy")
+    rates = per_well(rate, wells, "rate")
+    pressures = per_well(pressure, wells, "pressure")
+    enthalpies = per_well(enthalpy, wells, "enthalpy")
     kind = str(generation_type).upper()
     if not 1 <= len(kind) <= 4 or not kind.isascii() or not kind.isprintable():
         raise OptionError(f"generation_type has 1 to 4 characters, got {generation_type!r}")

@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 
 from ..errors import PebigridError, ReadError, WriteError
 from ..grid.core import Csr, Grid
+from ..grid.cells import gather_rows
 from ..grid.vertical import grid_vertical, in_vertical
 from ._common import check_readable, grid_from_arrays
 
@@ -250,16 +251,25 @@ def nonplanar_faces(grid: Grid, rtol: float = 1e-10) -> NDArray[np.int64]:
 
     The plane is the one through the face centre (node mean) normal to its area vector.
     """
+    return _nonplanar(grid, _node_means(grid), rtol)
+
+
+def _nonplanar(grid: Grid, centre: NDArray, rtol: float) -> NDArray[np.int64]:
     fn = grid.face_nodes
     geo = grid.geometry
     row = fn.row_of_entry
-    centre = np.add.reduceat(grid.nodes[fn.indices], fn.indptr[:-1], axis=0) / \
-        np.maximum(fn.counts, 1)[:, None]
     off = np.abs(np.einsum("ij,ij->i", grid.nodes[fn.indices] - centre[row],
                            geo.face_normals[row]))
     worst = np.maximum.reduceat(off, fn.indptr[:-1]) if off.size else np.zeros(0)
     size = np.sqrt(np.maximum(geo.face_areas, 0.0))
     return np.flatnonzero((fn.counts > 3) & (worst > rtol * size)).astype(np.int64)
+
+
+def _node_means(grid: Grid) -> NDArray[np.float64]:
+    """The mean of every face's nodes: the centre of the fan pebigrid measures it by."""
+    fn = grid.face_nodes
+    return np.add.reduceat(grid.nodes[fn.indices], fn.indptr[:-1], axis=0) / \
+        np.maximum(fn.counts, 1)[:, None]
 
 
 def split_nonplanar(grid: Grid, rtol: float = 1e-10
@@ -268,14 +278,14 @@ def split_nonplanar(grid: Grid, rtol: float = 1e-10
     face (:func:`nonplanar_faces`) replaced by the triangles pebigrid's geometry uses for
     it: a fan from a new node at the face centre (the mean of its nodes).  Written so, a
     reader that measures planar faces (VTK) measures the same areas and volumes."""
-    bent = nonplanar_faces(grid, rtol)
+    means = _node_means(grid)
+    bent = _nonplanar(grid, means, rtol)
     fn, cf = grid.face_nodes, grid.cell_faces
     nn, nf = grid.num_nodes, grid.num_faces
     if bent.size == 0:
         return grid.nodes, fn, cf, grid.neighbors
     counts = fn.counts[bent]
-    centres = np.add.reduceat(grid.nodes[fn.indices], fn.indptr[:-1], axis=0)[bent] / \
-        counts[:, None]
+    centres = means[bent]
     # triangle t of bent face k: (centre, node t, node t+1), numbered after the faces
     k = np.repeat(np.arange(bent.size), counts)
     t = np.arange(k.size) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -289,7 +299,7 @@ def split_nonplanar(grid: Grid, rtol: float = 1e-10
     new_id[kept] = np.arange(kept.size)
     first_tri = kept.size + np.cumsum(counts) - counts  # new id of each bent face's first
     lens = np.concatenate([fn.counts[kept], np.full(k.size, 3)])
-    idx = np.concatenate([_rows(fn, kept), tri.ravel()])
+    idx = np.concatenate([gather_rows(fn, kept)[1], tri.ravel()])
     face_nodes = Csr(np.concatenate([[0], np.cumsum(lens)]).astype(np.int64), idx)
     neighbors = np.concatenate([grid.neighbors[kept], grid.neighbors[bent[k]]])
     # cell faces: a bent face becomes its triangles
@@ -305,14 +315,6 @@ def split_nonplanar(grid: Grid, rtol: float = 1e-10
                      if grid.num_cells else np.zeros(1, np.int64),
                      (base[e] + within).astype(np.int64))
     return np.vstack([grid.nodes, centres]), face_nodes, cell_faces, neighbors
-
-
-def _rows(csr: Csr, rows: NDArray[np.int64]) -> NDArray[np.int64]:
-    """The entries of ``rows`` of ``csr``, concatenated."""
-    counts = csr.counts[rows]
-    r = np.repeat(rows, counts)
-    j = np.arange(r.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    return csr.indices[csr.indptr[r] + j]
 
 
 def _face_stream(cf: Csr, fn: Csr, neighbors: NDArray, num_nodes: int, num_cells: int
