@@ -42,3 +42,24 @@ def test_simulation_page_code_runs(capsys, tmp_path, monkeypatch):
     err = float(capsys.readouterr().out.split()[-1])
     assert err < 1e-6  # Pa, on a 1.4e6 Pa span
     assert (tmp_path / "MESH").exists() and (tmp_path / "grid_west.ex").exists()
+
+
+def test_docstring_examples_run():
+    """Every example in the package's docstrings gives the output it shows (they went
+    stale unnoticed before this test: the suite did not run them)."""
+    import doctest
+    import importlib
+    import pkgutil
+    import warnings
+
+    import pebigrid
+
+    failed = []
+    for info in pkgutil.walk_packages(pebigrid.__path__, "pebigrid."):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            module = importlib.import_module(info.name)
+            result = doctest.testmod(module, report=False)
+        if result.failed:
+            failed.append((info.name, result.failed))
+    assert not failed, failed

@@ -161,6 +161,7 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
     Examples
     --------
     >>> import dataclasses
+    >>> from pebigrid.testing import example_grid_2d
     >>> grid = example_grid_2d(4, 3)              # unit squares on [0, 4] x [0, 3]
     >>> on_y1 = np.flatnonzero(np.all(grid.nodes[grid.face_nodes.indices.reshape(-1, 2), 1] == 1,
     ...                               axis=1))
@@ -304,6 +305,7 @@ def well_cell_offsets(grid: Grid, cell_constraints) -> WellCellOffsets:
     Examples
     --------
     >>> import dataclasses
+    >>> from pebigrid.testing import example_grid_2d
     >>> grid = example_grid_2d(4, 3)
     >>> labels = np.full(grid.num_cells, -1)
     >>> labels[4:8] = 0                        # the middle row, centroids at y = 1.5

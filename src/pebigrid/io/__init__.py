@@ -84,7 +84,7 @@ def supported_formats() -> dict[str, str]:
     Examples
     --------
     >>> sorted(supported_formats())
-    ['.disv', '.mat', '.mesh', '.npz', '.uge', '.vtu', 'MESH']
+    ['.disu', '.disv', '.mat', '.mesh', '.npz', '.uge', '.vtu', 'MESH']
     """
     out: dict[str, str] = {}
     for fmt in _FORMATS:
