@@ -40,30 +40,10 @@ import numpy as np
 
 
 def network_2d(seed: int, max_lines: int, dense: bool):
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(20, 61)) if dense else int(rng.integers(1, max_lines + 1))
-    lines = []
-    for _ in range(n):
-        kind = rng.random()
-        p0 = rng.random(2) * 0.9 + 0.05
-        if kind < 0.1 and lines:       # a near-parallel to an earlier line
-            q = lines[int(rng.integers(len(lines)))]
-            off = 10 ** rng.uniform(-4, -2) * np.array([-1.0, 1.0])[::-1]
-            lines.append(q + off)
-            continue
-        if kind < 0.2:                 # ending near the boundary
-            p0 = np.array([10 ** rng.uniform(-9, -2), rng.random()])
-        pts = [p0]
-        ang = rng.random() * 2 * np.pi
-        for _ in range(int(rng.integers(1, 4))):
-            ang += rng.normal() * 0.6
-            pts.append(pts[-1] + rng.choice([0.1, 0.2, 0.4]) * np.array([np.cos(ang),
-                                                                         np.sin(ang)]))
-        lines.append(np.array(pts))
-    wells = [rng.random((1, 2)) * 0.8 + 0.1 for _ in range(int(rng.integers(0, 4)))]
-    h = float(rng.choice([0.03, 0.05, 0.08, 0.12]))
-    frame = "map" if rng.random() < 0.5 else "unit"
-    return lines, wells, h, frame
+    from pebigrid.testing import random_fault_network_2d
+
+    net = random_fault_network_2d(seed, dense=dense, max_lines=max_lines)
+    return net.lines, net.wells, net.cell_size, net.frame
 
 
 def network_3d(seed: int):

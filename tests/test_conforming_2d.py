@@ -78,7 +78,8 @@ def _diameter(G):
 
 
 def check_labels(G, num_face, num_cell):
-    """Labels are -1 or valid indices into the user's lists."""
+    """Labels are -1 or valid indices into the user's lists; every face constraint that
+    was not merged whole into another labels a face."""
     fc, cc = G.face_constraint, G.cell_constraint
     assert fc.shape == (G.num_faces,) and cc.shape == (G.num_cells,)
     assert np.issubdtype(fc.dtype, np.integer) and np.issubdtype(cc.dtype, np.integer)
@@ -87,7 +88,9 @@ def check_labels(G, num_face, num_cell):
     assert cc.min(initial=-1) >= -1 and cc.max(initial=-1) < num_cell, \
         f"cell_constraint outside -1..{num_cell - 1}: {np.unique(cc)}"
     # every face constraint that reaches into the domain labels at least one face
-    assert set(np.unique(fc[fc >= 0]).tolist()) == set(range(num_face))
+    joined = G.info.get("joined_face_constraints") or [None] * num_face
+    gone = {c for c, t in enumerate(joined) if isinstance(t, list) and not t}
+    assert set(np.unique(fc[fc >= 0]).tolist()) == set(range(num_face)) - gone
     # a label sits on an interior face (a fault inside the domain separates two cells)
     lab = np.flatnonzero(fc >= 0)
     assert np.all((G.neighbors[lab] >= 0).all(axis=1)), "a labelled face is a boundary face"
@@ -170,21 +173,38 @@ def check_grid(G, face_constraints, boundary, *, wells=(), shared=False,
     return check_wells(G, wells, boundary) if len(wells) else None
 
 
+def _traced_geometry(traced):
+    parts = traced if isinstance(traced, list) else [traced]
+    return shapely.MultiLineString([np.asarray(p) for p in parts])
+
+
 def check_joined_coverage(G, face_constraints, boundary):
     """The faces trace the joined polylines exactly (checked by the caller); here: every
-    user polyline lies on its joined one (a join only lengthens the line collinearly or
-    adds a segment at its end), except for the dangling ends cut back to a crossing
-    (``"trimmed"`` joins), which are no longer than the join reported."""
+    user polyline lies on its joined one, or within the gap where an end turned onto
+    its target (a join lengthens the line collinearly, or moves its end vertex by the
+    gap), or within the merge distance of the constraint a stretch merged into, except
+    for the dangling ends cut back to a crossing (``"trimmed"`` joins), which are no
+    longer than the join reported."""
     joined = G.info["joined_face_constraints"]
     tol = REL_TOL * _diameter(G)
     trimmed = np.zeros(len(face_constraints))
+    moved = np.zeros(len(face_constraints))
     for j in G.info["joined_gaps"]:
         if j["action"] == "trimmed":
             trimmed[j["constraint"]] += j["gap"]
+        else:
+            moved[j["constraint"]] = max(moved[j["constraint"]], j["gap"])
     dom = shapely.Polygon(boundary)
     for c, (user, traced) in enumerate(zip(face_constraints, joined)):
         inside = shapely.LineString(user).intersection(dom)
-        off = inside.difference(shapely.LineString(traced).buffer(tol))
+        near = [_traced_geometry(traced).buffer(tol + moved[c])]
+        for m in G.info.get("merged_face_constraints", []):
+            if m["constraint"] == c:
+                for into in m["into"]:
+                    target = dom.exterior if into == "boundary" else \
+                        _traced_geometry(joined[int(into.split("[")[1][:-1])])
+                    near.append(target.buffer(m["distance"] * (1 + 1e-6) + tol))
+        off = inside.difference(shapely.union_all(near))
         assert off.length <= trimmed[c] * (1 + 1e-6) + tol, (c, off.length, trimmed[c])
 
 
@@ -429,11 +449,16 @@ CATALOGUE = {
                                      kw=dict(prot_layer=True)),
     "collinear_overlap": dict(fc=[np.array([[0.1, 0.5], [0.6, 0.5]]),
                                   np.array([[0.4, 0.5], [0.9, 0.5]])], shared=True,
-                              nodes=[[0.4, 0.5], [0.6, 0.5]]),
+                              nodes=[[0.6, 0.5]], merged="part"),
+    "collinear_overlap_kept": dict(fc=[np.array([[0.1, 0.5], [0.6, 0.5]]),
+                                       np.array([[0.4, 0.5], [0.9, 0.5]])], shared=True,
+                                   nodes=[[0.4, 0.5], [0.6, 0.5]],
+                                   kw=dict(merge_parallel=0)),
     "repeated_vertices": dict(fc=[np.array([[0.2, 0.3], [0.5, 0.3], [0.5, 0.3], [0.8, 0.6],
                                             [0.8, 0.6]]),
                                   np.array([[0.2, 0.7], [0.2, 0.7], [0.7, 0.8]])]),
-    "parallel_gap_0.05h": dict(fc=_parallel(0.05)),
+    "parallel_gap_0.05h": dict(fc=_parallel(0.05), merged="whole"),
+    "parallel_gap_0.05h_kept": dict(fc=_parallel(0.05), kw=dict(merge_parallel=0)),
     "parallel_gap_0.5h": dict(fc=_parallel(0.5)),
 }
 
@@ -484,7 +509,17 @@ def test_catalogue(case, builder):
     for p in CATALOGUE[case].get("nodes", []):
         d = np.linalg.norm(G.nodes - np.asarray(p), axis=1).min()
         assert d <= REL_TOL * _diameter(G), f"no grid node at the junction {p}: nearest {d:.3g}"
-    if case == "collinear_overlap":
+    merges = G.info["merged_face_constraints"]
+    if CATALOGUE[case].get("merged"):
+        # a trace 0.05 h from a longer one (or on it): merged, not resolved with tiny
+        # cells; all of it, or the stretch along the other one
+        assert [m["constraint"] for m in merges] == [1] and \
+            merges[0]["into"] == ["face_constraints[0]"], merges
+        assert (isinstance(G.info["joined_face_constraints"][1], list)) == \
+            (CATALOGUE[case]["merged"] == "whole")
+    else:
+        assert merges == [], merges
+    if case == "collinear_overlap_kept":
         # one label per face: the shared stretch 0.4..0.6 goes to the lower-numbered
         # constraint (as split_at_intersections_2d documents); constraint 1 is covered there
         # by faces labelled 0 (checked by assert_shared_conformity)

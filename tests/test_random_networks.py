@@ -83,3 +83,28 @@ def test_random_faults_and_wells_3d(seed):
         return
     assert_valid_grid(G, domain_measure=1.0)
     assert G.info["builder"] in ("clipped_pebi_3d", "mirrored_pebi_3d")
+
+
+# The seeds of the benchmark sweep (benchmarks/bench_random_networks.py) that ran out of
+# time (> 60 s) or memory (> 4 GB) before traces running 1e-4-1e-2 beside another were
+# merged, stubs poking into the domain cut back, and gap joins kept off the outline:
+# each now builds in seconds.
+SWEEP_SEEDS = [2, 13, 18, 22, 58, 61, 64, 72, 73, 75, 87, 99]
+
+
+@pytest.mark.parametrize("seed", SWEEP_SEEDS)
+def test_sweep_regressions_2d(seed):
+    from pebigrid.testing import random_fault_network_2d
+
+    net = random_fault_network_2d(seed)
+    h, box, lines, wells = net.scaled()
+    build = pebigrid.pebi_grid_2d if seed % 2 == 0 else pebigrid.composite_pebi_grid_2d
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        G = build(h, boundary=box, face_constraints=lines, cell_constraints=wells)
+    assert_valid_grid(G, domain_measure=float(np.ptp(box[:, 0]) ** 2))
+    assert_face_conformity(G, G.info.get("joined_face_constraints", lines), boundary=box)
+    assert all(len(c) for c in G.info.get("well_cells", [])), "a well without cells"
+    # graded, not blown up: the timeouts had ~90 times the lattice's 1/h^2 cells (98 636
+    # at h = 0.03, seed 13); refinement at the junctions of up to 12 lines stays < 30
+    assert G.num_cells < 30 * (np.ptp(box[:, 0]) / h) ** 2

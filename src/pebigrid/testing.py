@@ -7,7 +7,7 @@ check that fails, a few offending indices and their values.  The metrics themsel
 
 from __future__ import annotations
 
-from typing import NoReturn
+from typing import NamedTuple, NoReturn
 
 import numpy as np
 from numpy.typing import NDArray
@@ -619,3 +619,78 @@ def assert_face_conformity(grid: Grid, face_constraints, *, boundary=None, tol: 
               f"{r.fraction[c]:.12g} (expected >= {min_fraction:.12g}) by the "
               f"{r.num_faces[c]} faces labelled with it: {r.covered[c]:.6g} of its "
               f"{r.length[c]:.6g} inside the domain{where}")
+
+
+__all__ += ["RandomNetwork2D", "random_fault_network_2d"]
+
+
+class RandomNetwork2D(NamedTuple):
+    """A random 2D fault and well network in the unit square (see
+    :func:`random_fault_network_2d`)."""
+
+    lines: list
+    wells: list
+    cell_size: float
+    frame: str
+
+    def scaled(self, frame: str | None = None):
+        """``(cell_size, boundary, face_constraints, cell_constraints)`` in ``frame``
+        (default the network's own): ``"unit"`` as drawn, ``"map"`` scaled by 1e3 and
+        shifted by 5e5 (a map in metres far from its origin)."""
+        scale, shift = (1e3, 5e5) if (frame or self.frame) == "map" else (1.0, 0.0)
+        box = np.array([[0, 0], [1, 0], [1, 1], [0, 1]]) * scale + shift
+        return (self.cell_size * scale, box, [p * scale + shift for p in self.lines],
+                [w * scale + shift for w in self.wells])
+
+
+def random_fault_network_2d(seed: int, *, dense: bool = False,
+                            max_lines: int = 12) -> RandomNetwork2D:
+    """The random networks of the project's sweep (``benchmarks/bench_random_networks.py``
+    and the regression tests): polylines of 1-3 segments turning by ~35 degrees, with
+    near-parallel copies 1e-4-1e-2 off an earlier line, ends 1e-9-1e-2 from the left
+    edge, and 0-3 point wells, in the unit square (lines may leave it).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of :func:`numpy.random.default_rng`; the same seed gives the same network.
+    dense : bool, default False
+        20-60 lines instead of 1 to ``max_lines``.
+    max_lines : int, default 12
+
+    Returns
+    -------
+    RandomNetwork2D
+        ``lines``, ``wells``, ``cell_size`` (0.03-0.12) and ``frame`` (``"unit"`` or
+        ``"map"``, drawn at random).
+
+    Examples
+    --------
+    >>> net = random_fault_network_2d(13)
+    >>> len(net.lines), net.cell_size, net.frame
+    (11, 0.03, 'unit')
+    """
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, 61)) if dense else int(rng.integers(1, max_lines + 1))
+    lines: list = []
+    for _ in range(n):
+        kind = rng.random()
+        p0 = rng.random(2) * 0.9 + 0.05
+        if kind < 0.1 and lines:       # a near-parallel copy of an earlier line
+            q = lines[int(rng.integers(len(lines)))]
+            off = 10 ** rng.uniform(-4, -2) * np.array([-1.0, 1.0])[::-1]
+            lines.append(q + off)
+            continue
+        if kind < 0.2:                 # ending near the boundary
+            p0 = np.array([10 ** rng.uniform(-9, -2), rng.random()])
+        pts = [p0]
+        ang = rng.random() * 2 * np.pi
+        for _ in range(int(rng.integers(1, 4))):
+            ang += rng.normal() * 0.6
+            pts.append(pts[-1] + rng.choice([0.1, 0.2, 0.4]) * np.array([np.cos(ang),
+                                                                         np.sin(ang)]))
+        lines.append(np.array(pts))
+    wells = [rng.random((1, 2)) * 0.8 + 0.1 for _ in range(int(rng.integers(0, 4)))]
+    h = float(rng.choice([0.03, 0.05, 0.08, 0.12]))
+    frame = "map" if rng.random() < 0.5 else "unit"
+    return RandomNetwork2D(lines, wells, h, frame)

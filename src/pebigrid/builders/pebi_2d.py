@@ -133,8 +133,7 @@ class _Constraints:
     def __init__(self, bnd, face_constraints, cell_constraints, h_fc, h_cc, *,
                  circle_factor, interpolate_fc, interpolate_cc, prot_layer, prot_d,
                  fc_size_function=None, cc_size_function=None, join_gaps=0.0,
-                 gradation=None, corner_size=None):
-        from ..geometry.gaps import join_gaps_2d
+                 merge_parallel=0.0, gradation=None, corner_size=None):
         from ..sites.cell_sites import line_sites_2d
         from ..sites.conflicts import conflict_mask
         from ..sites.face_sites import surface_sites_2d
@@ -145,21 +144,19 @@ class _Constraints:
         self.paths = list(cell_constraints)
         self.fs = None
         self.joins = []
+        self.merges = []
         self.joined_lines = None
-        if self.num_faces and join_gaps > 0:
-            def gap_tolerance(x):
-                f = np.ones(len(x)) if fc_size_function is None else np.asarray(
-                    fc_size_function(x), dtype=float).reshape(-1)
-                return join_gaps * h_fc * f
-            face_constraints, self.joins = join_gaps_2d(face_constraints, bnd,
-                                                        gap_tolerance)
-            if self.joins:
-                self.joined_lines = [np.asarray(ln) for ln in face_constraints]
+        pieces = None
+        if self.num_faces and (join_gaps > 0 or merge_parallel > 0):
+            face_constraints, pieces = self._resolution(face_constraints, bnd, h_fc,
+                                                        fc_size_function, join_gaps,
+                                                        merge_parallel)
         cs = None
         if self.num_cells:
             cs = line_sites_2d(cell_constraints, h_cc, prot_layer=prot_layer, prot_d=prot_d,
                                interpolate_cc=interpolate_cc, cc_rho=cc_size_function)
-        if self.num_faces:
+        if self.num_faces and (pieces is None or len(pieces[0])):
+            # (none left where every constraint merged or was cut back to the outline)
             fc_size = fc_size_function
             if cs is not None and gradation is not None:
                 # one size field: where a well (with its finer spacing) comes near a
@@ -175,11 +172,11 @@ class _Constraints:
                     return np.minimum(f, _wells(x) / h_fc)
             self.fs = surface_sites_2d(face_constraints, h_fc, circle_factor=circle_factor,
                                        interpolate_fc=interpolate_fc, boundary=bnd.polygon,
-                                       fc_rho=fc_size)
+                                       fc_rho=fc_size, pieces=pieces)
             if gradation is not None:
                 self.fs = self._graded_face_sites(face_constraints, h_fc, fc_size,
                                                   gradation, circle_factor, interpolate_fc,
-                                                  bnd, surface_sites_2d)
+                                                  bnd, surface_sites_2d, pieces=pieces)
         self.cs = None
         if self.num_cells:
             import shapely
@@ -233,8 +230,46 @@ class _Constraints:
         self.fixed = np.vstack([self.face_sites, self.cell_sites, self.prot_sites,
                                 self.corner_sites])
 
+    def _resolution(self, lines, bnd, h_fc, fc_size_function, join_gaps, merge_parallel):
+        """The face constraints with the features below the grid's resolution removed:
+        near-parallel stretches merged (``merge_parallel``), then gaps at free ends joined
+        (``join_gaps``), both as fractions of the local 1D cell size.  Returns the lines
+        (one per constraint, for counting and options) and, where a merge split or
+        dropped a constraint, its pieces as :func:`surface_sites_2d` takes them."""
+        from ..geometry.gaps import join_gaps_2d
+        from ..geometry.merge import merge_close_constraints_2d
+
+        def tolerance(factor):
+            def tol(x):
+                f = np.ones(len(x)) if fc_size_function is None else np.asarray(
+                    fc_size_function(x), dtype=float).reshape(-1)
+                return factor * h_fc * f
+            return tol
+        parts = [[ln] for ln in lines]
+        if merge_parallel > 0:
+            parts, self.merges = merge_close_constraints_2d(lines, bnd,
+                                                            tolerance(merge_parallel))
+        flat = [p for ps in parts for p in ps]
+        owner = np.repeat(np.arange(len(parts)), [len(ps) for ps in parts])
+        if join_gaps > 0:
+            flat, self.joins = join_gaps_2d(flat, bnd, tolerance(join_gaps), owner=owner)
+        if not (self.merges or self.joins):
+            return lines, None
+        per = [[] for _ in lines]
+        for k, ln in zip(owner.tolist(), flat):
+            per[k].append(np.asarray(ln))
+        # the polylines the faces trace: one array per constraint, or a list of them for
+        # a constraint that merging split (empty where all of it merged)
+        self.joined_lines = [ps[0] if len(ps) == 1 else ps for ps in per]
+        from ..geometry.polylines import split_lines
+
+        # (a line or part now outside the domain is no error: the user's reached inside,
+        # by a stub that was cut back to the outline or a stretch that merged)
+        split = split_lines(flat, (), bnd.polygon, None, require_inside=False)
+        return lines, (split.pieces, owner[split.source])
+
     def _graded_face_sites(self, lines, h_fc, fc_size, gradation, circle_factor,
-                           interpolate_fc, bnd, surface_sites_2d, slack=0.5):
+                           interpolate_fc, bnd, surface_sites_2d, slack=0.5, pieces=None):
         """The face sites again where the size field of their own 1D vertices (each
         vertex's size, graded by ``gradation``) lies below ``slack`` times a fault's
         spacing -- a fault passing a refined junction of others -- so that fault's 1D
@@ -256,7 +291,7 @@ class _Constraints:
         try:
             return surface_sites_2d(lines, h_fc, circle_factor=circle_factor,
                                     interpolate_fc=interpolate_fc, boundary=bnd.polygon,
-                                    fc_rho=graded)
+                                    fc_rho=graded, pieces=pieces)
         except ConstraintConflictError:  # the first placement conforms: keep it
             return fs
 
@@ -312,10 +347,16 @@ class _Constraints:
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
-        pairs = cKDTree(V[small]).query_pairs(float(want[small].max()), output_type="ndarray")
+        # (each joined to its nearest few within its request: the pairs within the
+        # largest request of all would be quadratic in a long refined stretch)
         n = small.size
+        d, j = cKDTree(V[small]).query(V[small], k=min(9, n),
+                                       distance_upper_bound=float(want[small].max()))
+        d, j = d.reshape(n, -1), j.reshape(n, -1)
+        ok = (j < n) & (d < want[small][:, None])
+        rows = np.broadcast_to(np.arange(n)[:, None], j.shape)[ok]
         _, lab = connected_components(coo_matrix(
-            (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)))
+            (np.ones(rows.size), (rows, j[ok])), shape=(n, n)))
         tree = cKDTree(V)
         out = []
         for c in np.unique(lab):
@@ -504,6 +545,7 @@ class _Constraints:
                     num_corner_sites=len(self.corner_sites), num_background_sites=len(bg),
                     num_background_sites_dropped_for_short_faces=dropped)
         info["joined_gaps"] = [j.as_dict() for j in self.joins]
+        info["merged_face_constraints"] = [m.as_dict() for m in self.merges]
         if self.joined_lines is not None:
             # the polylines the faces trace (the user's, with the gaps joined)
             info["joined_face_constraints"] = self.joined_lines
@@ -1082,7 +1124,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                            prot_layer: bool = False, prot_d=None, mlq_max_level: int = 0,
                            mlq_level_steps=None, optimize=None,
                            optimize_options=None, gradation: float = 0.25,
-                           join_gaps: float = 0.25, max_iter: int = 15,
+                           join_gaps: float = 0.25, merge_parallel: float = 0.1, max_iter: int = 15,
                            convex_corners: bool = True,
                            max_cells: float | None = None) -> Grid:
     """PEBI grid with a Cartesian background that conforms to faults and wells.
@@ -1160,6 +1202,16 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
         joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
         join_gaps_2d`).
+    merge_parallel : float, default 0.1
+        Stretches of face constraints running closer than this fraction of the local 1D
+        cell size to a longer one (or to the boundary), over more than 8 times that
+        distance, are merged into it: a second trace of one fault, or a fault hugging
+        the outline, is not resolved with a strip of tiny cells; the longer one's faces
+        stand for both, and what is left of the shorter one ends on it.  0 keeps every
+        near-parallel (resolved with graded cells).  What was merged is in
+        ``G.info["merged_face_constraints"]``, the polylines traced in
+        ``G.info["joined_face_constraints"]`` (:func:`pebigrid.geometry.merge.
+        merge_close_constraints_2d`).
 
     Returns
     -------
@@ -1190,13 +1242,15 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     _check_optimize(optimize)
     grad = _check_factor("gradation", gradation)
     gap = _check_join(join_gaps)
+    merge = _check_factor("merge_parallel", merge_parallel, 0.0, 1.0, lo_open=False)
     iters = _check_iterations(max_iter)
     levels = int(mlq_max_level)
     if levels < 0:
         raise OptionError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h.min(),
                              cc * h.min(), circle_factor, interpolate_fc, interpolate_cc,
-                             prot_layer, prot_d, join_gaps=gap, gradation=grad,
+                             prot_layer, prot_d, join_gaps=gap, merge_parallel=merge,
+                             gradation=grad,
                              corner_size=float(h.min()) if convex_corners else None)
     base = None
     if levels and len(cons.cell_sites):
@@ -1257,7 +1311,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
                  prot_layer: bool = False, prot_d=None, linearize: bool = False,
                  seed: int = 0, max_iter: int | None = None, callback=None, optimize=None,
                  optimize_options=None, size_function=None, gradation: float = 0.25,
-                 join_gaps: float = 0.25, background: str = "cvt",
+                 join_gaps: float = 0.25, merge_parallel: float = 0.1, background: str = "cvt",
                  convex_corners: bool = True, max_cells: float | None = None) -> Grid:
     """PEBI grid with an unstructured, graded background that conforms to faults and
     wells.
@@ -1344,6 +1398,16 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
         joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
         join_gaps_2d`).
+    merge_parallel : float, default 0.1
+        Stretches of face constraints running closer than this fraction of the local 1D
+        cell size to a longer one (or to the boundary), over more than 8 times that
+        distance, are merged into it: a second trace of one fault, or a fault hugging
+        the outline, is not resolved with a strip of tiny cells; the longer one's faces
+        stand for both, and what is left of the shorter one ends on it.  0 keeps every
+        near-parallel (resolved with graded cells).  What was merged is in
+        ``G.info["merged_face_constraints"]``, the polylines traced in
+        ``G.info["joined_face_constraints"]`` (:func:`pebigrid.geometry.merge.
+        merge_close_constraints_2d`).
 
     Returns
     -------
@@ -1368,6 +1432,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     _check_optimize(optimize)
     grad = _check_factor("gradation", gradation)
     gap = _check_join(join_gaps)
+    merge = _check_factor("merge_parallel", merge_parallel, 0.0, 1.0, lo_open=False)
     if background not in ("cvt", "distmesh"):
         raise InvalidGeometryError(
             f"background must be 'cvt' or 'distmesh', got {background!r}")
@@ -1380,7 +1445,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h, cc * h,
                              circle_factor, interpolate_fc, interpolate_cc, prot_layer,
                              prot_d, fc_size_function=fc_rho, cc_size_function=cc_rho,
-                             join_gaps=gap, gradation=grad,
+                             join_gaps=gap, merge_parallel=merge, gradation=grad,
                              corner_size=h if convex_corners else None)
     refine = []
     if fc_refinement and len(cons.face_sites):

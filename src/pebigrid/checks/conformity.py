@@ -133,7 +133,10 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
     grid : Grid
         A 2D grid with ``face_constraint`` labels (indices into ``face_constraints``).
     face_constraints : sequence of (k, 2) array_like of float [m]
-        The face constraints as given to the builder.
+        The face constraints as given to the builder, or as traced
+        (``G.info["joined_face_constraints"]``), where a constraint may be a list of
+        polylines (split where a stretch of it merged into another one; arc lengths then
+        run through its parts in order) or an empty list (all of it merged).
     boundary : (k, 2) array_like of float [m] or shapely.Polygon, optional
         The domain: constraints are clipped to it first (with
         :func:`~pebigrid.geometry.polylines.split_at_intersections_2d`), so the parts
@@ -174,20 +177,25 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
     """
     if grid.dim != 2:
         raise InvalidGridError(f"face_conformity_2d needs a 2D grid, got dim={grid.dim}")
-    lines = as_polylines(face_constraints, "face_constraints")
-    n = len(lines)
+    lines, parts_of = _parts(face_constraints)
+    n = len(parts_of)
     diam = bbox_diameter(grid)
     atol = float(tol) * diam
     labels = grid.face_constraint
     bad_labels = np.flatnonzero((labels < -1) | (labels >= n))
     fn = _face_node_pairs(grid)
-    total = np.array([float(np.sum(np.hypot(*np.diff(a, axis=0).T))) for a in lines])
+    part_length = np.array([float(np.sum(np.hypot(*np.diff(a, axis=0).T))) for a in lines])
+    # a constraint's arc length runs through its parts in order
+    start = np.r_[0.0, np.cumsum(part_length)]
+    total = np.array([part_length[p].sum() for p in parts_of])
     if boundary is not None:
         split = split_lines(lines, (), boundary, None, require_inside=False)
-        inside = [_interval_union(*_unwrap(split.spans_of("face", c), total[c]).T)
-                  for c in range(n)]
+        inside = [_interval_union(*np.vstack(
+            [np.zeros((0, 2))] + [_unwrap(split.spans_of("face", k), part_length[k])
+                                  + (start[k] - start[p[0]]) for k in p]).T)
+                  if p else np.zeros((0, 2)) for p in parts_of]
     else:
-        inside = [np.array([[0.0, t]]) for t in total]
+        inside = [np.array([[0.0, t]]) if t > 0 else np.zeros((0, 2)) for t in total]
     length = np.array([float(np.sum(iv[:, 1] - iv[:, 0])) for iv in inside])
 
     covered = np.zeros(n)
@@ -199,10 +207,22 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
     bounds = np.searchsorted(labels[order], np.arange(n + 1))
     for c in range(n):
         faces = order[bounds[c]:bounds[c + 1]]
-        line = shapely.LineString(lines[c])
+        if not parts_of[c]:
+            num_faces[c] = num_off[c] = faces.size
+            off_faces.append(faces)
+            max_offset[c] = 1.0 if faces.size else 0.0
+            uncovered.append(np.zeros((0, 2)))
+            uncovered_points.append(np.zeros((0, 2)))
+            continue
+        own = [lines[k] for k in parts_of[c]]
+        line = shapely.LineString(own[0]) if len(own) == 1 else \
+            shapely.MultiLineString(own)
         a = shapely.points(grid.nodes[fn[faces, 0]])
         b = shapely.points(grid.nodes[fn[faces, 1]])
         dist = np.maximum(shapely.distance(line, a), shapely.distance(line, b))
+        if len(own) > 1:   # a face bridging the gap between two parts is not on either
+            mid = shapely.points(0.5 * (grid.nodes[fn[faces, 0]] + grid.nodes[fn[faces, 1]]))
+            dist = np.maximum(dist, shapely.distance(line, mid))
         on = dist <= atol
         num_faces[c] = faces.size
         num_off[c] = int((~on).sum())
@@ -212,7 +232,8 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
         sa = shapely.line_locate_point(line, a[on])
         sb = shapely.line_locate_point(line, b[on])
         iv = np.column_stack([np.minimum(sa, sb), np.maximum(sa, sb)])
-        if np.array_equal(lines[c][0], lines[c][-1]):  # closed: the short way round
+        if len(own) == 1 and np.array_equal(own[0][0], own[0][-1]):
+            # closed: the short way round
             wrap = iv[:, 1] - iv[:, 0] > 0.5 * total[c]
             iv[wrap] = iv[wrap][:, ::-1]
             iv = _unwrap(iv, total[c])
@@ -231,6 +252,22 @@ def face_conformity_2d(grid: Grid, face_constraints, *, boundary=None,
         max_offset=max_offset, num_faces=num_faces, num_off=num_off, off_faces=off_faces,
         uncovered=uncovered, uncovered_points=uncovered_points, bad_labels=bad_labels,
         diameter=diam, tol=atol)
+
+
+def _parts(face_constraints):
+    """The polylines of every constraint, flat, and per constraint the indices of its
+    parts: an entry is one polyline, or (a constraint split by merging, see
+    :func:`pebigrid.geometry.merge.merge_close_constraints_2d`) a list of polylines,
+    possibly empty."""
+    flat, parts_of = [], []
+    for c, entry in enumerate(face_constraints):
+        multi = isinstance(entry, (list, tuple)) and (
+            len(entry) == 0 or all(np.ndim(e) == 2 for e in entry))
+        own = list(entry) if multi else [entry]
+        got = as_polylines(own, f"face_constraints[{c}]") if own else []
+        parts_of.append(list(range(len(flat), len(flat) + len(got))))
+        flat.extend(got)
+    return flat, parts_of
 
 
 @dataclass(frozen=True, eq=False)

@@ -7,10 +7,15 @@ percent past it.  Traced literally, each such gap needs cells as small as the ga
 of needles, or a graded cluster of hundreds of tiny cells); at the grid's resolution the
 interpreter's intent is a junction.  :func:`join_gaps_2d` makes it one: a free end within
 a tolerance (a fraction of the local cell size) of another constraint or of the boundary
-is extended along its own direction onto it (or, where that ray misses, continued by a
-short segment to the nearest point ahead of it), and a dangling end that runs past a
-crossing by less than the tolerance is cut back to the crossing.  The joint point becomes a vertex of the constraint it lands on,
-so the junction is exact.  Every change is reported.
+is extended along its own direction onto it (or, where that ray misses, continued to the
+nearest point ahead of it), and a dangling end that runs past a crossing, or pokes into
+the domain, by less than the tolerance is cut back to the crossing or the outline.  The
+joint point becomes a vertex of the constraint it lands on, so the junction is exact.
+Where the end has to turn to land (onto a nearby junction or corner, or the nearest
+point) by far less than the tolerance, its end vertex moves by the gap, so the traced
+fault stays within the gap of the user's (a new segment that short would be a corner
+needing 1D cells that short); otherwise a segment is added and the user's line is kept.
+Every change is reported.
 """
 
 from __future__ import annotations
@@ -122,7 +127,7 @@ class _Segments:
         return idx[self.owner[idx] != exclude]
 
 
-def join_gaps_2d(lines, boundary: Boundary | None, tolerance,
+def join_gaps_2d(lines, boundary: Boundary | None, tolerance, *, owner=None,
                  ) -> tuple[list[NDArray[np.float64]], list[GapJoin]]:
     """Close the gaps between free ends and what they nearly reach.
 
@@ -136,6 +141,10 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance,
     tolerance : callable or float [m]
         ``tolerance(xy) -> (n,)`` the largest gap closed at each end point (a fraction of
         the local cell size), or one length for all.  Zero closes nothing.
+    owner : (n,) array_like of int, optional
+        The user's constraint each line is a part of (where
+        :func:`~pebigrid.geometry.merge.merge_close_constraints_2d` split some), for the
+        report; default the line's own index.
 
     Returns
     -------
@@ -154,8 +163,15 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance,
     ray meets none, continued to the nearest point of one within the tolerance if that
     lies ahead of it (within 60 degrees of its direction).  An end outside the
     domain that leaves it within the tolerance of a corner of the outline ends at that
-    corner.  A point
-    landing on another constraint is inserted into it as a vertex (snapped to an
+    corner.  An end inside the domain whose line leaves it within the tolerance is cut
+    back to the outline (the stub inside would need cells as small as itself).  A
+    landing point within the tolerance of a vertex of the target, or of a point where a
+    third constraint crosses it, moves there unless that turns the end by more than 45
+    degrees or halves its angle with the target.  Where the end then no longer lies on
+    the ray of its last segment, the end vertex itself moves onto the landing point if
+    that is within a tenth of the tolerance and a quarter of the last segment's length
+    (else a segment is added).  A
+    point landing on another constraint is inserted into it as a vertex (snapped to an
     existing vertex closer than 1e-9 of the tolerance), so the junction is exact for the
     splitting that follows.  Ends already touching something are left alone.
     """
@@ -175,6 +191,7 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance,
     touch = max(1e-12 * float(np.hypot(*np.ptp(allpts, axis=0))),
                 16 * np.finfo(float).eps * scale)
     segs = _Segments(lines, boundary)
+    segs.report = np.arange(len(lines)) if owner is None else np.asarray(owner, np.int64)
     joins: list[GapJoin] = []
     for i in range(len(lines)):
         for end in (0, 1):
@@ -203,7 +220,8 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
     _, _, dist = _nearest_on_segments(p, a, b)
     if dist.min() <= touch:
         return None  # already on something: a junction
-    # 1. overshoot: the end's last stretch (arc length <= tol) crosses another line
+    # 1. overshoot: the end's last stretch (arc length <= tol) crosses another line, or
+    # the boundary (a stub poking into the domain: cut back to the outline)
     arc = 0.0
     k = len(ln) - 1
     best = None
@@ -211,8 +229,7 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
         q0, q1 = ln[k], ln[k - 1]          # walking back from the end
         t, s = _ray_hits(q0, q1, a, b)
         seglen = float(np.linalg.norm(q1 - q0))
-        hit = (t > 0) & (t <= 1) & (s >= 0) & (s <= 1) & (segs.owner[cand] >= 0) & \
-            (arc + t * seglen <= tol)
+        hit = (t > 0) & (t <= 1) & (s >= 0) & (s <= 1) & (arc + t * seglen <= tol)
         if hit.any():
             j = int(np.flatnonzero(hit)[np.argmin(t[hit])])
             best = (k, t[j], j)
@@ -224,7 +241,7 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
         x = ln[k] + t * (ln[k - 1] - ln[k])
         w = ln[k] - ln[k - 1]
         x = _land(lines, segs, cand[j], x, tol, i, w / np.linalg.norm(w),
-                  float(np.linalg.norm(x - p)))
+                  float(np.linalg.norm(x - p)), (ln[k - 1], ln[k - 1], np.inf))
         if x is None:
             return None
         new = np.vstack([ln[:k], x[None]])
@@ -250,12 +267,20 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
         if np.dot(x - p, u) < 0.5 * np.linalg.norm(x - p):
             return None
         action = "moved"
-    x = _land(lines, segs, cand[j], x, tol, i, u, float(np.linalg.norm(x - p)))
+    # the end vertex itself moves where the new segment would be far shorter than the
+    # resolution (a corner that short needs 1D cells that short) and the last segment
+    # turns by 15 degrees or less
+    reach = min(0.25 * float(np.linalg.norm(ln[-1] - ln[-2])), 0.1 * tol)
+    x = _land(lines, segs, cand[j], x, tol, i, u, float(np.linalg.norm(x - p)),
+              (ln[-2], p, reach))
     if x is None:
         return None
     if action == "extended" and abs(_cross(ln[-1] - ln[-2], x - ln[-2])) <= \
             1e-12 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
         new = ln.copy()       # the last segment, lengthened: still on the user's line
+        new[-1] = x
+    elif np.linalg.norm(x - p) <= reach:
+        new = ln.copy()
         new[-1] = x
     else:
         new = np.vstack([ln, x[None]])  # a new last segment: the user's line is kept
@@ -288,13 +313,19 @@ def _snap_exit(lines, i, end, ln, tol, segs: _Segments, bnd):
     return None
 
 
-def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap):
+def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
     """Where an end of line ``mover`` lands near ``x`` on segment ``seg``: the nearest of
     the segment's end vertices and its crossings with other lines if one lies within
-    ``tol``, else ``x`` (a crossing only of a line at 30 degrees or more to the end's
-    unit ``direction``); a new point is inserted into the target line as a vertex.
-    None where a crossing of a line nearly parallel to the end lies closer than ``gap``
-    to ``x``."""
+    ``tol``, within 45 degrees of the end's unit ``direction`` seen from the vertex the
+    new last segment starts from (``bases = (far, near, reach)``: ``far``, the vertex
+    before the end, where the end vertex itself moves, i.e. within ``reach`` of
+    ``near``; else ``near``) and at no less than half the angle (or 15
+    degrees) that landing at ``x`` makes with the target segment (a landing point
+    farther aside would lay the new segment along the target: a sliver), else ``x``
+    (a crossing only of a line at 30
+    degrees or more to ``direction``); a new point is inserted into the target line as
+    a vertex.  None where a crossing of a line nearly parallel to the end lies closer
+    than ``gap`` to ``x``."""
     owner, k = int(segs.owner[seg]), int(segs.index[seg])
     a, b = segs.a[seg], segs.b[seg]
     # a vertex of the target, or a point where another constraint crosses it, within
@@ -318,6 +349,19 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap):
         cand += list(xs[~along])
     cand = np.asarray(cand)
     d = np.linalg.norm(cand - x, axis=1)
+    along = (b - a) / max(float(np.linalg.norm(b - a)), 1e-300)
+
+    def sine(v):   # of the angle between the new last segment and the target
+        v = np.atleast_2d(v)
+        return np.abs(v[:, 0] * along[1] - v[:, 1] * along[0]) / np.maximum(
+            np.linalg.norm(v, axis=1), 1e-300)
+    far, near, reach = bases
+    moves = np.linalg.norm(cand - near, axis=1) <= reach
+    ahead = cand - np.where(moves[:, None], far, near)
+    size = np.linalg.norm(ahead, axis=1)
+    x_from = far if np.linalg.norm(x - near) <= reach else near
+    sharp = sine(ahead) < 0.5 * min(0.5, float(sine(x - x_from)[0]))
+    d[sharp | ((ahead @ direction) <= 0.0)] = np.inf
     j = int(np.argmin(d))
     if d[j] <= tol:
         x = cand[j].copy()
@@ -332,6 +376,6 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap):
 def _finish(lines, i, end, new, action, seg, segs: _Segments, old, x):
     lines[i] = new if end == 1 else new[::-1].copy()
     owner = int(segs.owner[seg])
-    target = "boundary" if owner < 0 else f"face_constraints[{owner}]"
-    return GapJoin(constraint=i, end=end, action=action, target=target,
+    target = "boundary" if owner < 0 else f"face_constraints[{segs.report[owner]}]"
+    return GapJoin(constraint=int(segs.report[i]), end=end, action=action, target=target,
                    gap=float(np.linalg.norm(x - old)), point=(float(x[0]), float(x[1])))
