@@ -153,6 +153,37 @@ def test_join_gaps_extends_trims_and_snaps():
     assert join_gaps_2d(lines, bnd, 0.004)[1] == []
 
 
+def test_join_gaps_cuts_stubs_back_and_keeps_off_the_target():
+    """Regressions of the random sweep (issue 15): a stub poking 1e-4 into the domain
+    (seed 61), a landing point snapped along the outline onto a crossing 6.75 m away
+    while the gap was 1 mm (seed 2), and an end trimmed back onto the far end of a
+    segment it then overlapped (dense seed 24)."""
+    bnd = as_boundary(UNIT)
+    stub = np.array([[1e-4, 0.57], [-0.0145, 0.47], [0.06, 0.4], [0.3, 0.1]])
+    out, joins = join_gaps_2d([stub], bnd, 0.03)
+    assert [(j.action, j.target) for j in joins] == [("trimmed", "boundary")]
+    assert out[0][-1].tolist() == stub[-1].tolist() and out[0][0][0] == 0.0
+    assert np.hypot(*(out[0][0] - stub[0])) == pytest.approx(joins[0].gap)
+    # 1 mm short of the outline, 6.75 m beside where another fault leaves it (h = 30):
+    # joined straight ahead, not along the outline onto that crossing
+    near = np.array([[168.5, 525.4], [0.00091, 633.18]])
+    leaving = np.array([[101.955, 655.769], [-90.2465, 600.465]])
+    out, joins = join_gaps_2d([near, leaving], as_boundary(UNIT * 1000), 7.5)
+    (j,) = joins
+    assert j.action == "extended" and j.gap < 0.002
+    seg = out[0][-1] - out[0][-2]
+    assert abs(seg[1]) < abs(seg[0])                    # not laid along x = 0
+    # a fault moved 4.5 onto a vertex of another, whose own end then crosses it right
+    # there: trimmed to that junction, not onto the far end of the new segment
+    l6 = np.array([[500501.7808411, 500237.50937568], [500700.87338448, 500218.47889559]])
+    l32 = np.array([[500502.92438805, 500243.17888515], [500414.11135932, 500197.2197084]])
+    out, joins = join_gaps_2d([l6, l32], None, 7.5)
+    assert [j.action for j in joins] == ["moved", "trimmed"]
+    assert joins[0].point == joins[1].point
+    overlap = shapely.LineString(out[0]).intersection(shapely.LineString(out[1]))
+    assert overlap.geom_type == "Point"
+
+
 def test_builders_join_gaps_and_report_them():
     faults = [[[0.5, 0.0], [0.5, 1.0]], [[0.0, 0.5], [0.495, 0.5]]]
     G = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=faults)

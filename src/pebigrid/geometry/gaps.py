@@ -244,7 +244,8 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
                   float(np.linalg.norm(x - p)), (ln[k - 1], ln[k - 1], np.inf))
         if x is None:
             return None
-        new = np.vstack([ln[:k], x[None]])
+        new = ln[:k] if k >= 2 and np.array_equal(ln[k - 1], x) else \
+            np.vstack([ln[:k], x[None]])
         return _finish(lines, i, end, new, "trimmed", cand[j], segs, p, x)
     # 2. undershoot: extend along the last segment, else go to the nearest point
     u = ln[-1] - ln[-2]
@@ -361,7 +362,8 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
     size = np.linalg.norm(ahead, axis=1)
     x_from = far if np.linalg.norm(x - near) <= reach else near
     sharp = sine(ahead) < 0.5 * min(0.5, float(sine(x - x_from)[0]))
-    d[sharp | ((ahead @ direction) <= 0.0)] = np.inf
+    # (the landing point itself, where it is a vertex or crossing, always stays)
+    d[(sharp | ((ahead @ direction) <= 0.0)) & (d > 0.0)] = np.inf
     j = int(np.argmin(d))
     if d[j] <= tol:
         x = cand[j].copy()
