@@ -133,10 +133,14 @@ def main() -> None:
     ctx = mp.get_context("spawn")
     running: list = []   # (job, process, queue, start time)
 
+    refusals = []
+
     def finish(job, outcome_row):
         name, outcome, seed, dt, why = outcome_row
         counts[(job[0], outcome)] += 1
         times.append(dt)
+        if outcome == "refused":
+            refusals.append((job[0], seed, why))
         if outcome in ("invalid", "internal", "timeout", "memory", "lost well"):
             defects.append((job[0], seed, outcome, name, why))
             print("defect:", job[0], seed, outcome, name, why, flush=True)
@@ -174,6 +178,8 @@ def main() -> None:
                   + f"  ({100 * row['valid'] / total:.1f}% valid)")
     t = np.array(times)
     print(f"time per case: median {np.median(t):.2f} s, worst {t.max():.1f} s")
+    for dim, seed, why in refusals:
+        print(f"refused: {dim}D seed {seed}: {why}")
     print(f"{len(defects)} defects (listed above as they came)")
 
 

@@ -255,6 +255,14 @@ class _Constraints:
             flat, self.joins = join_gaps_2d(flat, bnd, tolerance(join_gaps), owner=owner)
         if not (self.merges or self.joins):
             return lines, None
+        # a part trimmed at both ends onto one point (a stub between two crossings, or
+        # between a crossing and the outline) is gone: it was below the resolution
+        x0, y0, x1, y1 = bnd.bounds
+        tiny = 1e-9 * float(np.hypot(x1 - x0, y1 - y0))
+        keep = [float(np.sum(np.hypot(*np.diff(np.asarray(p), axis=0).T))) > tiny
+                for p in flat]
+        flat = [p for p, k in zip(flat, keep) if k]
+        owner = owner[np.asarray(keep, bool)]
         per = [[] for _ in lines]
         for k, ln in zip(owner.tolist(), flat):
             per[k].append(np.asarray(ln))

@@ -80,7 +80,9 @@ def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
     -------
     parts : list of list of (k, 2) ndarray of float
         Per constraint, the polylines left of it: ``[line]`` (the input array itself) where
-        nothing merged, several where a middle stretch merged, none where all of it did.
+        nothing merged, several where a middle stretch merged, none where all of it did
+        (or what is left is shorter than the tolerance at an end, or than ``min_run``
+        tolerances between two merged stretches).
         A part ending where a stretch was dropped ends exactly on the constraint (or
         boundary) that it was merged into.
     merges : list of ConstraintMerge
@@ -181,15 +183,21 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
                                      point=(float(mid.x), float(mid.y))))
     out = []
     for s0, s1 in keep:
-        if s1 - s0 < t:
-            continue            # a fragment below the resolution
+        if s1 - s0 < (min_run * t if 0 < s0 and s1 < total else t):
+            # a fragment below the resolution: an end shorter than t, or a short
+            # excursion between two merged stretches (both its ends re-attached)
+            continue
         piece = np.asarray(shapely.ops.substring(geom, s0, s1).coords, dtype=float)
         if s0 > 0:
             piece = _attach(piece[::-1], near_union, t)[::-1]
         if s1 < total:
             piece = _attach(piece, near_union, t)
-        if len(piece) >= 2 and np.hypot(*(piece[-1] - piece[0])) > 0:
-            out.append(piece)
+        if len(piece) < 2 or np.hypot(*(piece[-1] - piece[0])) == 0:
+            continue
+        mids = shapely.points(0.5 * (piece[1:] + piece[:-1]))
+        if np.all(shapely.distance(near_union, mids) <= 1e-9 * total):
+            continue        # re-attached at both ends onto a line it now runs along
+        out.append(piece)
     return out, found
 
 
