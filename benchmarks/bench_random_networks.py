@@ -103,6 +103,9 @@ def run_case(args):
         return name, "valid", seed, time.perf_counter() - t0, ""
     except MemoryError:
         return "?", "memory", seed, time.perf_counter() - t0, ""
+    except pebigrid.errors.InternalError:   # "please report this input": a defect
+        return "?", "internal", seed, time.perf_counter() - t0, \
+            traceback.format_exc().splitlines()[-1][:200]
     except pebigrid.PebigridError as err:
         return "?", "refused", seed, time.perf_counter() - t0, str(err)[:120]
     except Exception:  # noqa: BLE001 - a defect, counted

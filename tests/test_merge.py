@@ -121,11 +121,11 @@ def test_builders_merge_sub_resolution_strands(builder, frame):
     q = pebigrid.quality(G)
     assert q.min_cell_volume_relative > 0.01
     # the merged strands lie within the reported distance of what is traced, and the
-    # rest of them within a few merge tolerances (0.1 h) where they were re-attached
+    # rest of them within a few merge tolerances (0.25 h) where they were re-attached
     for c, into in ((1, 0), (3, 2)):
         near = shapely.LineString(traced[into]).buffer(merged[c]["distance"] * (1 + 1e-9))
-        assert merged[c]["distance"] <= 0.1 * 0.05 * scale * (1 + 1e-9)
-        rest = shapely.MultiLineString(traced[c]).buffer(4 * 0.1 * 0.05 * scale) \
+        assert merged[c]["distance"] <= 0.25 * 0.05 * scale * (1 + 1e-9)
+        rest = shapely.MultiLineString(traced[c]).buffer(4 * 0.25 * 0.05 * scale) \
             if traced[c] else shapely.Point()
         assert shapely.LineString(lines[c]).difference(near.union(rest)).length \
             < 1e-9 * scale

@@ -21,7 +21,8 @@ from scipy.spatial import cKDTree
 
 from .._options import numbers, random_generator
 from .budget import check_cells, polyline_length
-from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
+from ..errors import (ConstraintConflictError, InternalError, InvalidGeometryError, OptionError,
+                      PebigridError)
 from ..geometry.polygons import as_boundary, rectangle
 from ..grid.core import Grid
 
@@ -273,7 +274,13 @@ class _Constraints:
 
         # (a line or part now outside the domain is no error: the user's reached inside,
         # by a stub that was cut back to the outline or a stretch that merged)
-        split = split_lines(flat, (), bnd.polygon, None, require_inside=False)
+        try:
+            split = split_lines(flat, (), bnd.polygon, None, require_inside=False)
+        except PebigridError as err:   # the input was valid: what joining made is not
+            raise InternalError(
+                f"the face constraints with sub-resolution gaps joined and strands merged "
+                f"are not valid ({err}); please report this input. join_gaps=0 and "
+                f"merge_parallel=0 trace the constraints as given") from err
         return lines, (split.pieces, owner[split.source])
 
     def _graded_face_sites(self, lines, h_fc, fc_size, gradation, circle_factor,
@@ -1132,7 +1139,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                            prot_layer: bool = False, prot_d=None, mlq_max_level: int = 0,
                            mlq_level_steps=None, optimize=None,
                            optimize_options=None, gradation: float = 0.25,
-                           join_gaps: float = 0.25, merge_parallel: float = 0.1, max_iter: int = 15,
+                           join_gaps: float = 0.25, merge_parallel: float = 0.25, max_iter: int = 15,
                            convex_corners: bool = True,
                            max_cells: float | None = None) -> Grid:
     """PEBI grid with a Cartesian background that conforms to faults and wells.
@@ -1210,7 +1217,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
         joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
         join_gaps_2d`).
-    merge_parallel : float, default 0.1
+    merge_parallel : float, default 0.25
         Stretches of face constraints running closer than this fraction of the local 1D
         cell size to a longer one (or to the boundary), over more than 8 times that
         distance, are merged into it: a second trace of one fault, or a fault hugging
@@ -1319,7 +1326,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
                  prot_layer: bool = False, prot_d=None, linearize: bool = False,
                  seed: int = 0, max_iter: int | None = None, callback=None, optimize=None,
                  optimize_options=None, size_function=None, gradation: float = 0.25,
-                 join_gaps: float = 0.25, merge_parallel: float = 0.1, background: str = "cvt",
+                 join_gaps: float = 0.25, merge_parallel: float = 0.25, background: str = "cvt",
                  convex_corners: bool = True, max_cells: float | None = None) -> Grid:
     """PEBI grid with an unstructured, graded background that conforms to faults and
     wells.
@@ -1406,7 +1413,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         resolving the gap with tiny cells; 0 keeps every gap (then graded).  What was
         joined is in ``G.info["joined_gaps"]`` (:func:`pebigrid.geometry.gaps.
         join_gaps_2d`).
-    merge_parallel : float, default 0.1
+    merge_parallel : float, default 0.25
         Stretches of face constraints running closer than this fraction of the local 1D
         cell size to a longer one (or to the boundary), over more than 8 times that
         distance, are merged into it: a second trace of one fault, or a fault hugging

@@ -322,7 +322,9 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
     before the end, where the end vertex itself moves, i.e. within ``reach`` of
     ``near``; else ``near``) and at no less than half the angle (or 15
     degrees) that landing at ``x`` makes with the target segment (a landing point
-    farther aside would lay the new segment along the target: a sliver), else ``x``
+    farther aside would lay the new segment along the target: a sliver), and with no
+    third constraint or outline segment within 5% of the new segment's length of its
+    middle (it would run along that one), else ``x``
     (a crossing only of a line at 30
     degrees or more to ``direction``); a new point is inserted into the target line as
     a vertex.  None where a crossing of a line nearly parallel to the end lies closer
@@ -364,6 +366,14 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
     sharp = sine(ahead) < 0.5 * min(0.5, float(sine(x - x_from)[0]))
     # (the landing point itself, where it is a vertex or crossing, always stays)
     d[(sharp | ((ahead @ direction) <= 0.0)) & (d > 0.0)] = np.inf
+    # nor onto a point that lays the new segment along a third constraint (or the
+    # outline): a line passing within 5% of its length of its middle runs along it
+    start = np.where(moves[:, None], far, near)
+    for c in np.flatnonzero(np.isfinite(d) & (d > 0.0) & (d <= tol)):
+        mid = 0.5 * (start[c] + cand[c])
+        close = segs.near(mid, 0.05 * size[c], exclude=mover)
+        if np.any(segs.owner[close] != owner):
+            d[c] = np.inf
     j = int(np.argmin(d))
     if d[j] <= tol:
         x = cand[j].copy()
