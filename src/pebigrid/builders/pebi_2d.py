@@ -1219,8 +1219,8 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         join_gaps_2d`).
     merge_parallel : float, default 0.25
         Stretches of face constraints running closer than this fraction of the local 1D
-        cell size to a longer one (or to the boundary), over more than 8 times that
-        distance, are merged into it: a second trace of one fault, or a fault hugging
+        cell size to a longer one (or to the boundary), over more than 16 times their
+        mean distance from it, are merged into it: a second trace of one fault, or a fault hugging
         the outline, is not resolved with a strip of tiny cells; the longer one's faces
         stand for both, and what is left of the shorter one ends on it.  0 keeps every
         near-parallel (resolved with graded cells).  What was merged is in
@@ -1415,8 +1415,8 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         join_gaps_2d`).
     merge_parallel : float, default 0.25
         Stretches of face constraints running closer than this fraction of the local 1D
-        cell size to a longer one (or to the boundary), over more than 8 times that
-        distance, are merged into it: a second trace of one fault, or a fault hugging
+        cell size to a longer one (or to the boundary), over more than 16 times their
+        mean distance from it, are merged into it: a second trace of one fault, or a fault hugging
         the outline, is not resolved with a strip of tiny cells; the longer one's faces
         stand for both, and what is left of the shorter one ends on it.  0 keeps every
         near-parallel (resolved with graded cells).  What was merged is in

@@ -6,10 +6,10 @@ Traced literally, a strip a thousandth of a cell wide needs cells that small alo
 it, graded out to the background: tens of thousands of cells and minutes of work for a
 feature the grid cannot resolve anyway.  :func:`merge_close_constraints_2d` merges them:
 where a constraint runs within a tolerance (a fraction of the local cell size) of a longer
-one, or of the boundary, over a stretch longer than ``min_run`` times that tolerance, the
-stretch is dropped -- the longer constraint's faces stand for both -- and what is left of
-the shorter one is re-attached where it leaves.  Crossings and T-junctions are short
-stretches and stay as they are.  Every merge is reported.
+one, or of the boundary, over a stretch more than ``min_run`` times as long as it is far
+from it on average, the stretch is dropped -- the longer constraint's faces stand for both
+-- and what is left of the shorter one is re-attached where it leaves.  Crossings and
+T-junctions are short for their distance and stay as they are.  Every merge is reported.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ class ConstraintMerge:
 
 
 def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
-                               min_run: float = 8.0,
+                               min_run: float = 16.0,
                                ) -> tuple[list[list[NDArray[np.float64]]], list[ConstraintMerge]]:
     """Merge the stretches of face constraints that run closer than ``tolerance`` to others.
 
@@ -71,18 +71,20 @@ def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
         ``tolerance(xy) -> (n,)``, the largest distance merged (a fraction of the local
         cell size), or one length for all.  A constraint's tolerance is the smallest over
         its vertices.  Zero merges nothing.
-    min_run : float, default 8
+    min_run : float, default 16
         A stretch within the tolerance is merged only if it is longer than ``min_run``
-        times the tolerance: a crossing at an angle ``a`` is ``2 / sin(a)`` tolerances
-        long, so crossings steeper than about 14 degrees, and T-junctions, are kept.
+        times its mean distance from what it would merge into: a crossing at an angle
+        ``a`` is ``2 t / sin(a)`` long at a mean distance ``t / 2``, so crossings steeper
+        than about 14 degrees, and T-junctions, are kept; a strand ``d`` apart merges if
+        it is longer than ``min_run * d``.
 
     Returns
     -------
     parts : list of list of (k, 2) ndarray of float
         Per constraint, the polylines left of it: ``[line]`` (the input array itself) where
         nothing merged, several where a middle stretch merged, none where all of it did
-        (or what is left is shorter than the tolerance at an end, or than ``min_run``
-        tolerances between two merged stretches).
+        (or what is left is shorter than the tolerance at an end, or than 8 tolerances
+        between two merged stretches).
         A part ending where a stretch was dropped ends exactly on the constraint (or
         boundary) that it was merged into.
     merges : list of ConstraintMerge
@@ -130,7 +132,7 @@ def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
     merges: list[ConstraintMerge] = []
     for j in order:
         t = float(tol[j])
-        if t > 0 and kept_geom and length[j] > min_run * t:
+        if t > 0 and kept_geom and length[j] > 0:
             parts[j], found = _merge_one(lines[j], geoms[j], j, t, min_run, kept_geom,
                                          kept_name)
             merges.extend(found)
@@ -150,8 +152,11 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
     # the zone within t of the near geometry: the stretches of the constraint inside it
     zone = shapely.union_all([kept_geom[k].buffer(t) for k in near])
     inside = geom.intersection(zone)
+    near_geom = [kept_geom[k] for k in near]
+    near_union = shapely.union_all(near_geom)
     runs = [g for g in shapely.get_parts(shapely.line_merge(inside))
-            if g.geom_type == "LineString" and g.length > min_run * t]
+            if g.geom_type == "LineString" and g.length > 0 and
+            g.length > min_run * _mean_distance(g, near_union, t)]
     if not runs:
         return [line], []
     total = geom.length
@@ -168,8 +173,6 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
         at = max(at, s1)
     if at < total:
         keep.append((at, total))
-    near_geom = [kept_geom[k] for k in near]
-    near_union = shapely.union_all(near_geom)
     found = []
     for r in runs:
         probe = shapely.segmentize(r, t)
@@ -183,7 +186,7 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
                                      point=(float(mid.x), float(mid.y))))
     out = []
     for s0, s1 in keep:
-        if s1 - s0 < (min_run * t if 0 < s0 and s1 < total else t):
+        if s1 - s0 < (8.0 * t if 0 < s0 and s1 < total else t):
             # a fragment below the resolution: an end shorter than t, or a short
             # excursion between two merged stretches (both its ends re-attached)
             continue
@@ -199,6 +202,14 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
             continue        # re-attached at both ends onto a line it now runs along
         out.append(piece)
     return out, found
+
+
+def _mean_distance(run, target, t):
+    """Mean distance of the points of ``run`` from ``target``, sampled every ``t / 4``
+    (at most 4097 samples)."""
+    n = int(min(4096, max(8, np.ceil(4.0 * run.length / t)))) + 1
+    pts = shapely.line_interpolate_point(run, np.linspace(0.0, run.length, n))
+    return float(np.mean(shapely.distance(target, pts)))
 
 
 def _attach(piece, target, t):
