@@ -28,6 +28,7 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - Cell quality: cell-quality.md
+  - Messy fault maps: robustness.md
   - Gallery: gallery.md
   - Case files: case-files.md
   - To a simulation: simulation.md

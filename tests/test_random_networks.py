@@ -108,3 +108,28 @@ def test_sweep_regressions_2d(seed):
     # graded, not blown up: the timeouts had ~90 times the lattice's 1/h^2 cells (98 636
     # at h = 0.03, seed 13); refinement at the junctions of up to 12 lines stays < 30
     assert G.num_cells < 30 * (np.ptp(box[:, 0]) / h) ** 2
+
+
+# A seeded sweep of small networks (issue 15: "a few hundred cases, seeded, fast"):
+# 1-5 lines with every kind of trouble the generator makes, both builders, unit and map
+# coordinates.  Each is valid and conforming with every well in a cell, or a
+# ConstraintConflictError that names constraints; never anything else.
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(1000, 1200))
+def test_sweep_small_networks_2d(seed):
+    from pebigrid.testing import random_fault_network_2d
+
+    net = random_fault_network_2d(seed, max_lines=5)
+    h, box, lines, wells = net.scaled()
+    build = pebigrid.pebi_grid_2d if seed % 2 == 0 else pebigrid.composite_pebi_grid_2d
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            G = build(max(h, 0.05 * np.ptp(box[:, 0])), boundary=box, face_constraints=lines,
+                      cell_constraints=wells)
+    except ConstraintConflictError as err:
+        assert "face constraints [" in str(err), err
+        return
+    assert_valid_grid(G, domain_measure=float(np.ptp(box[:, 0]) ** 2))
+    assert_face_conformity(G, G.info.get("joined_face_constraints", lines), boundary=box)
+    assert all(len(c) for c in G.info.get("well_cells", [])), "a well without cells"
