@@ -399,3 +399,25 @@ def test_fault_pair_sites_at_any_offset_and_scale(clustered, monkeypatch):
         assert_valid_grid(g, domain_measure=scale * scale)
         assert np.array_equal(g.site_index, ref.site_index)
         assert _site_pairs(g) == _site_pairs(ref), (scale, offset)
+
+
+@pytest.mark.parametrize("shift", [0.0, 5e5])
+def test_cell_touching_the_boundary_at_one_point_clustered(shift):
+    # A hexagonal lattice whose rows alternate 0.5 and 1 spacing from x = 0: three sites'
+    # circumcentre lies on the boundary, where one cell touches it at a point and its
+    # neighbours have a vertex named by two sites and the boundary edge.  With a cluster
+    # of 1500 sites (k-nearest path) the two names were not merged: "unmatched interior
+    # face" (dense random network, seed 42 of the sweep)
+    s = 0.02
+    rows = []
+    for j in range(int(1 / (s * np.sqrt(3) / 2)) + 1):
+        x = np.arange(0.01 if j % 2 == 0 else 0.02, 1.0, s)
+        rows.append(np.column_stack([x, np.full(x.size, 0.01 + j * s * np.sqrt(3) / 2)]))
+    pts = np.vstack(rows)
+    pts = pts[pts[:, 1] < 1]
+    cluster = 0.5 + np.random.default_rng(1).random((1500, 2)) * 1e-3
+    for P in (pts, np.vstack([pts, cluster])):
+        G = clipped_pebi_2d(P * 1.0 + shift, [[shift, shift], [1 + shift, shift],
+                                              [1 + shift, 1 + shift], [shift, 1 + shift]])
+        assert_valid_grid(G, domain_measure=1.0)
+        assert G.num_cells == len(P)

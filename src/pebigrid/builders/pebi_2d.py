@@ -1047,7 +1047,9 @@ def _size_field(cons, bnd, h, gradation, base=None):
         field_base = base
     else:
         field_base = h
-    keep = hs < h
+    # (a source at the requested size lowers nothing; "below" with a relative margin, so
+    # that round-off -- map coordinates -- decides alike)
+    keep = hs < h * (1.0 - 1e-9)
     return SizeField(field_base, gradation, pts[keep], hs[keep])
 
 

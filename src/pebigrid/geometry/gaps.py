@@ -188,7 +188,7 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance, *, owner=None,
         return lines, []
     allpts = np.vstack(lines + ([boundary.seg_start] if boundary is not None else []))
     scale = float(np.abs(allpts).max())
-    touch = max(1e-12 * float(np.hypot(*np.ptp(allpts, axis=0))),
+    touch = max(1e-10 * float(np.hypot(*np.ptp(allpts, axis=0))),
                 16 * np.finfo(float).eps * scale)
     segs = _Segments(lines, boundary)
     segs.report = np.arange(len(lines)) if owner is None else np.asarray(owner, np.int64)
@@ -277,7 +277,7 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
     if x is None:
         return None
     if action == "extended" and abs(_cross(ln[-1] - ln[-2], x - ln[-2])) <= \
-            1e-12 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
+            1e-9 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
         new = ln.copy()       # the last segment, lengthened: still on the user's line
         new[-1] = x
     elif np.linalg.norm(x - p) <= reach:
@@ -379,6 +379,13 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
         x = cand[j].copy()
         if j < 2:
             return x
+    elif owner < 0:
+        # onto the outline itself: on an axis-parallel edge exactly (a point 4e-19 inside
+        # is a free end, not a junction with the boundary, in local coordinates only)
+        x = x.copy()
+        for k_ in (0, 1):
+            if a[k_] == b[k_]:
+                x[k_] = a[k_]
     if owner >= 0:
         ln = lines[owner]
         lines[owner] = np.vstack([ln[:k + 1], x[None], ln[k + 1:]])

@@ -122,7 +122,10 @@ def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
         return parts, []
     geoms = [shapely.LineString(ln) for ln in lines]
     length = np.array([g.length for g in geoms])
-    order = sorted(range(n), key=lambda k: (-length[k], k))
+    # longest first; lengths equal to rounding (parallel copies) in input order, so the
+    # same map in local and in UTM coordinates merges the same lines
+    rank = np.round(length / max(float(length.max()), 1e-300), 9)
+    order = sorted(range(n), key=lambda k: (-rank[k], k))
     kept_geom: list = []      # kept parts (and the boundary rings), visited so far
     kept_name: list[str] = []
     if boundary is not None:

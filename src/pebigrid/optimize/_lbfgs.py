@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Relative energy changes below this are rounding, not progress (the energy of the same
+#: sites in local and in map coordinates agrees to ~1e-13): the line search does not try
+#: steps that could only find such a change, so the frame does not decide the grid.
+_NOISE = 1e-11
+
 
 def lbfgs_direction(g, dinv, mem):
     """``-H g`` by the two-loop recursion over the pairs ``mem = [(s, y, 1 / s.y), ...]``
@@ -36,7 +41,8 @@ def lbfgs_step(x, E, g, dinv, mem, *, project, evaluate, gradient, memory, max_b
     active set: sites whose Lloyd target is infeasible) take ``blocked_step`` instead and
     are left out of the model.  A backtracking line search (safeguarded quadratic
     interpolation, at most ``max_backtrack`` trials) of the projected points
-    ``project(x + alpha d, x)`` accepts the first with sufficient decrease (Armijo); if
+    ``project(x + alpha d, x)`` accepts the first with sufficient decrease (Armijo),
+    trying no step whose first-order decrease is below ``_NOISE`` times the energy; if
     none does, the memory is dropped and the Lloyd direction tried once more.
 
     ``evaluate(x)`` returns the integrals (with ``.energy``) or None where the energy is
@@ -58,6 +64,10 @@ def lbfgs_step(x, E, g, dinv, mem, *, project, evaluate, gradient, memory, max_b
             continue
         alpha = 1.0
         for _ in range(max_backtrack):
+            if -alpha * gd <= _NOISE * abs(E):
+                # a decrease this small is below the energy's rounding in map
+                # coordinates: whether it is "found" would depend on the frame
+                break
             xt = project(x + alpha * d, x)
             step = xt - x
             if not np.any(step):

@@ -226,7 +226,7 @@ def lattice_sites(polygon: shapely.Polygon, field_: SizeField, spacing: float, *
             ij = _indices_in_box(kind, s, origin, np.array([x0, y0]), np.array([x1, y1]))
         else:
             # where the field can be below 2 s: within (2 s - h_k) / g of a finer source
-            fine = field_.sizes < 2.0 * s
+            fine = field_.sizes < 2.0 * s * (1 - 1e-9)
             ij = _candidates(kind, s, origin, field_.points[fine],
                              (2.0 * s - field_.sizes[fine]) / g + s)
         p = _points(kind, s, origin, ij)

@@ -98,6 +98,10 @@ def _boundary_tangents(p, bnd, tol):
 #: cells inside one edge rather than nodes (a node would shrink the 1D cells near it).
 MAX_CHAIN_TURN = np.deg2rad(45.0)
 
+#: Arms of a node at angles this close [rad] start alike (the same arms' angles in map
+#: coordinates differ from those in local ones by ~1e-11).
+_SAME_ANGLE = 1e-8
+
 
 def _turns(poly):
     """Turning angle [rad] at every interior vertex of a polyline."""
@@ -646,11 +650,13 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
         d1B = RB * np.cos(aB) + R1B * np.cos(alpha_u)
         L = elen[e]
         # a first vertex just short of the first stop goes onto it (no sliver 1D cell);
-        # its circle still passes through the node circle's sites at angle aA
-        if first_stop[e, 0] - d1A < 0.5 * R1A / cf:
+        # its circle still passes through the node circle's sites at angle aA ("short"
+        # with a relative margin: a stop at L / 2 and a node size of L / 3 tie exactly,
+        # and round-off -- map coordinates -- must not break the tie)
+        if first_stop[e, 0] - d1A < 0.5 * R1A / cf * (1 + 1e-9):
             d1A = first_stop[e, 0]
             R1A = float(np.sqrt(RA * RA + d1A * d1A - 2 * RA * d1A * np.cos(aA)))
-        if first_stop[e, 1] - d1B < 0.5 * R1B / cf:
+        if first_stop[e, 1] - d1B < 0.5 * R1B / cf * (1 + 1e-9):
             d1B = first_stop[e, 1]
             R1B = float(np.sqrt(RB * RB + d1B * d1B - 2 * RB * d1B * np.cos(aB)))
         sA, sB = d1A, L - d1B
@@ -673,7 +679,7 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
         # the sizes see its dip from both sides
         sf += _cap_samples(field_, cv, cum, sA, sB, step)
         known = np.r_[lfs[e][mid], np.full(sum(len(x) for x in sf[1:]), np.nan)]
-        sf, first = np.unique(np.concatenate(sf), return_index=True)
+        sf, first = _unique_positions(np.concatenate(sf), 1e-9 * L)
         known = known[first]
         if fine_cache is not None and e in fine_cache:
             old_s, old_lfs = fine_cache[e]
@@ -801,6 +807,17 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
 #: Wedges between two arms of a node narrower than this [rad] but at least
 #: ``MIN_MERGE_WEDGE`` share one site (see :func:`_merged_wedges`); narrower wedges are
 #: refined instead (one shared site there makes the first vertices' circles too tight).
+def _unique_positions(s, tol):
+    """Sorted distinct arc lengths of ``s`` and the index in ``s`` each comes from:
+    values within ``tol`` of each other are one (the first listed), so that rounding --
+    map coordinates -- does not decide how many evaluation points an edge gets."""
+    o = np.argsort(s, kind="stable")
+    v = s[o]
+    start = np.flatnonzero(np.r_[True, np.diff(v) > tol])
+    first = np.minimum.reduceat(o, start) if len(o) else o
+    return s[first], first
+
+
 def _node_sizes(net, samp, lfs, field_, kappa, elen, stops):
     """The size at every node (the field there and along its arms, at most a third of
     an arm, no more than the distance to an arm's first stop), and that distance."""
@@ -889,7 +906,8 @@ def _merged_wedges(ang, num_arms, alpha_u):
         gaps = np.array([gaps[0], 2 * np.pi - gaps[0]])
     out = []
     used = {}
-    for i in np.argsort(gaps, kind="stable"):
+    # (equal wedges -- to rounding: map coordinates -- in the order of their arms)
+    for i in np.argsort(np.round(gaps, 8), kind="stable"):
         k, l = int(order[i]), int(order[(i + 1) % n])
         theta = float(gaps[i])
         if not MIN_MERGE_WEDGE <= theta <= MERGE_WEDGE or k >= num_arms or l >= num_arms \
@@ -902,9 +920,10 @@ def _merged_wedges(ang, num_arms, alpha_u):
         for arm, other_gap in ((k, gaps[(i - 1) % n]), (l, gaps[(i + 1) % n])):
             if n == 2:
                 other_gap = 2 * np.pi - theta
-            if arm in used and abs(used[arm] - half) > 1e-12:
+            if arm in used and abs(used[arm] - half) > _SAME_ANGLE:
                 ok = False
-            if half > 0.4 * other_gap and not (arm in used and abs(used[arm] - half) <= 1e-12):
+            if half > 0.4 * other_gap and not (arm in used and
+                                               abs(used[arm] - half) <= _SAME_ANGLE):
                 ok = False
         if ok:
             used[k] = used[l] = half
@@ -1015,8 +1034,13 @@ def _symmetrise(plan, sizes, en, elen, nn, g, alpha, first_dir, h_base, reach_fa
     for n in range(nn):
         inc_all = np.argwhere(en == n)
         al = np.array([alpha[e, side] for e, side in inc_all])
-        for a0 in np.unique(np.round(al, 12)):
-            inc = inc_all[np.abs(al - a0) <= 1e-12]
+        # arms whose angles agree to 1e-8 rad start alike (angles of the same arms in
+        # map coordinates differ by ~1e-11 from those in local ones)
+        o = np.argsort(al, kind="stable")
+        group = np.empty(len(al), np.int64)
+        group[o] = np.cumsum(np.r_[0, np.diff(al[o]) > _SAME_ANGLE])
+        for gi in range(int(group.max()) + 1 if len(al) else 0):
+            inc = inc_all[group == gi]
             if len(inc) < 2:
                 continue
             d = np.array([first_dir[e, side] for e, side in inc])
@@ -1041,8 +1065,8 @@ def _symmetrise_arms(plan, sizes, elen, g, inc, reach, width_factor):
     the two), so a refinement along one arm beyond that is not copied onto the others.
     Returns ``(reach, t, size)`` or None."""
     ts = [(plan[e][8] if side == 0 else elen[e] - plan[e][8]) for e, side in inc]
-    grid_t = np.unique(np.concatenate(ts))
-    grid_t = grid_t[grid_t <= reach]
+    grid_t = _unique_positions(np.concatenate(ts), 1e-9 * reach)[0]
+    grid_t = grid_t[grid_t <= reach * (1.0 + 1e-9)]
     if grid_t.size < 2:
         return None
     prof = np.full(grid_t.size, np.inf)

@@ -37,6 +37,7 @@ DEFAULT_GRADATION = 0.25
 
 _NEIGHBOURS = 8     # nearest sources per size class examined for every point
 _CLASS_RATIO = 2.0  # size classes: sources whose sizes differ by less than this share one
+_TIE = 1e-9         # relative: sizes this close are equal (rounding in map coordinates)
 
 
 @dataclass(frozen=True)
@@ -166,12 +167,16 @@ class SizeField:
                 i = i.reshape(len(xy), k)
                 ok = i < n
                 cone = np.where(ok, hs[np.minimum(i, n - 1)] + g * d, np.inf)
-                j = np.argmin(cone, axis=1)
-                best = cone[np.arange(len(xy)), j]
-                better = best < h
+                best = cone.min(axis=1)
+                # a tie (within rounding) goes to the source listed first and to the
+                # request, never to whichever rounding favours: the same point in local
+                # and in map coordinates gets the same source, so the same gradient
+                who = idx_all[offset + np.minimum(i, n - 1)]
+                tied = cone <= best[:, None] * (1.0 + _TIE)
+                j = np.argmin(np.where(tied, who, np.iinfo(np.int64).max), axis=1)
+                better = best < h * (1.0 - _TIE)
                 h = np.where(better, best, h)
-                near = np.minimum(i[np.arange(len(xy)), j], n - 1)
-                src = np.where(better, idx_all[offset + near], src)
+                src = np.where(better, who[np.arange(len(xy)), j], src)
             offset += n
         return h, src
 
@@ -186,8 +191,9 @@ class SizeField:
         if on.any():
             v = xy[on] - self.points[src[on]]
             r = np.linalg.norm(v, axis=1)
-            grad[on] = np.where(r[:, None] > 0, self.gradation * v / np.maximum(r, 1e-300)[:,
-                                None], 0.0)
+            # at a cone's apex (within rounding) the slope is taken as 0
+            grad[on] = np.where(r[:, None] > _TIE * h[on, None],
+                                self.gradation * v / np.maximum(r, 1e-300)[:, None], 0.0)
         if callable(self.base) and (~on).any():
             # the requested size varies: central differences a tenth of the size apart
             p = xy[~on]

@@ -142,6 +142,35 @@ def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: Hull, n: int) -> np.nd
     return s
 
 
+def _hull_distance(xy: np.ndarray, hull: Hull) -> np.ndarray:
+    """Distance (local frame) from points inside the convex hull to its boundary."""
+    if hull.num > 64:
+        ring = shapely.LinearRing(hull.xy)
+        return shapely.distance(ring, shapely.points(xy))
+    p = hull.xy
+    e = np.roll(p, -1, axis=0) - p
+    inward = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
+    out = np.full(len(xy), np.inf)
+    for k in range(hull.num):  # (counter-clockwise: the inward normal is to the left)
+        out = np.minimum(out, (xy - p[k]) @ inward[k])
+    return np.abs(out)
+
+
+def _site_vertices_on_hull(keys, vxy, pts, hull, n, tol_flag):
+    """Vertices named by three sites that lie on the hull's boundary (within
+    ``tol_flag`` over their sine, as the kernels' flags)."""
+    cand = np.flatnonzero(keys[:, 2] < n)
+    if cand.size == 0:
+        return cand
+    d = _hull_distance(vxy[cand], hull)
+    near = d <= 1e4 * tol_flag
+    cand, d = cand[near], d[near]
+    if cand.size:
+        tol_v = tol_flag / np.maximum(_vertex_sine(keys[cand], pts, hull, n), 1e-4)
+        cand = cand[d <= tol_v]
+    return cand
+
+
 def _neighbour_csr(idx: np.ndarray):
     n, k = idx.shape
     return np.arange(n + 1, dtype=np.int64) * k, np.ascontiguousarray(idx, dtype=np.int64).ravel()
@@ -559,6 +588,10 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
         return own_keys[v]
     vflag = np.zeros(num_v, bool)
     vflag[vid[flags]] = True
+    # a vertex of three sites on the hull (a cell touching the boundary at one point) is
+    # the same point as the neighbouring cells' vertex named by two of them and the hull
+    # edge: flagged, so that the two are merged
+    vflag[_site_vertices_on_hull(own_keys, vxy, pts, hull, n, tol_flag)] = True
 
     pair_a = [np.zeros(0, np.int64)]
     pair_b = [np.zeros(0, np.int64)]
