@@ -133,3 +133,41 @@ def test_sweep_small_networks_2d(seed):
     assert_valid_grid(G, domain_measure=float(np.ptp(box[:, 0]) ** 2))
     assert_face_conformity(G, G.info.get("joined_face_constraints", lines), boundary=box)
     assert all(len(c) for c in G.info.get("well_cells", [])), "a well without cells"
+
+
+# Map coordinates (issue 15): the same network scaled by 1e3-1e4 and shifted by 5e5-6e6
+# gives the same grid, cell for cell (matched by site).  Each seed had a tie broken by
+# round-off before: 1 a line search at the energy's rounding, 5 parallel copies of equal
+# length and a source at exactly the requested size, 14 two size cones equal at a site,
+# 151 a first vertex a half-cell short of a stop and an end on the outline; 3 and 16
+# (composite) evaluation points a hair apart and arms at equal angles.
+@pytest.mark.parametrize("builder, seed", [("pebi", 1), ("pebi", 5), ("pebi", 14),
+                                           ("pebi", 151), ("composite", 3),
+                                           ("composite", 16)])
+def test_map_coordinates_give_the_same_grid(builder, seed):
+    from scipy.spatial import cKDTree
+
+    from pebigrid.testing import random_fault_network_2d
+
+    build = pebigrid.pebi_grid_2d if builder == "pebi" else pebigrid.composite_pebi_grid_2d
+    h, box, lines, wells = random_fault_network_2d(seed, max_lines=5).scaled("unit")
+    h = max(h, 0.05)
+    scale, shift = (1e3, np.array([5e5, 6.2e6])) if seed % 2 else (1e4, np.array([1e6, 1e6]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        G0 = build(h, boundary=box, face_constraints=lines, cell_constraints=wells)
+        G1 = build(h * scale, boundary=box * scale + shift,
+                   face_constraints=[p * scale + shift for p in lines],
+                   cell_constraints=[w * scale + shift for w in wells])
+    assert G0.num_cells == G1.num_cells
+    s1 = (G1.sites - shift) / scale
+    d, j = cKDTree(s1).query(G0.sites)
+    assert d.max() < 1e-8, d.max()
+    assert np.unique(j).size == len(j)
+    # the same cells: their volumes agree through the site matching
+    assert np.unique(G0.site_index).size == G0.num_cells  # (no cell split in pieces)
+    cell_of_site_1 = np.empty(len(G1.sites), np.int64)
+    cell_of_site_1[G1.site_index] = np.arange(G1.num_cells)
+    partner = cell_of_site_1[j[G0.site_index]]
+    np.testing.assert_allclose(G1.geometry.cell_volumes[partner] / scale ** 2,
+                               G0.geometry.cell_volumes, rtol=1e-6, atol=1e-12)

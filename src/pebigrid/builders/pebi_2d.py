@@ -731,7 +731,8 @@ def _crowding_sites(g, tiny, nfix, h, intrinsic=None):
         if sel.any():
             cand = np.unique(site[sel])
             d = np.linalg.norm(_site_xy(g, cand) - g.nodes[fn[f]].mean(axis=0), axis=1)
-            drop.append(int(cand[np.argmin(d)]))
+            # (the lowest-numbered of those equidistant to rounding)
+            drop.append(int(cand[np.flatnonzero(d <= d.min() * (1 + 1e-9))[0]]))
     return np.unique(np.asarray(drop, np.int64)) - nfix
 
 
@@ -903,7 +904,10 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4, _inde
         m = 0.5 * (sites[a[bad]] + sites[b[bad]])
         dc = np.where(c[bad] >= nfix, np.linalg.norm(sites[c[bad]] - m, axis=1), np.inf)
         dd = np.where(d[bad] >= nfix, np.linalg.norm(sites[d[bad]] - m, axis=1), np.inf)
-        near = np.where(dc <= dd, c[bad], d[bad])
+        # (equidistant to rounding -- map coordinates, mirror-symmetric sites: the lower
+        # index, whichever triangle the triangulation lists first)
+        tie = np.abs(dc - dd) <= 1e-9 * np.minimum(dc, dd)
+        near = np.where(np.where(tie, c[bad] < d[bad], dc < dd), c[bad], d[bad])
         near = np.where(np.isfinite(np.minimum(dc, dd)), near, -1)
         drop = np.where(own >= 0, own, near)
         drop = np.unique(drop[drop >= 0]) - nfix
