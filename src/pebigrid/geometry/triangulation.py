@@ -31,6 +31,17 @@ _NEXT = np.array([1, 2, 0])
 _PREV = np.array([2, 0, 1])
 
 
+def centred_delaunay(points: NDArray[np.float64]) -> Delaunay:
+    """``scipy.spatial.Delaunay`` of ``points`` moved to the centre of their bounding
+    box (``simplices`` and ``neighbors`` index ``points``; ``tri.points`` are the moved
+    ones).  Qhull's precision is relative to the largest coordinate: far from the origin
+    (map coordinates, 1e6 off) it resolves near-cocircular sites 1e3-1e4 times more
+    coarsely and picks other triangles than for the same sites in local coordinates."""
+    points = np.asarray(points, dtype=np.float64)
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0)) if len(points) else 0.0
+    return Delaunay(points - centre)
+
+
 def _cross(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
     return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
 
@@ -58,7 +69,10 @@ class MovingDelaunay:
     MAX_ROUNDS = 32
     MAX_FLIP_FRACTION = 0.05
 
-    def __init__(self, p: NDArray[np.float64], ghosts: bool = False):
+    def __init__(self, p: NDArray[np.float64], ghosts: bool = False, centred: bool = False):
+        # centred: Qhull sees the points about their bounding box's centre (see
+        # centred_delaunay), so that the same sites far from the origin triangulate alike
+        self.centred = centred
         self.qhull_calls = 0
         self.repairs = 0
         self.ghost = None
@@ -87,7 +101,7 @@ class MovingDelaunay:
         self.num_points = len(p)
         p = self._with_ghosts(p)
         try:
-            dl = Delaunay(p)
+            dl = centred_delaunay(p) if self.centred else Delaunay(p)
         except Exception as exc:  # scipy.spatial.QhullError (its module moved)
             msg = str(exc).strip().splitlines()
             raise InvalidGeometryError(
@@ -261,7 +275,7 @@ class MovingDelaunay:
         ids = np.concatenate([ring, inner])
         pts = np.column_stack([x[ids], y[ids]])
         try:
-            d = Delaunay(pts)
+            d = centred_delaunay(pts)
         except Exception:  # noqa: BLE001 - Qhull errors: not certified
             return None
         cand = ids[d.simplices]

@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import Delaunay, QhullError, cKDTree
+from scipy.spatial import QhullError, cKDTree
 
 from ..errors import InvalidGeometryError
 from ..geometry.triangulation import MovingDelaunay as _Triangulation
+from ..geometry.triangulation import centred_delaunay
 
 #: Voronoi edges shorter than this (relative) are round-off splits of one exact vertex
 _DEGENERATE = 1e-6
@@ -85,7 +86,7 @@ def _interior_edges(points, near=None):
     if len(points) < 4:
         return None
     try:
-        tri = Delaunay(points)
+        tri = centred_delaunay(points)
     except QhullError:  # collinear: no bounded Voronoi edge
         return None
     return _edges_of(points, tri.simplices, tri.neighbors, idx, near)
@@ -285,7 +286,7 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
             break
         try:
             if mesh is None:
-                mesh = _Triangulation(X)
+                mesh = _Triangulation(X, centred=True)
             else:
                 mesh.update(X, _everywhere)
         except InvalidGeometryError:  # collinear: no bounded Voronoi edge
