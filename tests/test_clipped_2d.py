@@ -421,3 +421,16 @@ def test_cell_touching_the_boundary_at_one_point_clustered(shift):
                                               [1 + shift, 1 + shift], [shift, 1 + shift]])
         assert_valid_grid(G, domain_measure=1.0)
         assert G.num_cells == len(P)
+
+
+def test_degenerate_vertex_named_alike_in_both_cells():
+    # Four sites, two 1.2e-3 apart, in map coordinates (from dense random network 66):
+    # the lowest site's cell names their near-degenerate vertex otherwise, so the other
+    # two cells each made a vertex of the same name; only one of them was flagged for the
+    # tolerance merge, and their common face lost its twin ("unmatched interior face")
+    sites = [[500720.08065408166, 500688.5011710886], [500719.2600519796, 500687.70777905255],
+             [500719.48032789974, 500687.5301673237], [500720.0817025466, 500688.5003256958]]
+    box = [[5e5, 5e5], [501000.0, 5e5], [501000.0, 501000.0], [5e5, 501000.0]]
+    G = clipped_pebi_2d(sites, box)
+    assert_valid_grid(G, domain_measure=1e6)
+    assert G.num_cells == 4

@@ -142,6 +142,29 @@ def _vertex_sine(keys: np.ndarray, pts: np.ndarray, hull: Hull, n: int) -> np.nd
     return s
 
 
+def _unify_orphans(vid, keys, cell):
+    """Vertex ids with the occurrences of one name (triple) made one vertex.
+
+    A vertex belongs to the cell of the lowest site of its triple; where that cell does
+    not have the triple (a degenerate vertex its kernel named otherwise), each of the
+    other cells' occurrences became a vertex of its own.  They are one point (computed
+    from the name), and must be one vertex: the tolerance merge only joins flagged
+    vertices, and an occurrence that its own cell did not flag stayed apart, leaving a
+    face without its twin (dense random network, seed 66)."""
+    orphan = np.flatnonzero(keys[:, 0] != cell)
+    if orphan.size < 2:
+        return vid, keys
+    _, first, inv = np.unique(keys[orphan], axis=0, return_index=True, return_inverse=True)
+    if first.size == orphan.size:
+        return vid, keys
+    inv = inv.ravel()
+    new = np.arange(len(keys))
+    new[orphan] = orphan[first[inv]]         # every orphan to the first of its name
+    keep = new == np.arange(len(keys))
+    rank = np.cumsum(keep) - 1
+    return rank[new][vid], keys[keep]
+
+
 def _hull_distance(xy: np.ndarray, hull: Hull) -> np.ndarray:
     """Distance (local frame) from points inside the convex hull to its boundary."""
     if hull.num > 64:
@@ -580,8 +603,9 @@ def _clipped_pebi_2d(sites, boundary, *, duplicate_tol, snap_tol, neighbors):
     own_rows = np.flatnonzero(owned)
     del owned
     own_keys = _cell_keys(owner, labels, ptr, own_rows)
+    vid, own_keys = _unify_orphans(vid, own_keys, owner[own_rows])
     vxy = _vertex_coords(own_keys, pts, hull, n)
-    num_v = own_rows.size
+    num_v = len(own_keys)
     del own_rows, owner
 
     def keys_of(v):
