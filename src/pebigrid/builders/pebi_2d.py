@@ -1085,13 +1085,14 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     cen, rad = cons.forbidden_circles()
     # the free sites' cells, and so their steps, depend only on the sites within a couple
     # of cells of them: the lattice sites further away are left out of the optimisation
-    # (on large grids most of the work)
+    # (on large grids most of the work; lattice distances are round multiples of the
+    # size: "within" with a relative margin, so that round-off does not decide)
     held = np.flatnonzero(~free)
     free_tree = cKDTree(bg.points[free])
     free_size = bg.size[free]
     if held.size:
         d, j = free_tree.query(bg.points[held])
-        held = held[d <= 3.0 * np.maximum(bg.size[held], free_size[j])]
+        held = held[d <= 3.0 * np.maximum(bg.size[held], free_size[j]) * (1 + 1e-9)]
     fixed = np.vstack([cons.fixed, bg.points[held]])
     cb = None
     if callback is not None:
@@ -1104,7 +1105,7 @@ def _graded_background(cons, bnd, field_, spacing, *, kind, aspect=1.0, max_iter
     if len(fixed):
         d, j = free_tree.query(fixed)
         own = np.concatenate([field_(cons.fixed), bg.size[held]])
-        near = near[d <= 2.5 * np.maximum(own, free_size[j])]
+        near = near[d <= 2.5 * np.maximum(own, free_size[j]) * (1 + 1e-9)]
     moved, cvt = optimize_sites_2d(bg.points[free], bnd.polygon,
                       fixed_points=fixed if len(fixed) else None,
                       density=field_.density(), max_iter=max_iter, tol=1e-4,

@@ -71,19 +71,19 @@ class BackgroundSites:
             fine = self.level > levels[0]
             d, _ = cKDTree(self.points[fine]).query(
                 self.points, distance_upper_bound=1.5 * float(self.size.max()))
-            cand = np.flatnonzero(d <= 1.5 * self.size)
+            cand = np.flatnonzero(d <= 1.5 * self.size * _WITHIN)
             k = min(7, n)
             d, j = cKDTree(self.points).query(self.points[cand], k=k)
-            near = d <= 1.5 * self.size[cand, None]
+            near = d <= 1.5 * self.size[cand, None] * _WITHIN
             free[cand] |= (near & (self.level[j] != self.level[cand, None])).any(axis=1)
         seeds = [np.asarray(constraint_sites, float).reshape(-1, 2), self.points[free]]
         seeds = np.vstack(seeds)
         if len(seeds):
             d, _ = cKDTree(seeds).query(self.points)
-            free |= d <= reach * self.size
+            free |= d <= reach * self.size * _WITHIN
         if polygon is not None and n:
             d = shapely.distance(polygon.boundary, shapely.points(self.points))
-            free |= d <= reach * self.size
+            free |= d <= reach * self.size * _WITHIN
         return free
 
 
@@ -108,7 +108,7 @@ def _quadtree(polygon, field_, s0, origin, levels, aspect):
         h = field_(c)
         split = (h < max(wx, wy) * (1 - 1e-9)) if k < levels else np.zeros(len(c), bool)
         leaf = c[~split]
-        inside = shapely.contains_xy(polygon, leaf[:, 0], leaf[:, 1])
+        inside = _inside(polygon, leaf, 1e-9 * min(wx, wy))
         out.append(leaf[inside])
         sizes.append(h[~split][inside])
         regular.append(np.full(int(inside.sum()), k == 0))
@@ -127,6 +127,22 @@ def _basis(kind: str, s: float):
     if kind == "hex":
         return np.array([s, 0.0]), np.array([0.5 * s, 0.5 * np.sqrt(3.0) * s])
     return np.array([s, 0.0]), np.array([0.0, s])
+
+
+#: "Within a distance" on a lattice, whose distances are round multiples of the spacing
+#: (a cell centre 2.5 cells from a box edge): with a relative margin, so that round-off
+#: in local or in map coordinates does not decide.
+_WITHIN = 1 + 1e-9
+
+
+def _inside(polygon, p, margin):
+    """Points of ``p`` inside ``polygon`` by more than ``margin``: a lattice point on the
+    outline (a domain whose width is a multiple of the spacing) is outside in every
+    frame, not inside or outside as round-off in local or map coordinates falls."""
+    inner = polygon.buffer(-margin, join_style="mitre") if margin > 0 else polygon
+    if inner.is_empty:
+        inner = polygon
+    return shapely.contains_xy(inner, p[:, 0], p[:, 1])
 
 
 def _indices_in_box(kind, s, origin, lo, hi):
@@ -232,7 +248,7 @@ def lattice_sites(polygon: shapely.Polygon, field_: SizeField, spacing: float, *
         p = _points(kind, s, origin, ij)
         if len(p) == 0:
             continue
-        inside = shapely.contains_xy(polygon, p[:, 0], p[:, 1])
+        inside = _inside(polygon, p, 1e-9 * s)
         p, ij = p[inside], ij[inside]
         h = field_(p)
         # level of every point: s_k <= h < 2 s_k (the coarsest level takes all h >= s_0,

@@ -101,6 +101,9 @@ MAX_CHAIN_TURN = np.deg2rad(45.0)
 #: Arms of a node at angles this close [rad] start alike (the same arms' angles in map
 #: coordinates differ from those in local ones by ~1e-11).
 _SAME_ANGLE = 1e-8
+#: Relative margin of the marching decisions (ties of round sizes and lengths go one way
+#: in every frame).
+_TIE = 1e-9
 
 
 def _turns(poly):
@@ -1006,7 +1009,10 @@ def _cap_samples(field_, cv, cum, sA, sB, step):
         dsp = np.cumsum(0.25 * vc * 1.2 ** np.arange(64))
         dsp = dsp[dsp < reach]
         pts = np.concatenate([[sc], sc + dsp, sc - dsp])
-        out.append(pts[(pts > sA) & (pts < sB)])
+        # (strictly inside by a relative margin: a refinement point at a first vertex is
+        # not a sample in one frame and one more in the other)
+        eps = 1e-9 * float(cum[-1])
+        out.append(pts[(pts > sA + eps) & (pts < sB - eps)])
     return out
 
 
@@ -1162,7 +1168,7 @@ def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
             # step with the size at the middle of the step (implicit midpoint, 2 passes)
             t = out[-1] + hx
             t = out[-1] + 0.5 * (hx + size(t))
-            if t - t_mid >= -0.25 * hx:
+            if t - t_mid >= -0.25 * hx * (1 + _TIE):
                 return out
             out.append(t)
 
@@ -1171,13 +1177,14 @@ def _march(s, h, sA, sB, lock_a=None, lock_b=None, length=None):
     bwd[0] = sB
     f, b = fwd[-1], bwd[-1]
     hm = 0.5 * (np.interp(f, s, h) + np.interp(b, s, h))
-    if b - f < MIN_MARCH_GAP * hm and max(len(fwd), len(bwd)) > 1:
+    if b - f < MIN_MARCH_GAP * hm * (1 + _TIE) and max(len(fwd), len(bwd)) > 1:
         # the walks stopped a sliver apart (a locked walk runs up to a stop, say): the
         # longer walk gives back its last step and the middle spans both
         (fwd if len(fwd) >= len(bwd) else bwd).pop()
         f, b = fwd[-1], bwd[-1]
         hm = 0.5 * (np.interp(f, s, h) + np.interp(b, s, h))
-    k = max(1, int(np.round((b - f) / hm)))
+    # (a half rounds up, also where round-off puts it a hair below: map coordinates)
+    k = max(1, int(np.floor((b - f) / hm + 0.5 + _TIE)))
     middle = f + (b - f) * np.arange(1, k) / k
     return np.concatenate([fwd, middle, bwd[::-1]])
 
