@@ -174,7 +174,8 @@ def _candidates(kind, s, origin, centres, radii):
     out = []
     # group the balls into boxes of about 64 x 64 lattice cells to bound the work
     cell = 64.0 * s
-    key = np.floor(centres / cell).astype(np.int64)
+    # (boxes counted from the lattice's origin: the same groups in any frame)
+    key = np.floor((centres - origin) / cell).astype(np.int64)
     order = np.lexsort((key[:, 1], key[:, 0]))
     key, centres, radii = key[order], centres[order], radii[order]
     start = np.flatnonzero(np.r_[True, (key[1:] != key[:-1]).any(axis=1)])
@@ -188,10 +189,12 @@ def _candidates(kind, s, origin, centres, radii):
         # inside some ball of the group
         from scipy.spatial import cKDTree
 
-        d, k = cKDTree(c).query(p, k=min(8, len(c)))
-        d = d.reshape(len(p), -1)
-        k = k.reshape(len(p), -1)
-        inside = (d <= r[np.minimum(k, len(r) - 1)]).any(axis=1)
+        # (every ball, not the nearest few centres': the larger balls of a group
+        # reach beyond its nearest centres)
+        pairs = cKDTree(p).sparse_distance_matrix(cKDTree(c), float(r.max()),
+                                                  output_type="ndarray")
+        inside = np.zeros(len(p), bool)
+        inside[pairs["i"][pairs["v"] <= r[pairs["j"]] * _WITHIN]] = True
         out.append(ij[inside])
     ij = np.vstack(out)
     return np.unique(ij, axis=0)
