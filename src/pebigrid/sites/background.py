@@ -70,7 +70,7 @@ class BackgroundSites:
             # next to a point of another level (only points near a finer level can be)
             fine = self.level > levels[0]
             d, _ = cKDTree(self.points[fine]).query(
-                self.points, distance_upper_bound=1.5 * float(self.size.max()))
+                self.points, distance_upper_bound=1.5 * float(self.size.max()) * _WITHIN ** 2)
             cand = np.flatnonzero(d <= 1.5 * self.size * _WITHIN)
             k = min(7, n)
             d, j = cKDTree(self.points).query(self.points[cand], k=k)

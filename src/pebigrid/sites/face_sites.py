@@ -664,7 +664,8 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
             R1B = float(np.sqrt(RB * RB + d1B * d1B - 2 * RB * d1B * np.cos(aB)))
         sA, sB = d1A, L - d1B
         if sB - sA <= 1e-9 * L:
-            raise _Retry(nodes[A] if d1A >= d1B else nodes[B])
+            # (the end whose first vertex lies farther: A on a tie, as round-off falls)
+            raise _Retry(nodes[A] if d1A >= d1B * (1 - _TIE) else nodes[B])
         step = max(samp_s[e][1] - samp_s[e][0], 1e-300) if len(samp_s[e]) > 1 else L
         # the geometry's own samples between the first vertices (their feature size is
         # known), the first vertices, and finer samples near them
