@@ -429,3 +429,22 @@ def test_mrst_tpfa_no_worse_than_upr(name, upr, tmp_path):
     print(f"\n[{name}] MRST {out.strip()}")
     assert f"cells {G.num_cells} " in out
     assert err < upr
+
+
+@pytest.mark.parametrize("angle", [15.0, 18.43])
+def test_v_junction_just_above_the_merged_wedge_limit(angle):
+    # Two faults ending at one point at 15-18 degrees (the statistical fractures have one
+    # at (20, 95)): the merged wedge conflicted at every size, each conflict halved the
+    # size, and the graded second placement started merged again -- cells of 2e-7 h^2.
+    # Now a wedge that still conflicts after one halving gets one site per arm at the same
+    # size, and the second placement starts there.
+    a = np.deg2rad(angle)
+    lines = [np.array([[0.0, 0.0], [0.0, -0.8]]),
+             np.array([[0.0, 0.0], [0.8 * np.sin(a), -0.8 * np.cos(a)]])]
+    box = np.array([[-1, -1], [2, -1], [2, 2], [-1, 2]], float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        G = pebigrid.composite_pebi_grid_2d(0.1, boundary=box, face_constraints=lines)
+    assert_valid_grid(G, domain_measure=9.0)
+    assert_face_conformity(G, lines, boundary=box)
+    assert pebigrid.quality(G, cell_size=0.1).min_cell_volume_relative > 1e-4

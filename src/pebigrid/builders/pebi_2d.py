@@ -306,7 +306,8 @@ class _Constraints:
         try:
             return surface_sites_2d(lines, h_fc, circle_factor=circle_factor,
                                     interpolate_fc=interpolate_fc, boundary=bnd.polygon,
-                                    fc_rho=graded, pieces=pieces)
+                                    fc_rho=graded, pieces=pieces,
+                                    plain_nodes=getattr(fs, "_plain_nodes", None))
         except ConstraintConflictError:  # the first placement conforms: keep it
             return fs
 

@@ -404,7 +404,7 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
                      interpolate_fc=False, fc_rho=None, boundary=None,
                      feature_factor: float = 0.9, gradation: float = 0.3,
                      max_refinements: int = 16, spread: bool = True,
-                     pieces=None) -> SurfaceSites2D:
+                     pieces=None, plain_nodes=None) -> SurfaceSites2D:
     """Sites whose PEBI faces trace the face constraints ``lines`` exactly.
 
     Parameters
@@ -440,6 +440,11 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
         nearly but not exactly cocircular -- a Voronoi face shorter than 2% of the local
         cell size -- change the radius of one vertex circle by a few percent (the
         vertices, hence the traced constraint, do not move; conformity is re-checked).
+
+    plain_nodes : (k, 2) array_like of float [m], optional
+        Nodes (junctions) whose acute wedges get one site per arm from the start instead
+        of a shared site: where an earlier placement of the same network had to give the
+        shared site up (the builders' graded second placement passes the first's).
 
     Returns
     -------
@@ -518,6 +523,12 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
     for merging in (True, False):
         near_count = np.zeros(len(net.nodes), np.int64)
         no_merge = np.full(len(net.nodes), not merging)
+        if plain_nodes is not None and len(plain_nodes):
+            # nodes where an earlier placement of the same network had to give up the
+            # merged wedges: plain from the start (the merged arrangement conflicts there
+            # at any size, and each conflict halves the size once more)
+            d_, n_ = node_tree.query(np.asarray(plain_nodes, float).reshape(-1, 2))
+            no_merge[n_[d_ <= tol]] = True
         if not merging:
             field_ = _SizeField(base, gradation)
         # (merged wedges get a few rounds only: what they cannot settle quickly the
@@ -534,12 +545,28 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
             if conflicts is None:
                 if spread:
                     fs = _spread(fs, len(net.nodes), cf, bnd, tol, base)
-                return fs if attempt == 0 else _with_refinements(fs, attempt)
+                out = fs if attempt == 0 else _with_refinements(fs, attempt)
+                object.__setattr__(out, "_plain_nodes", net.nodes[no_merge] if merging
+                                   else net.nodes)
+                return out
             where, local_h = conflicts
-            field_.add(where, 0.5 * local_h)
             d, n = node_tree.query(where)
             hit = np.zeros(len(net.nodes), bool)
             hit[n[d <= 4.0 * local_h]] = True
+            if merging:
+                # a merged wedge next to a conflict for the second time: the plain
+                # arrangement there at the same sizes (a wedge whose arrangement still
+                # conflicts after one halving conflicts at any size; halving again would
+                # only shrink the cells around it)
+                wedge = np.zeros(len(net.nodes), bool)
+                circ = fs.site_circles[fs.site_circles[:, 2] >= 0].ravel()
+                wedge[circ[(circ >= 0) & (circ < len(net.nodes))]] = True
+                switch = hit & wedge & ~no_merge & (near_count >= 1)
+                if switch.any():
+                    no_merge |= switch
+                    near_count = np.where(hit, near_count + 1, 0)
+                    continue
+            field_.add(where, 0.5 * local_h)
             near_count = np.where(hit, near_count + 1, 0)
             no_merge |= near_count >= 2
         merged_any = fs is not None and bool(np.any(fs.site_circles[:, 2] >= 0))
