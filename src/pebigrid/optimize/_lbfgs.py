@@ -8,6 +8,10 @@ import numpy as np
 #: sites in local and in map coordinates agrees to ~1e-13): the line search does not try
 #: steps that could only find such a change, so the frame does not decide the grid.
 _NOISE = 1e-11
+#: A direction that lowers the energy only for steps below this fraction of itself is no
+#: descent worth taking: such a step and its curvature pair are round-off (in map
+#: coordinates they differ from those in local ones and steer the iteration apart).
+_MIN_STEP = 1e-6
 
 
 def lbfgs_direction(g, dinv, mem):
@@ -64,7 +68,7 @@ def lbfgs_step(x, E, g, dinv, mem, *, project, evaluate, gradient, memory, max_b
             continue
         alpha = 1.0
         for _ in range(max_backtrack):
-            if -alpha * gd <= _NOISE * abs(E):
+            if alpha < _MIN_STEP or -alpha * gd <= _NOISE * abs(E):
                 # a decrease this small is below the energy's rounding in map
                 # coordinates: whether it is "found" would depend on the frame
                 break
