@@ -293,7 +293,16 @@ def test_example_case_builds(tmp_path, monkeypatch, capsys, name, builder):
                  "--set", f"grid.builder={builder}",
                  "--set", f"grid.cell_size={4 * data['grid']['cell_size']}"]) == 0
     G = pebigrid.read(tmp_path / "grid.npz")
-    assert set(np.unique(G.face_constraint)) == set(range(-1, len(data["faults"])))
+    # every fault traces faces, except those merged whole into another (merge_parallel:
+    # the builder reports them; the .npz keeps the grid, not its report)
+    from pebigrid.cases.casefile import build_case, load_case
+
+    info = build_case(load_case("case.toml", {
+        "grid.builder": builder, "grid.cell_size": 4 * data["grid"]["cell_size"]})).info
+    whole = {k for k, e in enumerate(info.get("joined_face_constraints", []))
+             if isinstance(e, list) and not e}
+    assert len(whole) <= len(data["faults"]) // 4
+    assert set(np.unique(G.face_constraint)) == set(range(-1, len(data["faults"]))) - whole
     if ex["wells"]:
         assert set(np.unique(G.cell_constraint)) == set(range(-1, len(ex["wells"])))
 

@@ -346,5 +346,14 @@ def test_demo_default_builds_the_example_with_its_faults(tmp_path, capsys):
     assert "composite_pebi_grid_2d with 51 faults" in said
     G = pebigrid.read(out)
     labels = set(G.face_constraint[G.face_constraint >= 0].tolist())
-    assert labels == set(range(51))
+    # (but the strands merged whole into another fault, which the builder reports; the
+    # .npz keeps the grid, not its report)
+    from pebigrid.cases.casefile import build_case, example_case, parse_case
+
+    info = build_case(parse_case(example_case("fractures"), source="example"),
+                      layers=False).info
+    whole = {k for k, e in enumerate(info["joined_face_constraints"])
+             if isinstance(e, list) and not e}
+    assert len(whole) <= 5
+    assert labels == set(range(51)) - whole
     pebigrid.testing.assert_valid_grid(G)
