@@ -470,11 +470,8 @@ CATALOGUE = {
 #: 0.57 degrees and the 1-degree crossing in map coordinates were fixed by placing the
 #: nodes of constraint circles at the circle centres, where the clipped diagram computed
 #: them only to an amplified round-off, and by thinning DistMesh's fixed points)
-_MERGED_JUNCTION = ("merge_parallel's length-over-mean-distance rule merges the "
-                    "sub-resolution part of V junctions under about 7 degrees and of "
-                    "crossings at small angles, moving the junction (known defect, see the "
-                    "issue 15 closing note)")
-XFAIL: dict = {(c, "unit"): _MERGED_JUNCTION for c in ("X1", "X5", "V3.4", "V0.57")}
+# (case, frame) -> reason, for catalogue cases expected to fail
+XFAIL: dict = {}
 H_CAT = 0.05
 
 

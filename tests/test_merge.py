@@ -64,6 +64,33 @@ def test_crossings_and_t_junctions_are_kept(angle):
     assert merges == [] and all(len(p) == 1 for p in parts)
 
 
+@pytest.mark.parametrize("angle", [0.5, 1.0, 3.0, 6.0])
+def test_narrow_junctions_and_crossings_are_kept(angle):
+    """A V junction or a crossing at a small angle lies within the tolerance of the other
+    line over a stretch far longer than 16 times its mean distance, but it opens steadily
+    from the point where they meet: a wedge, kept where it is (merging moved it)."""
+    t = np.radians(angle)
+    a = np.array([[0.1, 0.5], [0.9, 0.5]])
+    vee = np.array([[0.1, 0.5], [0.1 + 0.8 * np.cos(t), 0.5 + 0.8 * np.sin(t)]])
+    cross = np.array([[0.5 - 0.4 * np.cos(t), 0.5 - 0.4 * np.sin(t)],
+                      [0.5 + 0.4 * np.cos(t), 0.5 + 0.4 * np.sin(t)]])
+    for other in (vee, cross):
+        parts, merges = merge_close_constraints_2d([a, other], None, 0.0125)
+        assert merges == [] and parts[1][0] is other
+
+
+def test_a_copy_crossing_its_original_at_a_bend_merges():
+    """A translated copy of a bent trace crosses the original near the bend: it touches
+    it there but keeps its distance on both sides (a plateau, not a ramp), so it merges."""
+    # headings -30 and -60 degrees; the offset, at -45 degrees, lies between them
+    q = np.cumsum([[0.2, 0.8], [0.3 * np.cos(np.pi / 6), -0.15],
+                   [0.15, -0.3 * np.cos(np.pi / 6)]], axis=0)
+    copy = q + 2e-3 * np.array([1.0, -1.0])
+    assert shapely.LineString(q).intersects(shapely.LineString(copy))
+    parts, merges = merge_close_constraints_2d([q, copy], None, 0.0125)
+    assert parts[1] == [] and merges and merges[0].constraint == 1
+
+
 def test_a_trace_hugging_the_outline_merges_into_it():
     bnd = as_boundary(UNIT)
     hug = np.array([[0.2, 0.999], [0.5, 0.9992], [0.8, 0.5]])

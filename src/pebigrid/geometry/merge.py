@@ -9,7 +9,10 @@ where a constraint runs within a tolerance (a fraction of the local cell size) o
 one, or of the boundary, over a stretch more than ``min_run`` times as long as it is far
 from it on average, the stretch is dropped -- the longer constraint's faces stand for both
 -- and what is left of the shorter one is re-attached where it leaves.  Crossings and
-T-junctions are short for their distance and stay as they are.  Every merge is reported.
+T-junctions are short for their distance and stay as they are; so do junctions and
+crossings at small angles, however long their stretch within the tolerance: their
+distance grows steadily from the point where they meet, where a second trace keeps its
+distance.  Every merge is reported.
 """
 
 from __future__ import annotations
@@ -75,8 +78,11 @@ def merge_close_constraints_2d(lines, boundary: Boundary | None, tolerance, *,
         A stretch within the tolerance is merged only if it is longer than ``min_run``
         times its mean distance from what it would merge into: a crossing at an angle
         ``a`` is ``2 t / sin(a)`` long at a mean distance ``t / 2``, so crossings steeper
-        than about 14 degrees, and T-junctions, are kept; a strand ``d`` apart merges if
-        it is longer than ``min_run * d``.
+        than about 14 degrees, and T-junctions, are kept by length; a strand ``d`` apart
+        merges if it is longer than ``min_run * d``.  A stretch that touches what it is
+        near and moves away from it in proportion to the distance from that point (a V
+        junction or a crossing at any small angle, a wedge) is kept however long: its
+        junction stays where it is, graded down to by the size field.
 
     Returns
     -------
@@ -157,9 +163,13 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
     inside = geom.intersection(zone)
     near_geom = [kept_geom[k] for k in near]
     near_union = shapely.union_all(near_geom)
-    runs = [g for g in shapely.get_parts(shapely.line_merge(inside))
-            if g.geom_type == "LineString" and g.length > 0 and
-            g.length > min_run * _mean_distance(g, near_union, t)]
+    runs = []
+    for g in shapely.get_parts(shapely.line_merge(inside)):
+        if g.geom_type != "LineString" or not g.length > 0:
+            continue
+        s, d = _profile(g, near_union, t)
+        if g.length > min_run * float(np.mean(d)) and not _is_wedge(s, d):
+            runs.append(g)
     if not runs:
         return [line], []
     total = geom.length
@@ -207,12 +217,34 @@ def _merge_one(line, geom, j, t, min_run, kept_geom, kept_name):
     return out, found
 
 
-def _mean_distance(run, target, t):
-    """Mean distance of the points of ``run`` from ``target``, sampled every ``t / 4``
-    (at most 4097 samples)."""
-    n = int(min(4096, max(8, np.ceil(4.0 * run.length / t)))) + 1
-    pts = shapely.line_interpolate_point(run, np.linspace(0.0, run.length, n))
-    return float(np.mean(shapely.distance(target, pts)))
+def _profile(run, target, t):
+    """Arc length ``s`` along ``run`` and distance ``d`` from ``target`` of its points,
+    sampled every ``t / 4`` (at least 33, at most 4097 samples)."""
+    n = int(min(4096, max(32, np.ceil(4.0 * run.length / t)))) + 1
+    s = np.linspace(0.0, run.length, n)
+    return s, shapely.distance(target, shapely.line_interpolate_point(run, s))
+
+
+def _is_wedge(s, d, *, contact=0.05, linear=0.25):
+    """Whether a distance profile ``d(s)`` is that of a junction or a crossing at a
+    small angle, not of a second trace: it touches its target (at a shared node or a
+    crossing: ``d`` below ``contact`` times its largest value) and on each side of
+    that point grows in proportion to the distance from it (within ``linear`` of its
+    end value), as two straight lines at an angle do.  A trace beside another keeps its
+    distance along most of its length, even where it crosses the other at a bend: a
+    plateau, not a ramp."""
+    top = float(d.max())
+    k = int(np.argmin(d))
+    if not top > 0 or d[k] > contact * top:
+        return False
+    for side in (slice(k, None), slice(k, None, -1) if k else slice(0, 0)):
+        ds, dd = np.abs(s[side] - s[k]), d[side] - d[k]
+        if len(ds) < 5:              # the contact is at (or next to) this end
+            continue
+        ramp = ds / ds[-1] * dd[-1]
+        if np.max(np.abs(dd - ramp)) > linear * max(float(dd[-1]), 1e-300):
+            return False
+    return True
 
 
 def _attach(piece, target, t):
