@@ -18,22 +18,25 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_in_rings
+from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, STATUS_UNCERTIFIED, clip_in_rings, clip_listed
 
-__all__ = ["STATUS_OK", "STATUS_OVERFLOW", "cell_moments"]
+__all__ = ["STATUS_OK", "STATUS_OVERFLOW", "STATUS_UNCERTIFIED", "cell_moments"]
 
 _NEAREST = 24  # sites of the first two rings clipped nearest first
 
 
 @njit(cache=True, parallel=True)
-def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, out):
+def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, out, nbr):
     """Clip the cells of the sites ``cells`` and integrate them.
 
     ``buckets`` (the bucket grid of the sites ``sx, sy``) and ``hull`` (the domain's convex
     hull) are those of :func:`pebigrid.voronoi._kernels.clip_cells_grid`, ``tol_d`` its
     clip tolerance; ``segments = (seg_x0, seg_y0, seg_x1, seg_y1)``: the boundary
     segments that are not on the hull; ``cap`` a working size; ``out = (out_mom,
-    out_touch, out_status, out_nv, out_vx, out_vy)``.
+    out_touch, out_status, out_nv, out_vx, out_vy)``.  ``nbr``: empty ``(0, 0)`` to find
+    the neighbours ring by ring in the buckets, or ``(len(cells), k)`` nearest sites of
+    each cell's site (:func:`pebigrid.voronoi._kernels.clip_listed`; a cell whose list
+    runs out before it is certified gets ``STATUS_UNCERTIFIED``).
 
     Writes, for row ``c`` (site ``cells[c]``): ``out_mom[c] = (area, m1x, m1y, j)``;
     ``out_touch[c]``: the disc about the site through the cell's farthest vertex comes
@@ -56,11 +59,15 @@ def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, 
         nd = np.empty(cap)
         for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
             i = cells[c]
-            nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d, 0.0,
-                                                     _NEAREST, (X, Y, Lb, near, nd))
+            if nbr.shape[0] == 0:
+                nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d,
+                                                         0.0, _NEAREST, (X, Y, Lb, near, nd))
+            else:
+                nv, cur, status = clip_listed(i, sx, sy, nbr[c], hull, tol_d, (X, Y, Lb))
             out_nv[c] = nv
             if status != STATUS_OK or (width > 0 and nv > width):
-                out_status[c] = STATUS_OVERFLOW
+                out_status[c] = STATUS_UNCERTIFIED if status == STATUS_UNCERTIFIED \
+                    else STATUS_OVERFLOW
                 continue
             out_status[c] = STATUS_OK
             a2 = 0.0

@@ -83,7 +83,12 @@ _PROJECTION_ROUNDS = 4
 _CHUNK = 1 << 16      # cells per kernel call when a density needs the cell vertices
 _WIDTH = 16           # vertices stored per cell (more: recomputed)
 _DUPLICATE_TOL = 1e-9  # relative to the bounding-box diagonal, as clipped_pebi_2d
-_SERIAL_BELOW = 32768  # cells (or points) below which kernels and queries use one thread
+_SERIAL_BELOW = 32768  # cells below which kernels use one thread
+_QUERY_SERIAL_BELOW = 4096  # points below which KD-tree queries use one thread
+#: Sites seen on average in the 3 x 3 buckets around a site above which the neighbours
+#: come from a k-nearest query instead (graded sites crowd the buckets of a junction).
+_CROWDED = 96
+_LISTED = 32           # neighbours queried first in that case (more where uncertified)
 
 Density = Callable[[NDArray[np.float64]], ArrayLike]
 Callback = Callable[[int, float, float], "bool | None"]
@@ -234,7 +239,33 @@ def _kernel_args(dom: _Domain, pts: NDArray[np.float64]):
     hy = np.ascontiguousarray(dom.hull.xy[:, 1])
     args = (sx, sy, (b.ptr, border, b.x0, b.y0, b.bs, b.nbx, b.nby), (hx, hy), dom.tol_d,
             tuple(dom.off), 10.0 * dom.tol_in)
-    return args, order
+    return args, order, _crowding_tree(b, sx, sy)
+
+
+def _crowding_tree(b, sx, sy) -> cKDTree | None:
+    """A k-d tree of the sites (bucket order) when the bucket grid is crowded: the ring
+    search scans every site of the 3 x 3 buckets around a cell's site, which around a
+    refined junction of a dense network were 1400 sites on average (23 000 sites in
+    all), where the cell needs about 10."""
+    occ = np.diff(b.ptr).reshape(b.nby, b.nbx).astype(np.float64)
+    if sx.size < 4 * _CROWDED or occ.max() * 9 <= _CROWDED:
+        return None
+    pad = np.pad(occ, 1)
+    block = sum(pad[dy:dy + b.nby, dx:dx + b.nbx] for dy in range(3) for dx in range(3))
+    # every site of a bucket sees the block around it: the mean over sites
+    seen = float(np.sum(occ * block)) / sx.size
+    return cKDTree(np.column_stack([sx, sy])) if seen > _CROWDED else None
+
+
+def _neighbours(tree: cKDTree, site: NDArray[np.float64], k: int) -> NDArray[np.int64]:
+    """The ``k`` nearest sites of each of ``site`` (itself among them), nearest first and
+    equal distances by index."""
+    k = min(k, tree.n)
+    d, idx = tree.query(site, k=k, workers=_workers(len(site)))
+    d, idx = d.reshape(len(site), k), idx.reshape(len(site), k)
+    if np.any(d[:, 1:] == d[:, :-1]):    # (ties in the order of the index, not the tree's)
+        idx = np.take_along_axis(idx, np.lexsort((idx, d), axis=-1), axis=-1)
+    return np.ascontiguousarray(idx, dtype=np.int64)
 
 
 def _threads(work: int):
@@ -245,12 +276,14 @@ def _threads(work: int):
 
 
 def _workers(work: int) -> int:
-    """``workers`` for scipy's cKDTree queries (threads only for large jobs)."""
-    return -1 if work >= _SERIAL_BELOW else 1
+    """``workers`` for scipy's cKDTree queries (threads only for jobs that pay for them;
+    a query's answer does not depend on them)."""
+    return -1 if work >= _QUERY_SERIAL_BELOW else 1
 
 
-def _run(args, cells: NDArray[np.int64], width: int):
-    """Kernel on ``cells`` (bucket-order rows); overflowing cells are redone with more room.
+def _run(args, cells: NDArray[np.int64], width: int, tree: cKDTree | None = None):
+    """Kernel on ``cells`` (bucket-order rows); overflowing cells are redone with more room
+    (and, with a k-d tree of the sites, uncertified ones with more neighbours).
 
     Returns ``(mom, touch, vptr, vx, vy)``: ``(m, 4)`` integrals, ``(m,)`` flags and, if
     ``width > 0``, the vertices (relative to the site) as CSR.
@@ -261,6 +294,9 @@ def _run(args, cells: NDArray[np.int64], width: int):
     nh = args[3][0].size
     m = cells.size
     cap = nh + 128
+    rings = np.zeros((0, 0), np.int64)     # the bucket grid's ring search
+    first = rings if tree is None else _neighbours(
+        tree, np.column_stack([args[0][cells], args[1][cells]]), _LISTED)
     mom = np.zeros((m, 4))
     touch = np.zeros(m, np.bool_)
     status = np.zeros(m, np.int64)
@@ -268,10 +304,12 @@ def _run(args, cells: NDArray[np.int64], width: int):
     vx = np.zeros((m, width))
     vy = np.zeros((m, width))
     with _threads(m):
-        K.cell_moments(cells, *args, cap, (mom, touch, status, nv, vx, vy))
+        K.cell_moments(cells, *args, cap, (mom, touch, status, nv, vx, vy), first)
     extra = {}
     over = np.flatnonzero(status != K.STATUS_OK)
     while over.size:
+        # (a large cell beside a crowd of small ones is not certified by its nearest
+        # sites: those few take the ring search, which always certifies)
         cap = min(4 * cap, n + nh + 8)  # the last size always suffices
         w = cap if width > 0 else 0
         k = over.size
@@ -279,7 +317,8 @@ def _run(args, cells: NDArray[np.int64], width: int):
         st1, nv1 = np.zeros(k, np.int64), np.zeros(k, np.int64)
         vx1, vy1 = np.zeros((k, w)), np.zeros((k, w))
         with _threads(k):
-            K.cell_moments(cells[over], *args, cap, (mom1, touch1, st1, nv1, vx1, vy1))
+            K.cell_moments(cells[over], *args, cap, (mom1, touch1, st1, nv1, vx1, vy1),
+                           rings)
         done = st1 == K.STATUS_OK
         mom[over[done]] = mom1[done]
         touch[over[done]] = touch1[done]
@@ -405,7 +444,7 @@ def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None,
     """Integrals of the clipped cells of ``pts`` (local frame, inside, distinct); with
     ``rows``, of those cells only (the others are zero; all sites shape the cells)."""
     n = len(pts)
-    args, order = _kernel_args(dom, pts)
+    args, order, tree = _kernel_args(dom, pts)
     sx, sy = args[0], args[1]
     site = np.column_stack([sx, sy])  # bucket order
     inv = np.empty(n, np.int64)
@@ -413,11 +452,11 @@ def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None,
     todo = np.arange(n, dtype=np.int64) if rows is None else np.sort(inv[rows])
     if density is None:
         mom = np.zeros((n, 4))
-        m, touch, *_ = _run(args, todo, 0)
+        m, touch, *_ = _run(args, todo, 0, tree)
         mom[todo] = m
         cand = todo[touch] if not dom.convex else np.zeros(0, np.int64)
         if cand.size:
-            _, _, vptr, px, py = _run(args, cand, _WIDTH)
+            _, _, vptr, px, py = _run(args, cand, _WIDTH, tree)
             row, ax, ay, bx, by, sg = _pieces(dom, site[cand], vptr, px, py)
             mom[cand] = _edge_moments(row, ax, ay, bx, by, sg, cand.size)
         quad = mom
@@ -427,7 +466,7 @@ def _integrate(dom: _Domain, pts: NDArray[np.float64], density=None,
         cand_all = []
         for lo in range(0, todo.size, _CHUNK):
             cells = todo[lo:lo + _CHUNK]
-            m, touch, vptr, px, py = _run(args, cells, _WIDTH)
+            m, touch, vptr, px, py = _run(args, cells, _WIDTH, tree)
             if dom.convex:
                 touch[:] = False
             row, ax, ay, bx, by = _polygon_edges(vptr, px, py)
@@ -570,15 +609,18 @@ class _Feasible:
         for idx, rmax, tree in self.classes:
             # the nearest few circles of the class (radii within a factor 2: a site inside
             # more than eight of them is inside one of its eight nearest)
-            k = min(8, idx.size)
-            d, j = tree.query(p, k=k, distance_upper_bound=rmax, workers=_workers(len(p)))
-            d = d.reshape(len(p), k)
-            j = j.reshape(len(p), k)
-            hit = d < rmax
-            if not hit.any():
+            # (only the points with a centre of the class within reach: most have none)
+            d1, _ = tree.query(p, k=1, distance_upper_bound=rmax, workers=_workers(len(p)))
+            near = np.flatnonzero(d1 < rmax)
+            if near.size == 0:
                 continue
-            who, col = np.nonzero(hit)
-            parts.append((who, idx[j[who, col]]))
+            k = min(8, idx.size)
+            d, j = tree.query(p[near], k=k, distance_upper_bound=rmax,
+                              workers=_workers(near.size))
+            d = d.reshape(near.size, k)
+            j = j.reshape(near.size, k)
+            who, col = np.nonzero(d < rmax)
+            parts.append((near[who], idx[j[who, col]]))
         if not parts:
             return empty
         who = np.concatenate([w for w, _ in parts])

@@ -154,7 +154,7 @@ class SizeField:
             return h, src
         g = self.gradation
         top = float(h.max())
-        workers = -1 if len(xy) > 50000 else 1
+        workers = -1 if len(xy) > 4096 else 1
         offset = 0
         idx_all = np.argsort(self.sizes, kind="stable")
         for lo, tree, hs in self._classes:

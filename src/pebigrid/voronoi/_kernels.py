@@ -513,6 +513,50 @@ def clip_in_rings(i, sx, sy, buckets, hull, tol_d, tol_flag, nearest, work):
 
 
 @njit(cache=True)
+def clip_listed(i, sx, sy, nbr, hull, tol_d, work):
+    """The Voronoi cell of site ``i``: the domain's convex hull clipped by the bisectors
+    of the sites ``nbr``, nearest first (a k-nearest query; entries ``< 0`` or ``>= n``
+    end the list, which then holds every other site) -- the neighbour search for
+    strongly graded sites, where a uniform bucket grid puts thousands of sites in the
+    buckets around a refined junction.  Certified as :func:`clip_in_rings`: once a
+    listed site lies farther than twice the cell's radius, no site farther away can cut
+    the cell.  ``work = (X, Y, Lb)`` as there.
+
+    Returns ``(nv, cur, status)``: ``STATUS_UNCERTIFIED`` when the list ran out first
+    (query more), ``STATUS_OVERFLOW`` when ``X`` has too few columns."""
+    hull_x, hull_y = hull
+    X, Y, Lb = work
+    n = sx.size
+    nh = hull_x.size
+    if nh + 2 > X.shape[1]:
+        return 0, 0, STATUS_OVERFLOW
+    xi = sx[i]
+    yi = sy[i]
+    r2 = 0.0
+    for k in range(nh):
+        X[0, k] = hull_x[k] - xi
+        Y[0, k] = hull_y[k] - yi
+        Lb[0, k] = n + k
+        r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
+    nv = nh
+    cur = 0
+    for t in range(nbr.size):
+        j = nbr[t]
+        if j < 0 or j >= n:
+            return nv, cur, STATUS_OK
+        if j == i:
+            continue
+        ddx = sx[j] - xi
+        ddy = sy[j] - yi
+        if ddx * ddx + ddy * ddy > 4.0 * r2:
+            return nv, cur, STATUS_OK
+        if nv + 2 > X.shape[1]:
+            return nv, cur, STATUS_OVERFLOW
+        nv, cur, r2, _ = _clip_by(X, Y, Lb, cur, nv, ddx, ddy, j, tol_d, r2, 0.0)
+    return nv, cur, STATUS_UNCERTIFIED
+
+
+@njit(cache=True)
 def _grid_cell(c, i, sx, sy, buckets, hull, tol_d, tol_flag, maxout, out, work):
     bptr, border, x0, y0, bs, nbx, nby = buckets
     hull_x, hull_y = hull

@@ -354,6 +354,13 @@ def _cell_keys(cells_of_vertex, labels, ptr, rows=None):
     return keys
 
 
+def _by_distance(pts, c, candidates):
+    """The distinct ``candidates`` in order of distance from site ``c``, ties by index."""
+    js = np.unique(np.asarray(candidates, dtype=np.int64))
+    d2 = np.sum((pts[js] - pts[c]) ** 2, axis=1)
+    return js[np.lexsort((js, d2))]
+
+
 def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
     """Finish cells by the vertex certificate; returns {cell: (labels, flags)}."""
     lists = {int(c): list(idx[r]) for r, c in enumerate(cells)}
@@ -363,9 +370,7 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
     for _ in range(n + 1):
         if todo.size == 0:
             break
-        nbr = [np.asarray(sorted(set(lists[int(c)]),
-                                 key=lambda j, c=int(c): (np.sum((pts[j] - pts[c]) ** 2), j)),
-                          dtype=np.int64) for c in todo]
+        nbr = [_by_distance(pts, int(c), lists[int(c)]) for c in todo]
         ptr = np.concatenate([[0], np.cumsum([a.size for a in nbr])]).astype(np.int64)
         flat = np.concatenate(nbr) if nbr else np.zeros(0, np.int64)
         maxout = hull.num + int(max(a.size for a in nbr)) + 4
