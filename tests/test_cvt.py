@@ -136,6 +136,32 @@ def _clustered():
     return np.vstack([0.4 + 1e-3 * rng.random((1500, 2)), rng.random((60, 2))])
 
 
+@pytest.mark.parametrize("density", [None, _cubic])
+def test_crowded_sites_take_the_nearest_query_and_agree_with_the_ring_search(
+        density, monkeypatch):
+    """Graded sites crowd the uniform bucket grid (a refined junction: thousands of sites
+    in a few buckets); their cells then take their neighbours from a k-nearest query.
+    It gives the ring search's integrals to round-off, the large cells beside the crowd
+    included, in a non-convex domain."""
+    import pebigrid.optimize.cvt as cvt
+
+    bnd = DOMAINS["L"]
+    rng = np.random.default_rng(3)
+    crowd = 0.25 + 0.02 * rng.random((3000, 2))
+    sites = np.vstack([crowd, _inside(bnd, 300, seed=2)])
+    listed = cvt_energy_2d(sites, bnd, density=density)
+    used = []
+    real = cvt._crowding_tree
+    monkeypatch.setattr(cvt, "_crowding_tree", lambda *a: used.append(real(*a)) or used[-1])
+    cvt_energy_2d(sites, bnd, density=density)
+    assert used and used[0] is not None          # the crowded path was taken
+    monkeypatch.setattr(cvt, "_crowding_tree", lambda *a: None)
+    rings = cvt_energy_2d(sites, bnd, density=density)
+    assert listed[0] == pytest.approx(rings[0], rel=1e-12)
+    np.testing.assert_allclose(listed[1], rings[1], rtol=0, atol=1e-12 * np.abs(rings[1]).max())
+    np.testing.assert_allclose(listed[2]["area"], rings[2]["area"], rtol=1e-11, atol=1e-16)
+
+
 def _ring():
     t = 2 * np.pi * np.arange(40) / 40
     return np.vstack([[0.5, 0.5], 0.5 + 0.1 * np.column_stack([np.cos(t), np.sin(t)]),
