@@ -22,7 +22,9 @@ Networks: 2D, up to ``--max-lines`` polylines (``--dense``: 20-60) of 2-4 segmen
 unit square or in map coordinates (x 1e3, + 5e5), with crossings, T-junctions, ends near
 the boundary, near-parallels and 0-3 wells, alternately ``pebi_grid_2d`` and
 ``composite_pebi_grid_2d``; 3D, 1-3 planar faults and 0-2 wells in a box for
-``composite_pebi_grid_3d``.  Printed: the counts per class and builder, the median and
+``composite_pebi_grid_3d`` (and, with ``--hierarchy``, their faults through
+``fracture_grid_3d``), checked with :func:`pebigrid.testing.assert_face_conformity_3d`
+(labelled faces on their polygon to 1e-7 of the box diagonal, covering it).  Printed: the counts per class and builder, the median and
 worst time, and the seeds of every defect (to be made regression tests).
 """
 
@@ -68,7 +70,8 @@ def run_case(args):
     dim, seed, max_lines, dense, memory_gb = args
     resource.setrlimit(resource.RLIMIT_AS, (int(memory_gb * 2**30),) * 2)
     import pebigrid
-    from pebigrid.testing import assert_face_conformity, assert_valid_grid
+    from pebigrid.testing import (assert_face_conformity, assert_face_conformity_3d,
+                                  assert_valid_grid)
 
     t0 = time.perf_counter()
     try:
@@ -84,17 +87,27 @@ def run_case(args):
                 G = build(h * scale, boundary=box,
                           face_constraints=[p * scale + shift for p in lines],
                           cell_constraints=[w * scale + shift for w in wells])
-            else:
+            elif dim == 3:
                 faults, wells, h = network_3d(seed)
                 name = "composite_pebi_grid_3d"
                 G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
                                                     cell_constraints=wells)
+                lines = faults
+            else:     # the same 3D faults (no wells) through the 0D-3D hierarchy
+                faults, _, h = network_3d(seed)
+                name = "fracture_grid_3d"
+                from pebigrid.hierarchy import fracture_grid_3d
+
+                G = fracture_grid_3d(h, (1, 1, 1), face_constraints=faults)
                 lines = faults
         try:
             assert_valid_grid(G)
             if dim == 2 and len(lines):
                 assert_face_conformity(G, G.info.get("joined_face_constraints", None)
                                        or [p * scale + shift for p in lines], boundary=box)
+            elif dim > 2:
+                assert_face_conformity_3d(G, lines, box=((0, 0, 0), (1, 1, 1)), tol=1e-7,
+                                          min_fraction=1 - 1e-7)
         except Exception as err:  # noqa: BLE001 - a defect, counted
             return name, "invalid", seed, time.perf_counter() - t0, str(err)[:200]
         cells = G.info.get("well_cells") or []
@@ -126,10 +139,14 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds per case")
     ap.add_argument("--memory", type=float, default=4.0, help="GB per case")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
+    ap.add_argument("--hierarchy", action="store_true",
+                    help="also build the 3D networks' faults with fracture_grid_3d")
     args = ap.parse_args()
     jobs = [(2, args.seed + k, args.max_lines, args.dense, args.memory)
             for k in range(args.cases)]
     jobs += [(3, args.seed + k, 0, False, args.memory) for k in range(args.cases_3d)]
+    if args.hierarchy:
+        jobs += [(4, args.seed + k, 0, False, args.memory) for k in range(args.cases_3d)]
     counts: Counter = Counter()
     times: list[float] = []
     defects = []
@@ -172,17 +189,18 @@ def main() -> None:
                 proc.join()
                 finish(job, ("?", "timeout", job[1], args.timeout, ""))
                 running.remove(item)
-    for dim in (2, 3):
+    for dim, what in ((2, "2D"), (3, "3D composite"), (4, "3D hierarchy")):
         row = {o: counts[(dim, o)] for o in ("valid", "refused", "lost well", "invalid",
                                              "internal", "timeout", "memory")}
         total = sum(row.values())
         if total:
-            print(f"{dim}D: {total} cases: " + ", ".join(f"{o} {n}" for o, n in row.items())
+            print(f"{what}: {total} cases: " + ", ".join(f"{o} {n}" for o, n in row.items())
                   + f"  ({100 * row['valid'] / total:.1f}% valid)")
     t = np.array(times)
     print(f"time per case: median {np.median(t):.2f} s, worst {t.max():.1f} s")
     for dim, seed, why in refusals:
-        print(f"refused: {dim}D seed {seed}: {why}")
+        print(f"refused: {('2D', '3D composite', '3D hierarchy')[dim - 2]} seed {seed}: "
+              f"{why}")
     print(f"{len(defects)} defects (listed above as they came)")
 
 

@@ -88,7 +88,8 @@ def mirror_faces(G, pairs):
 
 # --------------------------------------------------------------------------- doctests
 @pytest.mark.parametrize("name", ["face_conformity_2d", "assert_face_conformity",
-                                  "well_cell_offsets", "path_cells_2d"])
+                                  "well_cell_offsets", "path_cells_2d",
+                                  "face_conformity_3d", "assert_face_conformity_3d"])
 def test_examples_in_docstrings(name):
     finder = doctest.DocTestFinder()
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
@@ -422,3 +423,55 @@ def test_path_cells_on_a_pebi_grid_match_the_cells_the_path_crosses(seed):
 def test_public_access_through_pebigrid_testing():
     assert pebigrid.testing.face_conformity_2d is face_conformity_2d
     assert "assert_face_conformity" in T.__all__
+
+
+# --------------------------------------------------------------------------- 3D faults
+_TILTED = np.array([[0.2, 0.2, 0.2], [0.8, 0.3, 0.25], [0.7, 0.8, 0.35]])
+_BOX3 = ((0, 0, 0), (1, 1, 1))
+
+
+@pytest.fixture(scope="module")
+def fault_3d():
+    """A composite 3D grid of a tilted quadrilateral fault inside the box (planar: the
+    fourth vertex is put on the plane of the first three) and a box-cutting horizontal one."""
+    a, b, c = _TILTED
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n)
+    d = np.array([0.25, 0.7, 0.3])
+    quad = np.vstack([_TILTED, d - ((d - a) @ n) * n])
+    wall = np.array([[-1, -1, 0.8], [2, -1, 0.8], [2, 2, 0.8], [-1, 2, 0.8]])
+    faults = [quad, wall]
+    return pebigrid.composite_pebi_grid_3d(0.125, (1, 1, 1), face_constraints=faults), faults
+
+
+def test_3d_faults_are_covered_by_their_faces(fault_3d):
+    G, faults = fault_3d
+    r = T.face_conformity_3d(G, faults, box=_BOX3)
+    assert r.num_off.tolist() == [0, 0] and np.all(r.num_faces > 0)
+    # the wall is clipped to the box: a unit square; the quadrilateral lies inside it
+    assert r.area[1] == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(r.fraction, 1.0, rtol=0, atol=1e-9)
+    T.assert_face_conformity_3d(G, faults, box=_BOX3)
+
+
+def test_3d_a_missing_or_wrong_label_is_detected(fault_3d):
+    G, faults = fault_3d
+    lab = np.asarray(G.face_constraint).copy()
+    on_quad = np.flatnonzero(lab == 0)
+    missing = lab.copy()
+    missing[on_quad[0]] = -1
+    H = dataclasses.replace(G, face_constraint=missing)
+    r = T.face_conformity_3d(H, faults, box=_BOX3)
+    assert r.fraction[0] < 1 - 1e-6 and r.fraction[1] == pytest.approx(1.0)
+    with pytest.raises(InvalidGridError, match="face constraint 0 is covered to a fraction"):
+        T.assert_face_conformity_3d(H, faults, box=_BOX3)
+    wrong = lab.copy()
+    off = int(np.flatnonzero(lab == -1)[0])
+    wrong[off] = 1
+    H = dataclasses.replace(G, face_constraint=wrong)
+    with pytest.raises(InvalidGridError, match=f"face {off} is labelled with face constraint 1"):
+        T.assert_face_conformity_3d(H, faults, box=_BOX3)
+    wrong[off] = 7
+    H = dataclasses.replace(G, face_constraint=wrong)
+    with pytest.raises(InvalidGridError, match="does not exist"):
+        T.assert_face_conformity_3d(H, faults, box=_BOX3)

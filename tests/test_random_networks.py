@@ -8,7 +8,8 @@ import pytest
 
 import pebigrid
 from pebigrid.errors import ConstraintConflictError
-from pebigrid.testing import assert_face_conformity, assert_valid_grid
+from pebigrid.testing import (assert_face_conformity, assert_face_conformity_3d,
+                              assert_valid_grid)
 
 
 def _network_2d(seed):
@@ -76,13 +77,24 @@ def _network_3d(seed):
 def test_random_faults_and_wells_3d(seed):
     faults, wells, h = _network_3d(seed)
     try:
-        G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
-                                            cell_constraints=wells)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
+                                                cell_constraints=wells)
     except ConstraintConflictError:
         assert seed not in (9, 58)
         return
     assert_valid_grid(G, domain_measure=1.0)
     assert G.info["builder"] in ("clipped_pebi_3d", "mirrored_pebi_3d")
+    # every labelled face on its fault polygon, the fault covered, except where the
+    # builder reports (and warns) that a fault's faces run past its outline: seed 25's
+    # rim runs 0.003 (0.026 h) from the box face x = 0, too close for its tip sites
+    reach = np.nan_to_num(G.info.get("fault_overreach", [0.0]))
+    assert (reach.max() > 0) == (seed == 25) and reach.max() < 0.05 * h
+    assert any("past its outline" in str(w.message) for w in caught) == (seed == 25)
+    assert_face_conformity_3d(G, faults, box=((0, 0, 0), (1, 1, 1)),
+                              tol=max(1e-7, 1.01 * reach.max() / np.sqrt(3)),
+                              min_fraction=1 - 1e-7)
 
 
 # The seeds of the benchmark sweep (benchmarks/bench_random_networks.py) that ran out of

@@ -621,6 +621,53 @@ def assert_face_conformity(grid: Grid, face_constraints, *, boundary=None, tol: 
               f"{r.length[c]:.6g} inside the domain{where}")
 
 
+from .checks.conformity import FaceConformity3D, face_conformity_3d  # noqa: E402
+
+__all__ += ["FaceConformity3D", "assert_face_conformity_3d", "face_conformity_3d"]
+
+
+def assert_face_conformity_3d(grid: Grid, face_constraints, *, box=None, tol: float = 1e-9,
+                              min_fraction: float = 1 - 1e-9) -> None:
+    """Check that every planar face constraint of a 3D grid is traced by faces labelled
+    with it: labels name given constraints, labelled faces lie on their polygon (every
+    node within ``tol`` of the bounding-box diagonal), and cover at least
+    ``min_fraction`` of its area inside ``box`` (see :func:`face_conformity_3d`).
+
+    Raises
+    ------
+    InvalidGridError
+        ``"face conformity: ..."`` naming the constraint and the face or the fraction.
+
+    Examples
+    --------
+    >>> import pebigrid
+    >>> fault = [[0.5, -1, -1], [0.5, 2, -1], [0.5, 2, 2], [0.5, -1, 2]]
+    >>> G = pebigrid.composite_pebi_grid_3d(0.25, (1, 1, 1), face_constraints=[fault])
+    >>> assert_face_conformity_3d(G, [fault], box=((0, 0, 0), (1, 1, 1)))
+    """
+    r = face_conformity_3d(grid, face_constraints, box=box, tol=tol)
+    n = r.area.size
+    if r.bad_labels.size:
+        shown = ", ".join(f"face {k} ({grid.face_constraint[k]})" for k in r.bad_labels[:5])
+        _fail("face conformity", f"{r.bad_labels.size} faces are labelled with a face "
+              f"constraint that does not exist (expected -1 or 0..{n - 1}): {shown}")
+    off = np.flatnonzero(r.num_off)
+    if off.size:
+        c = int(off[0])
+        f = int(r.off_faces[c][0])
+        _fail("face conformity", f"face {f} is labelled with face constraint {c} but does "
+              f"not lie on it: a node is {r.max_offset[c]:.3g} of the bounding-box diagonal "
+              f"from the polygon (expected <= {tol:.3g}); {r.num_off[c]} of the "
+              f"{r.num_faces[c]} faces labelled {c} are off it")
+    low = np.flatnonzero(r.fraction < min_fraction)
+    if low.size:
+        c = int(low[0])
+        _fail("face conformity", f"face constraint {c} is covered to a fraction "
+              f"{r.fraction[c]:.12g} (expected >= {min_fraction:.12g}) by the "
+              f"{r.num_faces[c]} faces labelled with it: {r.covered[c]:.6g} of its "
+              f"{r.area[c]:.6g} inside the domain")
+
+
 __all__ += ["RandomNetwork2D", "random_fault_network_2d"]
 
 

@@ -23,6 +23,7 @@ Data flow
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -336,8 +337,37 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
                     fault_faces=fault_faces,
                     fault_triangles=(read_only, fs.triangles, fs.triangle_surface))
         extra["face_constraint"] = fc_label
-    return dataclasses.replace(g, cell_constraint=label, kind="compositePebiGrid3D",
-                               _info=info, **extra)
+    G = dataclasses.replace(g, cell_constraint=label, kind="compositePebiGrid3D",
+                            _info=info, **extra)
+    if fs is not None:
+        G = dataclasses.replace(G, _info=dict(
+            info, fault_overreach=_fault_overreach(G, face_constraints, lo, hi)))
+    return G
+
+
+def _fault_overreach(G: Grid, face_constraints, lo, hi) -> list:
+    """Per face constraint, how far [m] its labelled faces run past its polygon (0 where
+    they trace it to 1e-9 of the box diagonal; NaN for a triangulated surface, which is
+    not measured); warns where a fault's faces overreach.  Where a tip site of the rim
+    cannot be placed (it would lie outside the box, beside a rim running a small fraction
+    of a cell from a box face) the faces there run on to the box."""
+    from ..checks.conformity import face_conformity_3d
+
+    r = face_conformity_3d(G, face_constraints, box=(lo, hi), tol=1e-9)
+    reach = np.where(r.max_offset > 1e-9, r.max_offset * r.diameter, 0.0)
+    reach = np.where(np.isnan(r.max_offset), np.nan, reach)
+    bad = np.flatnonzero(reach > 0)
+    if bad.size:
+        k = int(bad[0])
+        f = int(r.off_faces[k][0])
+        x = G.geometry.face_centroids[f]
+        warnings.warn(
+            f"face_constraints[{k}]: {int(r.num_off[k])} of its faces run up to "
+            f"{reach[k]:.3g} past its outline (near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}); "
+            f"{bad.size} fault(s) in all, G.info['fault_overreach']): its rim there runs "
+            f"too close to a box face for the sites that close it; end the fault farther "
+            f"from the box or extend it through the box face", stacklevel=3)
+    return [float(v) for v in reach]
 
 
 def _shift_surface(sf, o, k):

@@ -380,3 +380,177 @@ def well_cell_offsets(grid: Grid, cell_constraints) -> WellCellOffsets:
     return WellCellOffsets(cells=cells, well=well, offset=offset, ratio=ratio,
                            num_cells=np.diff(bounds), median_offset=stats[0],
                            max_offset=stats[1], median_ratio=stats[2], max_ratio=stats[3])
+
+
+# ------------------------------------------------------------------------- 3D faults
+@dataclass(frozen=True)
+class FaceConformity3D:
+    """How well the faces of a 3D grid trace planar face constraints (faults, fractures).
+
+    Every array has one entry per face constraint, in the user's numbering.
+
+    Attributes
+    ----------
+    area : (n,) ndarray of float [m^2]
+        Area of each constraint polygon inside the box (all of it without a box).
+    covered : (n,) ndarray of float [m^2]
+        Total area of the faces labelled with it that lie on it.
+    fraction : (n,) ndarray of float
+        ``covered / area``; 1 for a constraint with no area inside the box.  Labelled
+        faces do not overlap, so a fraction below 1 is a hole in the fault's faces.
+    max_offset : (n,) ndarray of float
+        Largest distance of a labelled face's node from the polygon (off its plane or
+        outside its outline), relative to the bounding-box diagonal of the grid.
+    num_faces, num_off : (n,) ndarray of int
+        Faces labelled with each constraint, and those with a node farther than ``tol``.
+    off_faces : list of (k,) ndarray of int
+        Those faces, farthest first.
+    bad_labels : (k,) ndarray of int
+        Faces whose ``face_constraint`` is neither -1 nor a given constraint's index.
+    diameter : float [m]
+        Bounding-box diagonal of the grid's nodes.
+    """
+
+    area: NDArray[np.float64]
+    covered: NDArray[np.float64]
+    fraction: NDArray[np.float64]
+    max_offset: NDArray[np.float64]
+    num_faces: NDArray[np.int64]
+    num_off: NDArray[np.int64]
+    off_faces: list
+    bad_labels: NDArray[np.int64]
+    diameter: float
+
+
+def _planar_polygon(p):
+    """``p`` as a ``(k, 3)`` array if it is a polygon, else None (a triangulated surface)."""
+    if isinstance(p, (tuple, list)) and len(p) == 2 and np.ndim(p[1]) == 2:
+        return None
+    a = np.asarray(p, dtype=float)
+    return a if a.ndim == 2 and a.shape[1] == 3 and len(a) >= 3 else None
+
+
+def _plane_frame(poly: NDArray[np.float64]):
+    """Centre, unit normal and two in-plane axes of a planar polygon (its best-fit plane)."""
+    c = poly.mean(axis=0)
+    _, _, vt = np.linalg.svd(poly - c)
+    return c, vt[2], vt[0], vt[1]
+
+
+def _clip_to_box(poly: NDArray[np.float64], lo, hi) -> NDArray[np.float64]:
+    """The convex polygon ``poly`` (3D, planar) clipped to the box ``[lo, hi]``."""
+    for axis in range(3):
+        for bound, sign in ((lo[axis], 1.0), (hi[axis], -1.0)):
+            if len(poly) == 0:
+                return poly
+            s = sign * (poly[:, axis] - bound)      # >= 0 inside
+            out = []
+            for k in range(len(poly)):
+                p, q, sp, sq = poly[k], poly[(k + 1) % len(poly)], s[k], s[(k + 1) % len(poly)]
+                if sp >= 0:
+                    out.append(p)
+                if (sp >= 0) != (sq >= 0):
+                    out.append(p + (q - p) * (sp / (sp - sq)))
+            poly = np.asarray(out).reshape(-1, 3)
+    return poly
+
+
+def face_conformity_3d(grid: Grid, face_constraints, *, box=None,
+                       tol: float = 1e-9) -> FaceConformity3D:
+    """Measure how completely and how closely the faces of a 3D grid trace planar faults.
+
+    A face *lies on* constraint ``c`` when every node of it is within ``tol`` (relative
+    to the bounding-box diagonal of the grid) of the polygon ``c``: of its plane and,
+    projected onto it, of its outline.  The area of the faces labelled
+    ``grid.face_constraint == c`` that lie on it, against the polygon's area inside the
+    box, is the covered fraction (faces do not overlap).
+
+    Parameters
+    ----------
+    grid : Grid
+        A 3D grid with ``face_constraint`` labels.
+    face_constraints : sequence of (k, 3) array_like of float [m]
+        Planar polygons, as given to the builder (convex, as the 3D builders take them).
+        Other surfaces (``(points, triangles)``) are not measured: their entries are NaN
+        (``num_faces`` still counts their faces).
+    box : ((3,), (3,)) array_like of float [m], optional
+        ``(lo, hi)`` corners of the domain: the polygons are clipped to it first.
+    tol : float, default 1e-9
+
+    Returns
+    -------
+    FaceConformity3D
+
+    Raises
+    ------
+    InvalidGridError
+        If ``grid`` is not 3D.
+
+    Examples
+    --------
+    >>> import pebigrid
+    >>> fault = [[0.5, -1, -1], [0.5, 2, -1], [0.5, 2, 2], [0.5, -1, 2]]
+    >>> G = pebigrid.composite_pebi_grid_3d(0.25, (1, 1, 1), face_constraints=[fault])
+    >>> r = face_conformity_3d(G, [fault], box=((0, 0, 0), (1, 1, 1)))
+    >>> float(r.fraction[0]) > 1 - 1e-9, int(r.num_off[0])
+    (True, 0)
+    """
+    if grid.dim != 3:
+        _fail("face conformity", f"face_conformity_3d needs a 3D grid, got {grid.dim}D")
+    polys = [_planar_polygon(p) for p in face_constraints]
+    n = len(polys)
+    diam = bbox_diameter(grid)
+    lab = np.asarray(grid.face_constraint)
+    bad = np.flatnonzero((lab < -1) | (lab >= n))
+    area = np.zeros(n)
+    covered = np.zeros(n)
+    offset = np.zeros(n)
+    num_faces = np.zeros(n, np.int64)
+    num_off = np.zeros(n, np.int64)
+    off_faces = []
+    face_area = grid.geometry.face_areas
+    fn = grid.face_nodes
+    for c, poly in enumerate(polys):
+        if poly is None:
+            area[c] = covered[c] = offset[c] = np.nan
+            num_faces[c] = int(np.sum(lab == c))
+            off_faces.append(np.zeros(0, np.int64))
+            continue
+        centre, normal, e1, e2 = _plane_frame(poly)
+        inside = poly if box is None else _clip_to_box(poly, *(np.asarray(b, float)
+                                                               for b in box))
+        if len(inside) >= 3:
+            ring = np.column_stack([(inside - centre) @ e1, (inside - centre) @ e2])
+            area[c] = shapely.Polygon(ring).area
+        outline = shapely.Polygon(np.column_stack([(poly - centre) @ e1,
+                                                   (poly - centre) @ e2]))
+        faces = np.flatnonzero(lab == c)
+        num_faces[c] = faces.size
+        if faces.size == 0:
+            off_faces.append(np.zeros(0, np.int64))
+            continue
+        counts = fn.counts[faces]
+        starts = np.repeat(fn.indptr[faces], counts)
+        nodes = fn.indices[starts + np.arange(counts.sum())
+                           - np.repeat(np.cumsum(counts) - counts, counts)]
+        x = grid.nodes[nodes] - centre
+        out_plane = np.abs(x @ normal)
+        out_line = shapely.distance(outline, shapely.points(np.column_stack([x @ e1,
+                                                                             x @ e2])))
+        d = np.hypot(out_plane, out_line)
+        per_face = np.maximum.reduceat(d, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        rel = per_face / diam if diam > 0 else per_face
+        offset[c] = float(rel.max())
+        off = rel > tol
+        num_off[c] = int(off.sum())
+        off_faces.append(faces[off][np.argsort(-rel[off], kind="stable")])
+        covered[c] = float(face_area[faces[~off]].sum())
+    with np.errstate(invalid="ignore"):
+        fraction = np.where(np.isnan(area), np.nan,
+                            np.where(area > 0, covered / np.where(area > 0, area, 1.0), 1.0))
+    return FaceConformity3D(area=area, covered=covered, fraction=fraction,
+                            max_offset=offset, num_faces=num_faces, num_off=num_off,
+                            off_faces=off_faces, bad_labels=bad, diameter=diam)
+
+
+__all__ += ["FaceConformity3D", "face_conformity_3d"]
