@@ -49,21 +49,9 @@ def network_2d(seed: int, max_lines: int, dense: bool):
 
 
 def network_3d(seed: int):
-    rng = np.random.default_rng(seed)
-    faults = []
-    for _ in range(int(rng.integers(1, 4))):
-        c = rng.random(3) * 0.6 + 0.2
-        n = rng.normal(size=3)
-        n /= np.linalg.norm(n)
-        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        v = np.cross(n, u)
-        r = rng.uniform(0.15, 0.35)
-        faults.append(np.array([c + r * (np.cos(t) * u + np.sin(t) * v)
-                                for t in np.linspace(0, 2 * np.pi, 6, endpoint=False)]))
-    wells = [np.array([rng.random(3) * 0.6 + 0.2, rng.random(3) * 0.6 + 0.2])
-             for _ in range(int(rng.integers(0, 3)))]
-    return faults, wells, float(rng.choice([0.1, 0.125, 0.2]))
+    from pebigrid.testing import random_fault_network_3d
+
+    return random_fault_network_3d(seed)
 
 
 def run_case(args):

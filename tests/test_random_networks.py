@@ -97,6 +97,30 @@ def test_random_faults_and_wells_3d(seed):
                               min_fraction=1 - 1e-7)
 
 
+# Seeds of the 3D sweep whose faults' faces ran past their outlines (0.3-0.5 h, returned
+# silently): a rim's tip site did not fit and was dropped.  The builder measures that
+# and halves the fault triangles; 11, 27 and 34 then conform exactly, 35 to within a
+# reported 0.08 h beside a box face.
+@pytest.mark.parametrize("seed", [11, 27, 34, 35])
+def test_faults_running_past_their_outline_are_refined_3d(seed):
+    from pebigrid.testing import random_fault_network_3d
+
+    faults, wells, h = random_fault_network_3d(seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
+                                            cell_constraints=wells)
+    assert_valid_grid(G, domain_measure=1.0)
+    assert G.info["fault_refinements"] >= 1
+    reach = max(G.info["fault_overreach"])
+    warned = [w for w in caught if "past its outline" in str(w.message)]
+    assert (reach > 0) == (seed == 35) == bool(warned)
+    assert reach < 0.1 * h
+    assert_face_conformity_3d(G, faults, box=((0, 0, 0), (1, 1, 1)),
+                              tol=max(1e-9, 1.01 * reach / np.sqrt(3)),
+                              min_fraction=1 - 1e-9)
+
+
 # The seeds of the benchmark sweep (benchmarks/bench_random_networks.py) that ran out of
 # time (> 60 s) or memory (> 4 GB) before traces running 1e-4-1e-2 beside another were
 # merged, stubs poking into the domain cut back, and gap joins kept off the outline:

@@ -741,3 +741,42 @@ def random_fault_network_2d(seed: int, *, dense: bool = False,
     h = float(rng.choice([0.03, 0.05, 0.08, 0.12]))
     frame = "map" if rng.random() < 0.5 else "unit"
     return RandomNetwork2D(lines, wells, h, frame)
+
+
+__all__ += ["random_fault_network_3d"]
+
+
+def random_fault_network_3d(seed: int):
+    """The random 3D networks of the project's sweep (``benchmarks/
+    bench_random_networks.py``) and regression tests: 1-3 planar hexagonal faults of
+    radius 0.15-0.35 at random orientations in the unit cube (they may cross its faces
+    and each other) and 0-2 straight wells.
+
+    Returns
+    -------
+    faults : list of (6, 3) ndarray of float
+    wells : list of (2, 3) ndarray of float
+    cell_size : float
+        0.1, 0.125 or 0.2.
+
+    Examples
+    --------
+    >>> faults, wells, h = random_fault_network_3d(27)
+    >>> len(faults), len(wells), h
+    (1, 2, 0.2)
+    """
+    rng = np.random.default_rng(seed)
+    faults = []
+    for _ in range(int(rng.integers(1, 4))):
+        c = rng.random(3) * 0.6 + 0.2
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        r = rng.uniform(0.15, 0.35)
+        faults.append(np.array([c + r * (np.cos(t) * u + np.sin(t) * v)
+                                for t in np.linspace(0, 2 * np.pi, 6, endpoint=False)]))
+    wells = [np.array([rng.random(3) * 0.6 + 0.2, rng.random(3) * 0.6 + 0.2])
+             for _ in range(int(rng.integers(0, 3)))]
+    return faults, wells, float(rng.choice([0.1, 0.125, 0.2]))

@@ -32,7 +32,8 @@ from numpy.typing import ArrayLike
 from .._options import numbers
 from .budget import check_cells, polyline_length, surface_area
 from .._deprecation import renamed
-from ..errors import ConstraintConflictError, InvalidGeometryError, OptionError
+from ..errors import (ConstraintConflictError, InvalidGeometryError, OptionError,
+                      PebigridError)
 from ..geometry.polyhedra import box_domain
 from ..grid.core import Grid
 
@@ -168,9 +169,12 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         the index of the surface a face lies on (-1 for none); ``G.info`` adds
         ``fault_faces`` (per surface triangle, its face), ``fault_triangles`` (the
         triangulated surfaces: ``(points, triangles, triangle_surface)``),
-        ``num_face_sites``, ``num_tip_sites_dropped`` and ``num_well_sites_removed``
+        ``num_face_sites``, ``num_tip_sites_dropped``, ``num_well_sites_removed``
         (well sites inside a fault sphere: the surface wins, as in 2D; the well cells
-        either side of the fault then connect through the fault cells).
+        either side of the fault then connect through the fault cells),
+        ``fault_overreach`` (per surface, how far [m] its faces run past its outline: 0
+        where they trace it; NaN for a triangulated surface, not measured) and
+        ``fault_refinements`` (times ``fc_factor`` was halved for that, below).
 
     Raises
     ------
@@ -184,6 +188,12 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
 
     Notes
     -----
+    The builder measures its faults' faces against their polygons
+    (:func:`pebigrid.testing.face_conformity_3d`).  Where a rim's tip sites could not be
+    placed, the faces there run on past the fault's outline; the build is then repeated
+    with the fault triangles halved (``fc_factor / 2``, at most twice), and faces still
+    running past an outline (a rim a small fraction of a cell from a box face) are
+    reported with a warning.
     Centroids of well cells are not forced onto the paths: where a path runs obliquely
     through the lattice, the background sites around it are not symmetric and the well
     cells' centroids move off the path by a few per cent of the cell size (the test suite
@@ -203,6 +213,39 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     >>> round(float(G.geometry.cell_volumes.sum()), 12)
     1.0
     """
+    args = dict(cell_size=cell_size, domain_size=domain_size,
+                face_constraints=face_constraints, cell_constraints=cell_constraints,
+                cc_factor=cc_factor, cc_rho=cc_rho, prot_layer=prot_layer, prot_d=prot_d,
+                fc_factor=fc_factor, fc_rho=fc_rho, offset_factor=offset_factor,
+                origin=origin, max_cells=max_cells)
+    G = _composite_once(**args)
+    kept = tried = 0
+    while _worst_overreach(G) > 0 and tried < _FAULT_REFINEMENTS:
+        tried += 1
+        try:
+            H = _composite_once(**dict(args, fc_factor=float(fc_factor) / 2 ** tried))
+        except PebigridError:
+            break         # finer triangles conflict (or exceed the budget): keep this one
+        # (kept only if it helps: beside a box face the overreach is the gap's width)
+        if _worst_overreach(H) < 0.5 * _worst_overreach(G):
+            G, kept = H, tried
+    if "fault_overreach" in G.info:
+        G = dataclasses.replace(G, _info=dict(G.info, fault_refinements=kept))
+        _warn_overreach(G)
+    return G
+
+
+def _composite_once(cell_size: float | ArrayLike, domain_size: ArrayLike, *,
+                    face_constraints: Sequence = (),
+                    cell_constraints: Sequence[ArrayLike] = (),
+                    cc_factor: float = 1.0,
+                    cc_rho: Callable | Sequence | None = None,
+                    prot_layer: bool = False, prot_d: float | None = None,
+                    fc_factor: float = 1.0, fc_rho: Callable | None = None,
+                    offset_factor: float = 0.3,
+                    origin: ArrayLike = (0.0, 0.0, 0.0),
+                    max_cells: float | None = None) -> Grid:
+    """One build of :func:`composite_pebi_grid_3d` at the given ``fc_factor``."""
     from ..sites.cell_sites_3d import line_sites_3d
     from ..sites.conflicts import conflict_mask
     from ..voronoi.clipped_3d import box_pebi_3d
@@ -340,34 +383,51 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     G = dataclasses.replace(g, cell_constraint=label, kind="compositePebiGrid3D",
                             _info=info, **extra)
     if fs is not None:
-        G = dataclasses.replace(G, _info=dict(
-            info, fault_overreach=_fault_overreach(G, face_constraints, lo, hi)))
+        G = dataclasses.replace(G, _info=dict(info, **_fault_overreach(G, face_constraints,
+                                                                         lo, hi)))
     return G
 
 
-def _fault_overreach(G: Grid, face_constraints, lo, hi) -> list:
+#: Times the fault triangles are halved where a fault's faces run past its outline.
+_FAULT_REFINEMENTS = 2
+
+
+def _fault_overreach(G: Grid, face_constraints, lo, hi) -> dict:
     """Per face constraint, how far [m] its labelled faces run past its polygon (0 where
     they trace it to 1e-9 of the box diagonal; NaN for a triangulated surface, which is
-    not measured); warns where a fault's faces overreach.  Where a tip site of the rim
-    cannot be placed (it would lie outside the box, beside a rim running a small fraction
-    of a cell from a box face) the faces there run on to the box."""
+    not measured), and where: ``{"fault_overreach": [...], "fault_overreach_at": ...}``.
+    Where a tip site of the rim cannot be placed (beside a rim running a small fraction
+    of a cell from a box face, or where the rim's triangles are too coarse for it), the
+    faces there run on past the rim."""
     from ..checks.conformity import face_conformity_3d
 
     r = face_conformity_3d(G, face_constraints, box=(lo, hi), tol=1e-9)
     reach = np.where(r.max_offset > 1e-9, r.max_offset * r.diameter, 0.0)
     reach = np.where(np.isnan(r.max_offset), np.nan, reach)
+    at = [tuple(G.geometry.face_centroids[int(r.off_faces[k][0])].tolist())
+          if r.off_faces[k].size else None for k in range(len(reach))]
+    return dict(fault_overreach=[float(v) for v in reach], fault_overreach_at=at,
+                fault_overreach_faces=[int(v) for v in r.num_off])
+
+
+def _worst_overreach(G: Grid) -> float:
+    return float(np.nanmax(G.info.get("fault_overreach", [0.0]) + [0.0]))
+
+
+def _warn_overreach(G: Grid) -> None:
+    reach = np.nan_to_num(np.asarray(G.info["fault_overreach"], dtype=float))
     bad = np.flatnonzero(reach > 0)
     if bad.size:
         k = int(bad[0])
-        f = int(r.off_faces[k][0])
-        x = G.geometry.face_centroids[f]
+        x = G.info["fault_overreach_at"][k]
         warnings.warn(
-            f"face_constraints[{k}]: {int(r.num_off[k])} of its faces run up to "
-            f"{reach[k]:.3g} past its outline (near ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}); "
-            f"{bad.size} fault(s) in all, G.info['fault_overreach']): its rim there runs "
-            f"too close to a box face for the sites that close it; end the fault farther "
-            f"from the box or extend it through the box face", stacklevel=3)
-    return [float(v) for v in reach]
+            f"face_constraints[{k}]: {G.info['fault_overreach_faces'][k]} of its faces run "
+            f"up to {reach[k]:.3g} past its outline near ({x[0]:.6g}, {x[1]:.6g}, "
+            f"{x[2]:.6g}), also with fc_factor halved up to {_FAULT_REFINEMENTS} times "
+            f"({bad.size} fault(s) in all, G.info['fault_overreach']): the sites that "
+            f"close its rim there do not fit (a rim running a fraction of a cell from a "
+            f"box face); end the fault farther from the box, extend it through the box "
+            f"face, or give a smaller fc_factor", stacklevel=4)
 
 
 def _shift_surface(sf, o, k):
