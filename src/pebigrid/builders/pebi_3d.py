@@ -235,16 +235,9 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
     return G
 
 
-def _composite_once(cell_size: float | ArrayLike, domain_size: ArrayLike, *,
-                    face_constraints: Sequence = (),
-                    cell_constraints: Sequence[ArrayLike] = (),
-                    cc_factor: float = 1.0,
-                    cc_rho: Callable | Sequence | None = None,
-                    prot_layer: bool = False, prot_d: float | None = None,
-                    fc_factor: float = 1.0, fc_rho: Callable | None = None,
-                    offset_factor: float = 0.3,
-                    origin: ArrayLike = (0.0, 0.0, 0.0),
-                    max_cells: float | None = None) -> Grid:
+def _composite_once(cell_size, domain_size, *, face_constraints, cell_constraints,
+                    cc_factor, cc_rho, prot_layer, prot_d, fc_factor, fc_rho,
+                    offset_factor, origin, max_cells) -> Grid:
     """One build of :func:`composite_pebi_grid_3d` at the given ``fc_factor``."""
     from ..sites.cell_sites_3d import line_sites_3d
     from ..sites.conflicts import conflict_mask
