@@ -207,3 +207,30 @@ def test_map_coordinates_give_the_same_grid(builder, seed):
     partner = cell_of_site_1[j[G0.site_index]]
     np.testing.assert_allclose(G1.geometry.cell_volumes[partner] / scale ** 2,
                                G0.geometry.cell_volumes, rtol=1e-6, atol=1e-12)
+
+
+# Map coordinates in 3D (issue 15): each of these differed before -- 11, 31 and 48 laid
+# the fault's lattice in a mirrored frame (the SVD's sign of the plane normal).  (21, 54
+# and 65 still differ: Qhull triangulates a cocircular hexagon rim by round-off.)
+@pytest.mark.parametrize("seed", [11, 31, 48])
+def test_map_coordinates_give_the_same_grid_3d(seed):
+    from scipy.spatial import cKDTree
+
+    from pebigrid.testing import random_fault_network_3d
+
+    faults, wells, h = random_fault_network_3d(seed)
+    scale, shift = ((1e3, np.array([5e5, 6.2e6, -3e3])) if seed % 2
+                    else (1e4, np.array([1e6, 1e6, 0.0])))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        G0 = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults,
+                                             cell_constraints=wells)
+        G1 = pebigrid.composite_pebi_grid_3d(
+            h * scale, (scale,) * 3, origin=shift,
+            face_constraints=[p * scale + shift for p in faults],
+            cell_constraints=[w * scale + shift for w in wells])
+    assert G0.num_cells == G1.num_cells
+    s1 = (G1.sites - shift) / scale
+    assert cKDTree(s1).query(G0.sites)[0].max() < 1e-9
+    np.testing.assert_array_equal(np.sort(G0.face_constraint), np.sort(G1.face_constraint))
+

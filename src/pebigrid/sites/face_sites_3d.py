@@ -184,6 +184,11 @@ def _plane_frame(p: NDArray, k: int):
         raise InvalidGeometryError(f"face_constraints[{k}]: polygon is degenerate "
                                    f"(its vertices are collinear or coincide)")
     n = vt[2]
+    # the SVD's sign is round-off's choice (the same polygon in map coordinates may get
+    # the other one, and so a mirrored lattice): the largest component is positive,
+    # equal ones (to 1e-9) by the lower axis
+    big = np.abs(n)
+    n = n if n[int(np.flatnonzero(big >= big.max() * (1 - 1e-9))[0])] > 0 else -n
     dev = np.abs((p - c) @ n).max()
     # in-plane axes aligned with the box where possible: e1 horizontal (strike), e2 dip
     e1 = np.cross(n, [0.0, 0.0, 1.0])
