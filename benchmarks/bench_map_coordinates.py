@@ -32,6 +32,15 @@ from pebigrid.testing import random_fault_network_2d
 BUILDERS = {"pebi": pebigrid.pebi_grid_2d, "composite": pebigrid.composite_pebi_grid_2d}
 
 
+def match(G0, G1, scale, shift) -> tuple[str, str]:
+    """``(outcome, detail)``: the local grid ``G0`` against the map grid ``G1``."""
+    if G0.num_cells != G1.num_cells:
+        return "count", f"{G0.num_cells} vs {G1.num_cells} cells"
+    s0, s1 = G0.sites, (G1.sites - shift) / scale
+    d = max(cKDTree(s1).query(s0)[0].max(), cKDTree(s0).query(s1)[0].max())
+    return ("same" if d < 1e-6 else "moved"), f"largest site offset {d:.1e}"
+
+
 def compare(seed: int, build) -> tuple[str, str]:
     """``(outcome, detail)`` for one network and builder."""
     h, box, lines, wells = random_fault_network_2d(seed, max_lines=5).scaled("unit")
@@ -49,14 +58,10 @@ def compare(seed: int, build) -> tuple[str, str]:
                        cell_constraints=[w * scale + shift for w in wells])
         except pebigrid.PebigridError as err:
             return "refused in map coordinates only", str(err)[:120]
-    if G0.num_cells != G1.num_cells:
-        return "count", f"{G0.num_cells} vs {G1.num_cells} cells"
-    s0, s1 = G0.sites, (G1.sites - shift) / scale
-    d = max(cKDTree(s1).query(s0)[0].max(), cKDTree(s0).query(s1)[0].max())
-    return ("same" if d < 1e-6 else "moved"), f"largest site offset {d:.1e}"
+    return match(G0, G1, scale, shift)
 
 
-def compare_3d(seed: int, build=None) -> tuple[str, str]:
+def compare_3d(seed: int) -> tuple[str, str]:
     """The same for ``composite_pebi_grid_3d`` on ``random_fault_network_3d(seed)``
     (a box of side 1, and of side 1e3 or 1e4 at (5e5, 6.2e6, -3e3) or (1e6, 1e6, 0))."""
     from pebigrid.testing import random_fault_network_3d
@@ -78,11 +83,7 @@ def compare_3d(seed: int, build=None) -> tuple[str, str]:
                 cell_constraints=[w * scale + shift for w in wells])
         except pebigrid.PebigridError as err:
             return "refused in map coordinates only", str(err)[:120]
-    if G0.num_cells != G1.num_cells:
-        return "count", f"{G0.num_cells} vs {G1.num_cells} cells"
-    s0, s1 = G0.sites, (G1.sites - shift) / scale
-    d = max(cKDTree(s1).query(s0)[0].max(), cKDTree(s0).query(s1)[0].max())
-    return ("same" if d < 1e-6 else "moved"), f"largest site offset {d:.1e}"
+    return match(G0, G1, scale, shift)
 
 
 def main():
