@@ -336,3 +336,19 @@ def test_example_script(tmp_path):
     png, vtu = mod.main(["--out", str(tmp_path), "--small", "--backend", "matplotlib"])
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert vtu.stat().st_size > 0
+
+
+# A fracture only one or two cells across held too few DistMesh points for its
+# background ("only 2 point(s) fit in the domain with h0 = 0.2", 7 of 40 random
+# networks of the sweep): it now takes a finer background (seeds 11 and 21 build, exact).
+@pytest.mark.parametrize("seed", [11, 21])
+def test_small_fracture_takes_a_finer_background(seed):
+    from pebigrid.testing import assert_face_conformity_3d, random_fault_network_3d
+
+    faults, _, h = random_fault_network_3d(seed)
+    assert h == 0.2
+    from pebigrid.hierarchy import fracture_grid_3d
+
+    G = fracture_grid_3d(h, (1, 1, 1), face_constraints=faults)
+    assert_valid_grid(G, domain_measure=1.0)
+    assert_face_conformity_3d(G, faults, box=((0, 0, 0), (1, 1, 1)))

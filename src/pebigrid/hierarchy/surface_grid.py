@@ -174,14 +174,28 @@ def _background_2d(poly2, fixed, ds, seed):
     from ..errors import ConvergenceWarning
     from ..optimize.distmesh import distmesh_2d, polygon_signed_distance
 
+    from ..errors import InvalidGeometryError
+
     lo, hi = poly2.min(axis=0), poly2.max(axis=0)
     fd = polygon_signed_distance(poly2)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        res = distmesh_2d(fd, lambda p: np.ones(len(p)), ds, np.r_[lo, hi],
-                          fixed_points=fixed if len(fixed) else None, seed=seed,
-                          max_iter=200)
+    # a fracture a cell or two across holds too few DistMesh points at ds: it takes a
+    # finer background (halved, at most twice), as a graded grid would
+    for halvings in range(_SMALL_SURFACE_HALVINGS + 1):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                res = distmesh_2d(fd, lambda p: np.ones(len(p)), ds / 2 ** halvings,
+                                  np.r_[lo, hi], fixed_points=fixed if len(fixed) else None,
+                                  seed=seed, max_iter=200)
+            break
+        except InvalidGeometryError as err:
+            if "fit in the domain" not in str(err) or halvings == _SMALL_SURFACE_HALVINGS:
+                raise
     return res.points[res.num_fixed:], bool(res.converged)
+
+
+#: Times a fracture too small for DistMesh at the cell size gets its background halved.
+_SMALL_SURFACE_HALVINGS = 2
 
 
 def _face_between(G: Grid, ca: NDArray, cb: NDArray) -> NDArray[np.int64]:
