@@ -199,8 +199,10 @@ def test_a_two_vertex_fault_is_not_read_as_a_triangulated_surface():
 def test_fracture_grid_3d_advice_names_its_own_options():
     """The hierarchy's steps take gamma and h0; fracture_grid_3d takes gamma_factors and
     cell_size, and its messages say so."""
+    # (a fracture 0.02 x 0.1 at cell size 0.1 used to be refused too; it now takes a
+    # finer background and builds: this one is 0.002 x 0.01)
     surf = [[[0.1, 0.1, 0.5], [0.9, 0.1, 0.5], [0.9, 0.9, 0.5], [0.1, 0.9, 0.5]],
-            [[0.5, 0.5, 0.45], [0.5, 0.52, 0.45], [0.5, 0.52, 0.55], [0.5, 0.5, 0.55]]]
+            [[0.5, 0.5, 0.495], [0.5, 0.502, 0.495], [0.5, 0.502, 0.505], [0.5, 0.5, 0.505]]]
     with pytest.raises(pebigrid.PebigridError, match="cell_size") as info:
         pebigrid.fracture_grid_3d(0.1, (1, 1, 1), face_constraints=surf)
     text = str(info.value)

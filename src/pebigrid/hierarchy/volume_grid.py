@@ -137,7 +137,10 @@ def volume_grid_3d(domain_size: ArrayLike, surfaces: Sequence[ArrayLike],
         out = np.maximum(o - p, p - (o + size)).max()
         if out > tol:
             raise InvalidGeometryError(
-                f"surfaces[{k}] leaves the domain (a vertex lies {out:.3g} outside the box)")
+                f"surfaces[{k}] leaves the domain (a vertex lies {out:.3g} outside the box): "
+                f"the hierarchy takes fractures inside the box; end it inside, or use "
+                f"pebigrid.composite_pebi_grid_3d, which clips faults to the box (but "
+                f"takes no intersecting ones)")
         if not isinstance(grids_2d[k], SurfaceGrid3D) or grids_2d[k].surface != k:
             raise InvalidGeometryError(f"grids_2d[{k}] is not the surface grid of surfaces[{k}]")
     gam, g_need = _component_gammas(grids_2d, g, g_min, o, tol)

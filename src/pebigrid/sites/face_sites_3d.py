@@ -744,7 +744,9 @@ def surface_sites_3d(face_constraints: Sequence, cell_size: float, *,
             a, b = sorted(cross)[0]
             raise ConstraintConflictError(
                 f"face_constraints[{a}] and face_constraints[{b}] intersect or come closer "
-                f"than their triangle size: intersecting surfaces are not supported yet")
+                f"than their triangle size: intersecting surfaces are not supported yet "
+                f"here; pebigrid.fracture_grid_3d traces intersecting planar fractures "
+                f"that lie inside the box (without wells)")
         if np.any(d2 <= (0.01 * ell) ** 2):
             t = int(np.argmin(d2 / ell ** 2))
             x = P[T[t]].mean(axis=0)
