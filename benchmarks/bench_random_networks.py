@@ -15,6 +15,8 @@ limit (``--timeout`` s), so a blow-up is counted, not suffered.  A case is one o
   the documented refusal;
 * ``lost well``: a grid in which a well has no cell;
 * ``invalid``: a grid that fails the checks (a defect);
+* ``reported``: a 3D grid whose fault faces run past an outline, as the builder reported
+  (``G.info["fault_overreach"]``, a warning): not silent, still a defect;
 * ``internal``: any other exception (a defect);
 * ``timeout`` / ``memory``: over the limits (a defect).
 
@@ -97,7 +99,11 @@ def run_case(args):
                 assert_face_conformity_3d(G, lines, box=((0, 0, 0), (1, 1, 1)), tol=1e-7,
                                           min_fraction=1 - 1e-7)
         except Exception as err:  # noqa: BLE001 - a defect, counted
-            return name, "invalid", seed, time.perf_counter() - t0, str(err)[:200]
+            # (faces past a fault's outline that the builder itself reported and warned
+            # about are counted apart from silent ones)
+            reach = np.nan_to_num(np.asarray(G.info.get("fault_overreach", [0.0]), float))
+            outcome = "reported" if dim == 3 and reach.max() > 0 else "invalid"
+            return name, outcome, seed, time.perf_counter() - t0, str(err)[:200]
         cells = G.info.get("well_cells") or []
         if any(len(c) == 0 for c in cells):
             return name, "lost well", seed, time.perf_counter() - t0, ""
@@ -149,7 +155,7 @@ def main() -> None:
         times.append(dt)
         if outcome == "refused":
             refusals.append((job[0], seed, why))
-        if outcome in ("invalid", "internal", "timeout", "memory", "lost well"):
+        if outcome in ("invalid", "reported", "internal", "timeout", "memory", "lost well"):
             defects.append((job[0], seed, outcome, name, why))
             print("defect:", job[0], seed, outcome, name, why, flush=True)
 
@@ -178,8 +184,8 @@ def main() -> None:
                 finish(job, ("?", "timeout", job[1], args.timeout, ""))
                 running.remove(item)
     for dim, what in ((2, "2D"), (3, "3D composite"), (4, "3D hierarchy")):
-        row = {o: counts[(dim, o)] for o in ("valid", "refused", "lost well", "invalid",
-                                             "internal", "timeout", "memory")}
+        row = {o: counts[(dim, o)] for o in ("valid", "refused", "lost well", "reported",
+                                             "invalid", "internal", "timeout", "memory")}
         total = sum(row.values())
         if total:
             print(f"{what}: {total} cases: " + ", ".join(f"{o} {n}" for o, n in row.items())
