@@ -173,8 +173,10 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
         (well sites inside a fault sphere: the surface wins, as in 2D; the well cells
         either side of the fault then connect through the fault cells),
         ``fault_overreach`` (per surface, how far [m] its faces run past its outline: 0
-        where they trace it; NaN for a triangulated surface, not measured) and
-        ``fault_refinements`` (times ``fc_factor`` was halved for that, below).
+        where they trace it; NaN for a triangulated surface, not measured),
+        ``fault_overreach_faces`` and ``fault_overreach_at`` (how many faces, and the
+        centroid of the farthest) and ``fault_refinements`` (times ``fc_factor`` was
+        halved for that, below).
 
     Raises
     ------
@@ -231,7 +233,7 @@ def composite_pebi_grid_3d(cell_size: float | ArrayLike, domain_size: ArrayLike,
             G, kept = H, tried
     if "fault_overreach" in G.info:
         G = dataclasses.replace(G, _info=dict(G.info, fault_refinements=kept))
-        _warn_overreach(G)
+        _warn_overreach(G, tried)
     return G
 
 
@@ -407,7 +409,7 @@ def _worst_overreach(G: Grid) -> float:
     return float(np.nanmax(G.info.get("fault_overreach", [0.0]) + [0.0]))
 
 
-def _warn_overreach(G: Grid) -> None:
+def _warn_overreach(G: Grid, tried: int) -> None:
     reach = np.nan_to_num(np.asarray(G.info["fault_overreach"], dtype=float))
     bad = np.flatnonzero(reach > 0)
     if bad.size:
@@ -416,7 +418,7 @@ def _warn_overreach(G: Grid) -> None:
         warnings.warn(
             f"face_constraints[{k}]: {G.info['fault_overreach_faces'][k]} of its faces run "
             f"up to {reach[k]:.3g} past its outline near ({x[0]:.6g}, {x[1]:.6g}, "
-            f"{x[2]:.6g}), also with fc_factor halved up to {_FAULT_REFINEMENTS} times "
+            f"{x[2]:.6g}), also with fc_factor halved {tried} time(s) "
             f"({bad.size} fault(s) in all, G.info['fault_overreach']): the sites that "
             f"close its rim there do not fit (a rim running a fraction of a cell from a "
             f"box face); end the fault farther from the box, extend it through the box "

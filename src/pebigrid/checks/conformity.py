@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from .._deprecation import renamed
 from ..errors import InvalidGridError
 from ..geometry.polylines import as_polylines, split_lines
+from ..grid.cells import gather_rows
 from ..grid.core import Grid, bbox_diameter
 
 __all__ = ["FaceConformity", "WellCellOffsets", "face_conformity_2d", "well_cell_offsets"]
@@ -529,10 +530,7 @@ def face_conformity_3d(grid: Grid, face_constraints, *, box=None,
         if faces.size == 0:
             off_faces.append(np.zeros(0, np.int64))
             continue
-        counts = fn.counts[faces]
-        starts = np.repeat(fn.indptr[faces], counts)
-        nodes = fn.indices[starts + np.arange(counts.sum())
-                           - np.repeat(np.cumsum(counts) - counts, counts)]
+        counts, nodes = gather_rows(fn, faces)
         x = grid.nodes[nodes] - centre
         out_plane = np.abs(x @ normal)
         out_line = shapely.distance(outline, shapely.points(np.column_stack([x @ e1,

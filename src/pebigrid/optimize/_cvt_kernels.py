@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, STATUS_UNCERTIFIED, clip_in_rings, clip_listed
+from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_in_rings, clip_listed
 
-__all__ = ["STATUS_OK", "STATUS_OVERFLOW", "STATUS_UNCERTIFIED", "cell_moments"]
+__all__ = ["STATUS_OK", "STATUS_OVERFLOW", "cell_moments"]
 
 _NEAREST = 24  # sites of the first two rings clipped nearest first
 
@@ -36,13 +36,14 @@ def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, 
     out_touch, out_status, out_nv, out_vx, out_vy)``.  ``nbr``: empty ``(0, 0)`` to find
     the neighbours ring by ring in the buckets, or ``(len(cells), k)`` nearest sites of
     each cell's site (:func:`pebigrid.voronoi._kernels.clip_listed`; a cell whose list
-    runs out before it is certified gets ``STATUS_UNCERTIFIED``).
+    runs out before it is certified is not integrated).
 
     Writes, for row ``c`` (site ``cells[c]``): ``out_mom[c] = (area, m1x, m1y, j)``;
     ``out_touch[c]``: the disc about the site through the cell's farthest vertex comes
     within ``touch_tol`` of a segment (the cell may leave a non-convex domain);
     ``out_status[c]``: ``STATUS_OK``, or ``STATUS_OVERFLOW`` when ``cap`` (working
-    vertices) or the vertex width of ``out_vx`` was too small (retry with more);
+    vertices) or the vertex width of ``out_vx`` was too small (retry with more), or
+    ``STATUS_UNCERTIFIED`` when ``nbr`` held too few sites (retry with the ring search);
     ``out_nv[c]`` and, if ``out_vx`` has columns, the vertices relative to the site,
     counter-clockwise.
     """
@@ -66,8 +67,7 @@ def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, 
                 nv, cur, status = clip_listed(i, sx, sy, nbr[c], hull, tol_d, (X, Y, Lb))
             out_nv[c] = nv
             if status != STATUS_OK or (width > 0 and nv > width):
-                out_status[c] = STATUS_UNCERTIFIED if status == STATUS_UNCERTIFIED \
-                    else STATUS_OVERFLOW
+                out_status[c] = STATUS_OVERFLOW if status == STATUS_OK else status
                 continue
             out_status[c] = STATUS_OK
             a2 = 0.0

@@ -88,7 +88,7 @@ _QUERY_SERIAL_BELOW = 4096  # points below which KD-tree queries use one thread
 #: Sites seen on average in the 3 x 3 buckets around a site above which the neighbours
 #: come from a k-nearest query instead (graded sites crowd the buckets of a junction).
 _CROWDED = 96
-_LISTED = 32           # neighbours queried first in that case (more where uncertified)
+_LISTED = 32           # neighbours queried in that case (the ring search where too few)
 
 Density = Callable[[NDArray[np.float64]], ArrayLike]
 Callback = Callable[[int, float, float], "bool | None"]
@@ -283,7 +283,8 @@ def _workers(work: int) -> int:
 
 def _run(args, cells: NDArray[np.int64], width: int, tree: cKDTree | None = None):
     """Kernel on ``cells`` (bucket-order rows); overflowing cells are redone with more room
-    (and, with a k-d tree of the sites, uncertified ones with more neighbours).
+    (with a k-d tree of the sites, the cells first clip by their nearest sites; those
+    the list does not certify are redone with the ring search too).
 
     Returns ``(mom, touch, vptr, vx, vy)``: ``(m, 4)`` integrals, ``(m,)`` flags and, if
     ``width > 0``, the vertices (relative to the site) as CSR.
