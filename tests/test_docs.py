@@ -63,3 +63,22 @@ def test_docstring_examples_run():
         if result.failed:
             failed.append((info.name, result.failed))
     assert not failed, failed
+
+
+def test_every_module_is_an_attribute_after_import_pebigrid():
+    """``pebigrid.io.supported_formats()`` as the README writes it, and every other module
+    by its dotted name, works after a bare ``import pebigrid`` (a fresh interpreter: this
+    test session has imported them all already)."""
+    import pkgutil
+    import subprocess
+    import sys
+
+    names = [m.name for m in pkgutil.walk_packages(pebigrid.__path__, "pebigrid.")
+             if not any(part.startswith("_") for part in m.name.split("."))]
+    assert "pebigrid.geomodel.raster" in names and "pebigrid.cases.casefile" in names
+    code = ("import functools, pebigrid\n"
+            "pebigrid.io.supported_formats()\n"
+            f"for name in {names!r}:\n"
+            "    functools.reduce(getattr, name.split('.')[1:], pebigrid)\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]

@@ -130,13 +130,20 @@ __all__ = [
 ]
 
 
+# subpackages and modules reachable as attributes, imported on first access
+_SUBMODULES = frozenset({
+    "builders", "cases", "checks", "cli", "errors", "flow", "geometry", "geomodel", "grid",
+    "hierarchy", "io", "optimize", "plot", "sites", "testing", "voronoi",
+})
+
+
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
         globals()[name] = value
         return value
-    if name == "testing":
-        return importlib.import_module("pebigrid.testing")
+    if name in _SUBMODULES:  # pebigrid.io.supported_formats() after ``import pebigrid``
+        return importlib.import_module(f"pebigrid.{name}")
     raise AttributeError(f"module 'pebigrid' has no attribute {name!r}")
 
 

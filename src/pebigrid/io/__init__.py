@@ -183,3 +183,7 @@ def read(path: str | os.PathLike, *, file_format: str | None = None) -> Grid:
         the message names the function that reads them into arrays.
     """
     return _lookup(path, file_format).read(path)
+
+from .._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, {})

@@ -31,3 +31,7 @@ __all__ = [
     "polygon_signed_distance",
     "rectangle_signed_distance",
 ]
+
+from .._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, {})
