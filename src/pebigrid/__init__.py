@@ -32,6 +32,8 @@ _moved.install()  # old module paths (pebigrid.build, ...) keep working, with a 
 # name -> module that defines it (imported lazily on first attribute access)
 _LAZY = {
     "clipped_pebi_2d": "pebigrid.voronoi.clipped_2d",
+    "warm_up": "pebigrid.warmup",
+    "kernels_cached": "pebigrid.warmup",
     "triangle_grid": "pebigrid.voronoi.triangles",
     "pebi": "pebigrid.voronoi.triangles",
     "write": "pebigrid.io",
@@ -133,7 +135,7 @@ __all__ = [
 # subpackages and modules reachable as attributes, imported on first access
 _SUBMODULES = frozenset({
     "builders", "cases", "checks", "cli", "errors", "flow", "geometry", "geomodel", "grid",
-    "hierarchy", "io", "optimize", "plot", "sites", "testing", "voronoi",
+    "hierarchy", "io", "optimize", "plot", "sites", "testing", "voronoi", "warmup",
 })
 
 

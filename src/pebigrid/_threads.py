@@ -9,6 +9,19 @@ import contextlib
 SERIAL_BELOW = 32768
 
 
+def parallel_pays(work: int, threshold: int = SERIAL_BELOW) -> bool:
+    """Whether a kernel with a serial and a parallel variant should run the parallel one
+    on ``work`` cells: from ``threshold`` on, and when numba may use more than one thread.
+
+    The parallel variants are compiled only when first chosen: a parallel loop costs
+    numba several seconds more to compile than a serial one, which small grids (every
+    first run) need not pay.  Both variants give the same result, bit for bit: each cell
+    is computed on its own."""
+    import numba
+
+    return work >= threshold and numba.get_num_threads() > 1
+
+
 @contextlib.contextmanager
 def serial_below(work: int, threshold: int = SERIAL_BELOW):
     """Run the enclosed numba kernels on one thread when ``work < threshold``."""

@@ -197,6 +197,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         png = _check_output(args.plot or f"{name}.png", "picture")
         _need_matplotlib("--plot")
 
+    _first_run(args, 2)
     t0 = time.perf_counter()
     if args.cells is None:
         from .cases.casefile import build_case, example_case, parse_case
@@ -243,6 +244,84 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 BUILDER_NAMES = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d"}
+
+
+# ------------------------------------------------------------------------- warm-up
+def _add_warm_up(sub: Any, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser(
+        "warm-up", parents=[common],
+        help="compile the numerical kernels now (the first build does it otherwise)",
+        description=(
+            "Compile pebigrid's numba kernels into numba's on-disk cache by building a few "
+            "small grids, stage by stage; later runs load them in a fraction of a second. "
+            "The first build after an install does this by itself (with a note); run it "
+            "ahead, e.g. in a container image, to keep that time out of the first build."))
+    p.add_argument("--scope", choices=("2d", "3d", "all"), default="all",
+                   help="which kernels: 2D builders, 3D builders, or all (default)")
+    p.set_defaults(func=_run_warm_up)
+
+
+def _run_warm_up(args: argparse.Namespace) -> int:
+    scopes = ("2d", "3d") if args.scope == "all" else (args.scope,)
+    t0 = time.perf_counter()
+    _compile_kernels(args, scopes)
+    _say(args, f"kernels compiled and cached in {_seconds(time.perf_counter() - t0)}")
+    return EXIT_OK
+
+
+def _compile_kernels(args: argparse.Namespace, scopes: Sequence[str]) -> None:
+    """Run :func:`pebigrid.warmup.warm_up` for ``scopes``, naming each stage on stderr (a
+    line per stage; on a terminal the line shows the elapsed time as it goes)."""
+    from .warmup import warm_up
+
+    quiet = getattr(args, "quiet", False)
+    live = not quiet and sys.stderr.isatty()
+    state = {"label": "", "t0": time.perf_counter()}
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.wait(0.5):
+            sys.stderr.write(f"\r{state['label']} {time.perf_counter() - state['t0']:5.1f} s"
+                             "\033[K")
+            sys.stderr.flush()
+
+    def progress(name: str, k: int, n: int) -> None:
+        if not quiet:
+            if live:
+                sys.stderr.write("\n" if k > 1 else "")
+            state["label"] = f"  compiling [{k}/{n}] {name}"
+            state["t0"] = time.perf_counter()
+            if not live:
+                print(state["label"], file=sys.stderr, flush=True)
+
+    ticker = threading.Thread(target=tick, daemon=True) if live else None
+    if ticker is not None:
+        ticker.start()
+    try:
+        warm_up(scopes, progress)
+    finally:
+        stop.set()
+        if ticker is not None:
+            ticker.join()
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _first_run(args: argparse.Namespace, dim: int) -> None:
+    """Before a build: when numba's cache lacks the kernels the build needs (the first run
+    after an install), say so and compile them stage by stage (``pebigrid warm-up``)."""
+    from .warmup import kernels_cached
+
+    scopes = ("2d",) if dim == 2 else ("2d", "3d")
+    cold = [s for s in scopes if kernels_cached(s) is False]
+    if not cold:
+        return
+    if not getattr(args, "quiet", False):
+        print(f"first run: compiling pebigrid's {' and '.join(c.upper() for c in cold)} "
+              "numerical kernels (numba) once -- about half a minute per scope; later runs "
+              "load them from the cache ('pebigrid warm-up' does this ahead)",
+              file=sys.stderr, flush=True)
+    _compile_kernels(args, cold)
 
 
 # ------------------------------------------------------------------------- progress
@@ -407,6 +486,10 @@ def _run_build(args: argparse.Namespace) -> int:
     case = load_case(args.case, overrides)
     out, png, report = _output_paths(args, case)
     timings: list[tuple[str, float]] = [("read case file", time.perf_counter() - t0)]
+    t0 = time.perf_counter()
+    _first_run(args, case.dim)
+    if time.perf_counter() - t0 > 0.5:
+        timings.append(("compile kernels (first run)", time.perf_counter() - t0))
 
     progress = _Progress(_show_progress(args))
     t0 = time.perf_counter()
@@ -804,7 +887,7 @@ def _run_convert(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------- main
 _COMMANDS: tuple[Callable[[Any, argparse.ArgumentParser], None], ...] = (
-    _add_demo, _add_build, _add_example, _add_info, _add_plot, _add_convert)
+    _add_demo, _add_build, _add_example, _add_info, _add_plot, _add_convert, _add_warm_up)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def cell_geometry_2d(cf_ptr, cf_idx, neighbors, fn, nodes):
     """Areas and centroids of 2D cells from their faces (shoelace formula).
 
@@ -17,7 +17,7 @@ def cell_geometry_2d(cf_ptr, cf_idx, neighbors, fn, nodes):
     nc = cf_ptr.size - 1
     vol = np.zeros(nc)
     cent = np.zeros((nc, 2))
-    for c in prange(nc):
+    for c in range(nc):
         s = cf_ptr[c]
         z = cf_ptr[c + 1]
         if z == s:
@@ -56,14 +56,14 @@ def cell_geometry_2d(cf_ptr, cf_idx, neighbors, fn, nodes):
     return vol, cent
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def face_geometry_2d(fn, nodes):
     """Lengths, unit normals ``[dy, -dx] / length`` and midpoints of 2D faces."""
     nf = fn.shape[0]
     length = np.empty(nf)
     normal = np.empty((nf, 2))
     centre = np.empty((nf, 2))
-    for f in prange(nf):
+    for f in range(nf):
         ax = nodes[fn[f, 0], 0]
         ay = nodes[fn[f, 0], 1]
         bx = nodes[fn[f, 1], 0]

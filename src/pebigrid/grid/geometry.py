@@ -81,15 +81,13 @@ def compute_geometry(g: Grid) -> Geometry:
         from .geometry_3d import geometry_3d
 
         return geometry_3d(g)
-    from .._threads import serial_below
     from ._kernels import cell_geometry_2d, face_geometry_2d
 
     cf = g.cell_faces
     nb = g.neighbors
     fn = g.face_nodes.indices.reshape(-1, 2)
-    with serial_below(g.num_cells):
-        length, normals, fcent = face_geometry_2d(fn, g.nodes)
-        vol, cent = cell_geometry_2d(cf.indptr, cf.indices, nb, fn, g.nodes)
+    length, normals, fcent = face_geometry_2d(fn, g.nodes)
+    vol, cent = cell_geometry_2d(cf.indptr, cf.indices, nb, fn, g.nodes)
     return Geometry(length, normals, fcent, vol, cent)
 
 

@@ -14,7 +14,7 @@ layers) fit where the numpy path's ~9 kB per cell do not.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__ = ["geometry_3d"]
 
@@ -51,10 +51,10 @@ def _fan_triangle(nodes, fidx, s, e, t, cx, cy, cz):
             (nodes[u, 2] + nodes[v, 2] + cz) / 3.0)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _faces(fptr, fidx, nodes, area, normal, centroid):
     nf = fptr.size - 1
-    for f in prange(nf):
+    for f in range(nf):
         s = fptr[f]
         e = fptr[f + 1]
         m = e - s
@@ -104,10 +104,10 @@ def _faces(fptr, fidx, nodes, area, normal, centroid):
             centroid[f, 2] = cz
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _cells(cptr, cidx, neighbors, fptr, fidx, nodes, fcent, vol, cent):
     nc = cptr.size - 1
-    for c in prange(nc):
+    for c in range(nc):
         s = cptr[c]
         e = cptr[c + 1]
         rx = 0.0
@@ -176,7 +176,6 @@ def geometry_3d(g):
     >>> bool(np.allclose(geo.cell_centroids, ref.cell_centroids, rtol=0, atol=1e-14))
     True
     """
-    from .._threads import serial_below
     from .arrays import Geometry
 
     if g.dim != 3:
@@ -188,8 +187,7 @@ def geometry_3d(g):
     fcent = np.empty((nf, 3))
     vol = np.empty(nc)
     cent = np.empty((nc, 3))
-    with serial_below(nc):
-        _faces(fn.indptr, fn.indices, g.nodes, area, normal, fcent)
-        _cells(cf.indptr, cf.indices, g.neighbors, fn.indptr, fn.indices, g.nodes, fcent,
-               vol, cent)
+    _faces(fn.indptr, fn.indices, g.nodes, area, normal, fcent)
+    _cells(cf.indptr, cf.indices, g.neighbors, fn.indptr, fn.indices, g.nodes, fcent, vol,
+           cent)
     return Geometry(area, normal, fcent, vol, cent)

@@ -18,15 +18,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .._threads import parallel_pays
 from ..voronoi._kernels import STATUS_OK, STATUS_OVERFLOW, clip_in_rings, clip_listed
+
+#: cells per task of the parallel kernel
+_CHUNK = 256
 
 __all__ = ["STATUS_OK", "STATUS_OVERFLOW", "cell_moments"]
 
 _NEAREST = 24  # sites of the first two rings clipped nearest first
 
 
-@njit(cache=True, parallel=True)
-def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, out, nbr):
+@njit(cache=True)
+def cell_moments_rows(lo, hi, cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap,
+                      out, nbr):
     """Clip the cells of the sites ``cells`` and integrate them.
 
     ``buckets`` (the bucket grid of the sites ``sx, sy``) and ``hull`` (the domain's convex
@@ -45,62 +50,80 @@ def cell_moments(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, 
     vertices) or the vertex width of ``out_vx`` was too small (retry with more), or
     ``STATUS_UNCERTIFIED`` when ``nbr`` held too few sites (retry with the ring search);
     ``out_nv[c]`` and, if ``out_vx`` has columns, the vertices relative to the site,
-    counter-clockwise.
+    counter-clockwise.  Rows ``lo:hi`` of ``cells`` only (the serial kernel;
+    :func:`cell_moments` picks it or the parallel one).
     """
     seg_x0, seg_y0, seg_x1, seg_y1 = segments
     out_mom, out_touch, out_status, out_nv, out_vx, out_vy = out
-    chunk = 256
-    nchunk = (cells.size + chunk - 1) // chunk
     width = out_vx.shape[1]
-    for ch in prange(nchunk):
-        X = np.empty((2, cap))
-        Y = np.empty((2, cap))
-        Lb = np.empty((2, cap), np.int64)
-        near = np.empty(cap, np.int64)
-        nd = np.empty(cap)
-        for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
-            i = cells[c]
-            if nbr.shape[0] == 0:
-                nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d,
-                                                         0.0, _NEAREST, (X, Y, Lb, near, nd))
-            else:
-                nv, cur, status = clip_listed(i, sx, sy, nbr[c], hull, tol_d, (X, Y, Lb))
-            out_nv[c] = nv
-            if status != STATUS_OK or (width > 0 and nv > width):
-                out_status[c] = STATUS_OVERFLOW if status == STATUS_OK else status
-                continue
-            out_status[c] = STATUS_OK
-            a2 = 0.0
-            mx = 0.0
-            my = 0.0
-            jj = 0.0
-            r2 = 0.0
+    X = np.empty((2, cap))
+    Y = np.empty((2, cap))
+    Lb = np.empty((2, cap), np.int64)
+    near = np.empty(cap, np.int64)
+    nd = np.empty(cap)
+    for c in range(lo, hi):
+        i = cells[c]
+        if nbr.shape[0] == 0:
+            nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d,
+                                                     0.0, _NEAREST, (X, Y, Lb, near, nd))
+        else:
+            nv, cur, status = clip_listed(i, sx, sy, nbr[c], hull, tol_d, (X, Y, Lb))
+        out_nv[c] = nv
+        if status != STATUS_OK or (width > 0 and nv > width):
+            out_status[c] = STATUS_OVERFLOW if status == STATUS_OK else status
+            continue
+        out_status[c] = STATUS_OK
+        a2 = 0.0
+        mx = 0.0
+        my = 0.0
+        jj = 0.0
+        r2 = 0.0
+        for k in range(nv):
+            k1 = k + 1 if k + 1 < nv else 0
+            px = X[cur, k]
+            py = Y[cur, k]
+            qx = X[cur, k1]
+            qy = Y[cur, k1]
+            cr = px * qy - qx * py
+            a2 += cr
+            mx += (px + qx) * cr
+            my += (py + qy) * cr
+            jj += (px * px + px * qx + qx * qx + py * py + py * qy + qy * qy) * cr
+            r2 = max(r2, px * px + py * py)
+        out_mom[c, 0] = 0.5 * a2
+        out_mom[c, 1] = mx / 6.0
+        out_mom[c, 2] = my / 6.0
+        out_mom[c, 3] = jj / 12.0
+        if width > 0:
             for k in range(nv):
-                k1 = k + 1 if k + 1 < nv else 0
-                px = X[cur, k]
-                py = Y[cur, k]
-                qx = X[cur, k1]
-                qy = Y[cur, k1]
-                cr = px * qy - qx * py
-                a2 += cr
-                mx += (px + qx) * cr
-                my += (py + qy) * cr
-                jj += (px * px + px * qx + qx * qx + py * py + py * qy + qy * qy) * cr
-                r2 = max(r2, px * px + py * py)
-            out_mom[c, 0] = 0.5 * a2
-            out_mom[c, 1] = mx / 6.0
-            out_mom[c, 2] = my / 6.0
-            out_mom[c, 3] = jj / 12.0
-            if width > 0:
-                for k in range(nv):
-                    out_vx[c, k] = X[cur, k]
-                    out_vy[c, k] = Y[cur, k]
-            out_touch[c] = _near_segments(sx[i], sy[i], np.sqrt(r2) + touch_tol,
-                                          seg_x0, seg_y0, seg_x1, seg_y1)
+                out_vx[c, k] = X[cur, k]
+                out_vy[c, k] = Y[cur, k]
+        out_touch[c] = _near_segments(sx[i], sy[i], np.sqrt(r2) + touch_tol,
+                                      seg_x0, seg_y0, seg_x1, seg_y1)
     return 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, parallel=True)
+def _cell_moments_parallel(cells, sx, sy, buckets, hull, tol_d, segments, touch_tol, cap, out,
+                           nbr):
+    nchunk = (cells.size + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunk):
+        lo = ch * _CHUNK
+        hi = min(lo + _CHUNK, cells.size)
+        cell_moments_rows(lo, hi, cells, sx, sy, buckets, hull, tol_d, segments, touch_tol,
+                          cap, out, nbr)
+    return 0
+
+
+def cell_moments(cells, *args):
+    """:func:`cell_moments_rows` of every row, on all threads where the work pays for
+    them (the parallel kernel is compiled only then)."""
+    if parallel_pays(cells.size):
+        return _cell_moments_parallel(cells, *args)
+    return cell_moments_rows(0, cells.size, cells, *args)
+
+
+@njit(cache=True)
 def _near_segments(xi, yi, r, seg_x0, seg_y0, seg_x1, seg_y1):
     """True when a segment comes within ``r`` of ``(xi, yi)``."""
     for s in range(seg_x0.size):
@@ -124,7 +147,7 @@ def _near_segments(xi, yi, r, seg_x0, seg_y0, seg_x1, seg_y1):
     return False
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def fan_points(row, ax, ay, bx, by, ox, oy, bary):
     """Quadrature points of the fan triangles ``(0, a, b)`` (relative to the fan apex, the
     site ``(ox[row], oy[row])``): returns ``(num_edges * k, 2)`` points in the apex's
@@ -132,7 +155,7 @@ def fan_points(row, ax, ay, bx, by, ox, oy, bary):
     ne = ax.size
     k = bary.shape[0]
     out = np.empty((ne * k, 2))
-    for e in prange(ne):
+    for e in range(ne):
         r = row[e]
         for q in range(k):
             out[e * k + q, 0] = ox[r] + bary[q, 1] * ax[e] + bary[q, 2] * bx[e]

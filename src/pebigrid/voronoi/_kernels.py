@@ -13,9 +13,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .._threads import parallel_pays
+
 STATUS_OK = 0
 STATUS_UNCERTIFIED = 1
 STATUS_OVERFLOW = 2
+
+#: rows per task of the parallel kernels
+_CHUNK = 256
 
 
 @njit(cache=True)
@@ -60,8 +65,8 @@ def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
     return nv, status, r2, cur
 
 
-@njit(cache=True, parallel=True)
-def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, tol_flag,
+@njit(cache=True)
+def clip_cells_rows(lo, hi, cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, tol_flag,
                certify, maxout, out_nv, out_lab, out_flag, out_status, out_r2):
     """Clip the cells ``cells``; neighbours of ``cells[c]`` are
     ``nbr_idx[nbr_ptr[c]:nbr_ptr[c+1]]`` sorted by distance.
@@ -71,10 +76,12 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
     equidistant to within ``tol_flag`` over the sine of the smallest angle between the
     vertex's lines, ``_triple_sine``, or when it lies within ``tol_flag`` of a hull
     corner), the status (``STATUS_*``) and the squared radius of the cell about its site.
+    Rows ``lo:hi`` of ``cells`` only (the serial kernel; :func:`clip_cells` picks it or
+    the parallel one).
     """
     nh = hull_x.size
     cap = nh + nbr_idx.size // max(cells.size, 1) + 64
-    for c in prange(cells.size):
+    for c in range(lo, hi):
         i = cells[c]
         nbr = nbr_idx[nbr_ptr[c]:nbr_ptr[c + 1]]
         size = max(cap, nh + nbr.size + 4)
@@ -126,6 +133,26 @@ def clip_cells(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, 
 
 
 @njit(cache=True, parallel=True)
+def _clip_cells_parallel(cells, sx, sy, nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d,
+                         tol_flag, certify, maxout, out_nv, out_lab, out_flag, out_status,
+                         out_r2):
+    nchunk = (cells.size + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunk):
+        clip_cells_rows(ch * _CHUNK, min((ch + 1) * _CHUNK, cells.size), cells, sx, sy,
+                        nbr_ptr, nbr_idx, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
+                        maxout, out_nv, out_lab, out_flag, out_status, out_r2)
+    return 0
+
+
+def clip_cells(cells, *args):
+    """:func:`clip_cells_rows` of every row, on all threads where the work pays for
+    them (the parallel kernel is compiled only then)."""
+    if parallel_pays(cells.size):
+        return _clip_cells_parallel(cells, *args)
+    return clip_cells_rows(0, cells.size, cells, *args)
+
+
+@njit(cache=True)
 def cells_touching_segments(vptr, vid, px, py, seg_x0, seg_y0, seg_x1, seg_y1, tol):
     """For convex cells (vertices ``p*[vid[vptr[c]:vptr[c+1]]]``, counter-clockwise),
     whether each comes within ``tol`` of any of the segments ``(x0, y0)-(x1, y1)``.
@@ -139,7 +166,7 @@ def cells_touching_segments(vptr, vid, px, py, seg_x0, seg_y0, seg_x1, seg_y1, t
     sxmax = np.maximum(seg_x0, seg_x1) + tol
     symin = np.minimum(seg_y0, seg_y1) - tol
     symax = np.maximum(seg_y0, seg_y1) + tol
-    for c in prange(ncell):
+    for c in range(ncell):
         a = vptr[c]
         b = vptr[c + 1]
         m = b - a
@@ -234,7 +261,7 @@ def label_piece_edges(ex0, ey0, ex1, ey1, edge_cell_ptr, cvx, cvy, clab,
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dist_seg(px, py, ax, ay, bx, by):
     ux = bx - ax
     uy = by - ay
@@ -274,7 +301,7 @@ def bucket_sites(sx, sy, x0, y0, inv_bs, nbx, nby):
     return cnt, order
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def clip_cell_2d(X, Y, Lb, src, nv, dx, dy, j, tol_d):
     """Clip polygon ``X[src], Y[src], Lb[src]`` (first ``nv`` vertices) by the
     half-plane ``x.d <= |d|^2 / 2`` of neighbour ``j``; the result goes to row ``1 - src``.
@@ -331,8 +358,9 @@ def clip_cell_2d(X, Y, Lb, src, nv, dx, dy, j, tol_d):
     return m
 
 
-@njit(cache=True, parallel=True)
-def clip_cells_grid(cells, sx, sy, buckets, hull, tol_d, tol_flag, maxout, cap, out):
+@njit(cache=True)
+def clip_cells_grid_rows(lo, hi, cells, sx, sy, buckets, hull, tol_d, tol_flag, maxout, cap,
+                         out):
     """Clip every cell, finding neighbours ring by ring in a uniform bucket grid.
 
     ``buckets = (ptr, order, x0, y0, size, nbx, nby)``: the sites of bucket ``b`` are
@@ -346,29 +374,45 @@ def clip_cells_grid(cells, sx, sy, buckets, hull, tol_d, tol_flag, maxout, cap, 
     :func:`clip_cells` (row ``c`` for site ``cells[c]``); a cell with more than ``maxout``
     vertices, or whose clipping needs more than ``cap`` working vertices or more than
     ``cap`` sites in rings 0-1, gets ``STATUS_OVERFLOW`` (retry with a larger ``cap``).
+    Rows ``lo:hi`` of ``cells`` only (the serial kernel; :func:`clip_cells_grid` picks it
+    or the parallel one).
     """
-    chunk = 256
-    nchunk = (cells.size + chunk - 1) // chunk
-    for ch in prange(nchunk):
-        X = np.empty((2, cap))
-        Y = np.empty((2, cap))
-        Lb = np.empty((2, cap), np.int64)
-        near = np.empty(cap, np.int64)
-        nd = np.empty(cap)
-        work = (X, Y, Lb, near, nd)
-        for c in range(ch * chunk, min((ch + 1) * chunk, cells.size)):
-            _grid_cell(c, cells[c], sx, sy, buckets, hull, tol_d, tol_flag, maxout, out,
-                       work)
+    X = np.empty((2, cap))
+    Y = np.empty((2, cap))
+    Lb = np.empty((2, cap), np.int64)
+    near = np.empty(cap, np.int64)
+    nd = np.empty(cap)
+    work = (X, Y, Lb, near, nd)
+    for c in range(lo, hi):
+        _grid_cell(c, cells[c], sx, sy, buckets, hull, tol_d, tol_flag, maxout, out, work)
     return 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, parallel=True)
+def _clip_cells_grid_parallel(cells, sx, sy, buckets, hull, tol_d, tol_flag, maxout, cap,
+                              out):
+    nchunk = (cells.size + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunk):
+        clip_cells_grid_rows(ch * _CHUNK, min((ch + 1) * _CHUNK, cells.size), cells, sx, sy,
+                             buckets, hull, tol_d, tol_flag, maxout, cap, out)
+    return 0
+
+
+def clip_cells_grid(cells, *args):
+    """:func:`clip_cells_grid_rows` of every row, on all threads where the work pays for
+    them (the parallel kernel is compiled only then)."""
+    if parallel_pays(cells.size):
+        return _clip_cells_grid_parallel(cells, *args)
+    return clip_cells_grid_rows(0, cells.size, cells, *args)
+
+
+@njit(cache=True)
 def _slack(r2, tol_flag):
     """How much farther than twice the cell's radius a site may lie and still be seen."""
     return 4.0 * tol_flag * (np.sqrt(r2) + tol_flag) if tol_flag > 0.0 else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _clip_by(X, Y, Lb, cur, nv, dx, dy, j, tol_d, r2, tol_flag):
     """Clip the polygon in row ``cur`` by the bisector of the site at ``(dx, dy)``:
     ``(nv, cur, R^2, slack)`` afterwards (unchanged when nothing is cut away)."""
@@ -656,7 +700,7 @@ def _grid_cell(c, i, sx, sy, buckets, hull, tol_d, tol_flag, maxout, out, work):
                 out_flag[c, k] = True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sine(ux, uy, vx, vy):
     """Sine of the angle between two vectors (1 for a zero vector)."""
     nn = np.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy))
@@ -665,7 +709,7 @@ def _sine(ux, uy, vx, vy):
     return abs(ux * vy - uy * vx) / nn
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _triple_sine(a, b, n, sx, sy, xi, yi, hull_x, hull_y):
     """Conditioning of the vertex of the cell of the site at ``(xi, yi)`` where edges
     ``a`` and ``b`` meet: the sine of the smallest angle between the lines that pass
@@ -682,7 +726,7 @@ def _triple_sine(a, b, n, sx, sy, xi, yi, hull_x, hull_y):
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _line_normal(label, n, sx, sy, xi, yi, hull_x, hull_y):
     """Normal of the line an edge label stands for: the site vector for a neighbouring
     site, the hull edge's normal for a hull edge."""
@@ -693,7 +737,7 @@ def _line_normal(label, n, sx, sy, xi, yi, hull_x, hull_y):
     return hull_y[h1] - hull_y[h], -(hull_x[h1] - hull_x[h])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def vertex_owner(ptr, labels, owner_site, n):
     """Find, for every cell vertex, the occurrence that names it globally.
 
@@ -705,7 +749,7 @@ def vertex_owner(ptr, labels, owner_site, n):
     """
     ne = labels.size
     ref = np.empty(ne, np.int64)
-    for e in prange(ne):
+    for e in range(ne):
         i = owner_site[e]
         s = ptr[i]
         z = ptr[i + 1]
@@ -728,14 +772,14 @@ def vertex_owner(ptr, labels, owner_site, n):
     return ref
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def match_twins(cell_ptr, he_site, he_lab, he_a, he_b, site_ptr, site_cells):
     """Twin of every half-edge: the half-edge of the neighbouring cell with the same nodes
     in the opposite direction.  ``-1`` for boundary half-edges (``he_lab < 0``), ``-2``
     where no twin exists (inconsistent topology)."""
     nh = he_lab.size
     twin = np.empty(nh, np.int64)
-    for h in prange(nh):
+    for h in range(nh):
         j = he_lab[h]
         twin[h] = -1
         if j < 0:
@@ -784,23 +828,23 @@ def close_pairs(sx, sy, bptr, border, x0, y0, bs, nbx, nby, r):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def permute_rows(ptr, idx, order, new_ptr):
     """Entries of CSR rows ``order[0], order[1], ...`` concatenated (``new_ptr`` their
     pointers)."""
     out = np.empty(idx.size, idx.dtype)
-    for r in prange(order.size):
+    for r in range(order.size):
         s = ptr[order[r]]
         for t in range(new_ptr[r + 1] - new_ptr[r]):
             out[new_ptr[r] + t] = idx[s + t]
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def renumber(a, new_of_old):
     """In place: every non-negative entry ``v`` of the 2-D array ``a`` becomes
     ``new_of_old[v]``."""
-    for r in prange(a.shape[0]):
+    for r in range(a.shape[0]):
         for c in range(a.shape[1]):
             if a[r, c] >= 0:
                 a[r, c] = new_of_old[a[r, c]]
@@ -857,7 +901,7 @@ def splice_pieces(ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, pa, pb,
     return cell_ptr, cell_site, ga, gb, glab, gsite
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _copy_half_edges(lo, hi, a, b, lab, rep, s, h, ga, gb, glab, gsite):
     """Append half-edges ``lo:hi`` (point ids through ``rep``) of site ``s`` at ``h``."""
     for e in range(lo, hi):

@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .._threads import parallel_pays
+
 STATUS_OK = 0
 STATUS_UNCERTIFIED = 1  # (unused: the bucket search runs until certified)
 STATUS_EMPTY = 2  # nothing left (a piece of a prism that misses the cell)
@@ -91,7 +93,7 @@ def _he_template(init_vx, init_vg, init_fl, init_fptr, init_fv):
     return vi, he, fa
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _he_clip(cell, scratch, plane, eps, rr, site):
     """Cut the cell by ``n . x <= off`` (``plane = (nx, ny, nz, off, lab)``, ``lab`` its
     label) in place; ``cell = (vx, vi, he, fa, st)`` is the half-edge structure and its
@@ -351,7 +353,7 @@ def _less(da, ia, db, ib):
     return da < db or (da == db and ia < ib)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _heap_push(hd, hi, size, dv, iv):
     k = size
     hd[k] = dv
@@ -370,7 +372,7 @@ def _heap_push(hd, hi, size, dv, iv):
     return size + 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _heap_pop(hd, hi, size):
     size -= 1
     hd[0] = hd[size]
@@ -405,7 +407,7 @@ def _gap(x, lo, hi):
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _max_r2(vx, vl, nv, sx, sy, sz):
     r2 = 0.0
     for i in range(nv):
@@ -637,11 +639,11 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
     return hi
 
 
-@njit(cache=True, parallel=True)
 def clip_parts(part_lo, part_hi, items, sites, buckets, planes, init, limits, regions, out,
                stop):
     """Clip the items of every part (``part_lo[p] .. part_hi[p] - 1``) in parallel, part
-    ``p`` into its own output region ``vb[p]:vb[p + 1]`` (vertices), ``fb`` (faces),
+    ``p`` into its own output region (on all threads where the work pays for them; the
+    parallel kernel is compiled only then) ``vb[p]:vb[p + 1]`` (vertices), ``fb`` (faces),
     ``eb`` (face entries, vertex numbers local to the item).
 
     An item is the cell of site ``item_site[r]``, clipped by the bisectors of the other
@@ -660,17 +662,48 @@ def clip_parts(part_lo, part_hi, items, sites, buckets, planes, init, limits, re
     init_fv)`` (the domain as the initial cell), ``limits = (n, eps, maxv, maxf, hcap,
     big)``, ``regions = (vb, fb, eb)``, ``out = (out_vx, out_vg, out_fl, out_flen, out_fv,
     item_nv, item_nf, status, used)``."""
+    lo = int(part_lo[0]) if part_lo.size else 0
+    hi = int(part_hi[-1]) if part_hi.size else 0
+    kernel = _clip_parts_parallel if parallel_pays(hi - lo) else _clip_parts_serial
+    return kernel(part_lo, part_hi, items, sites, buckets, planes, init, limits, regions, out,
+                  stop)
+
+
+@njit(cache=True)
+def _template(init):
     init_vx, init_vg, init_fl, init_fptr, init_fv = init
+    tvi, the, tfa = _he_template(init_vx, init_vg, init_fl, init_fptr, init_fv)
+    return (init_vx, tvi, the, tfa)
+
+
+@njit(cache=True)
+def _one_part(p, part_lo, part_hi, items, sites, buckets, planes, template, limits, regions,
+              out, stop):
     vb, fb, eb = regions
     used = out[8]
-    tvi, the, tfa = _he_template(init_vx, init_vg, init_fl, init_fptr, init_fv)
-    template = (init_vx, tvi, the, tfa)
+    used[p, 0] = vb[p]
+    used[p, 1] = fb[p]
+    used[p, 2] = eb[p]
+    stop[p] = _clip_part(part_lo[p], part_hi[p], items, sites, buckets, planes, template,
+                         limits, (vb[p + 1], fb[p + 1], eb[p + 1]), out, p)
+
+
+@njit(cache=True)
+def _clip_parts_serial(part_lo, part_hi, items, sites, buckets, planes, init, limits, regions,
+                       out, stop):
+    template = _template(init)
+    for p in range(part_lo.size):
+        _one_part(p, part_lo, part_hi, items, sites, buckets, planes, template, limits,
+                  regions, out, stop)
+
+
+@njit(cache=True, parallel=True)
+def _clip_parts_parallel(part_lo, part_hi, items, sites, buckets, planes, init, limits,
+                         regions, out, stop):
+    template = _template(init)
     for p in prange(part_lo.size):
-        used[p, 0] = vb[p]
-        used[p, 1] = fb[p]
-        used[p, 2] = eb[p]
-        stop[p] = _clip_part(part_lo[p], part_hi[p], items, sites, buckets, planes, template,
-                             limits, (vb[p + 1], fb[p + 1], eb[p + 1]), out, p)
+        _one_part(p, part_lo, part_hi, items, sites, buckets, planes, template, limits,
+                  regions, out, stop)
 
 
 @njit(cache=True)
