@@ -357,3 +357,35 @@ def test_demo_default_builds_the_example_with_its_faults(tmp_path, capsys):
     assert len(whole) <= 5
     assert labels == set(range(51)) - whole
     pebigrid.testing.assert_valid_grid(G)
+
+
+def test_build_refuses_a_writer_option_before_building(tmp_path, capsys):
+    """A misspelt ``[output.options]`` key is an error before the build (it came after a
+    build of seconds to minutes), with the option meant."""
+    case = ROOT / "examples" / "branets_fault_network.toml"
+    code = main(["build", str(case), "--set", "output.options.thicknes=3", "-o",
+                 str(tmp_path / "MESH")])
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert "grid in" not in out
+    assert_one_line_error(err, "output.options", "'thicknes'", "did you mean 'thickness'")
+    assert not (tmp_path / "MESH").exists()
+
+
+@pytest.mark.parametrize("key, meant", [("grid.cel_size", "grid.cell_size"),
+                                        ("grid.fc_factr", "grid.fc_factor"),
+                                        ("optimize.max_iterr", "optimize.max_iter")])
+def test_unknown_case_option_suggests_the_one_meant(tmp_path, capsys, key, meant):
+    case = ROOT / "examples" / "branets_fault_network.toml"
+    assert main(["build", str(case), "--set", f"{key}=3", "-o", str(tmp_path / "g.vtu")]) == 2
+    assert_one_line_error(capsys.readouterr().err, key, f"did you mean {meant}?")
+
+
+def test_demo_and_build_name_the_builder_alike(tmp_path, capsys):
+    assert main(["demo", "branets", "-o", str(tmp_path / "a.vtu"), "--no-plot"]) == 0
+    demo = capsys.readouterr().out
+    assert main(["build", str(ROOT / "examples" / "branets_fault_network.toml"), "-o",
+                 str(tmp_path / "b.vtu"), "--plot", str(tmp_path / "b.png")]) == 0
+    build = capsys.readouterr().out
+    assert "pebi_grid_2d" in demo and "pebi_grid_2d grid in" in build
+    assert "pebiGrid2D" not in demo + build

@@ -449,3 +449,22 @@ def test_turned_over_triangles_are_retriangulated_in_their_cavity():
         u = tri.nbr[t, k]
         assert np.all((tri.nbr[u] == t[:, None]).sum(axis=1) == 1)
     assert untangled >= 15            # most were repaired without Qhull
+
+
+def test_pebi_grid_warns_only_while_the_distmesh_background_still_moves():
+    """At the iteration cap the background is judged by how far it still moves: settled
+    (steps under 2% of a cell) is no warning; still moving is one that names only options
+    the builder takes (it advised ``tol``, which pebi_grid_2d has not)."""
+    from pebigrid import pebi_grid_2d
+
+    fault = [[[0.1, 0.2], [0.9, 0.7]]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        G = pebi_grid_2d(0.05, (1, 1), face_constraints=fault, background="distmesh")
+    info = G.info["distmesh"]
+    assert info["settled"] and info["max_move"] <= 0.02
+    with pytest.warns(ConvergenceWarning, match="raise max_iter") as caught:
+        G = pebi_grid_2d(0.05, (1, 1), face_constraints=fault, background="distmesh",
+                         max_iter=3)
+    assert not G.info["distmesh"]["settled"]
+    assert "tol" not in str(caught[0].message)

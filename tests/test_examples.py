@@ -122,3 +122,19 @@ def test_save_grid_3d_png_errors(tmp_path):
     G = pebigrid.cartesian_grid_3d((2, 2, 2), (1, 1, 1))
     with pytest.raises(pebigrid.PebigridError, match="backend"):
         save_grid_3d_png(G, tmp_path / "x.png", backend="povray")
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in EXAMPLES.glob("*.toml")))
+@pytest.mark.slow
+def test_example_case_file_builds_without_a_warning(name):
+    """Every bundled case file, at its own settings, builds with no warning: a warning
+    there would be noise the user cannot act on (a raw numpy ``invalid value`` from the
+    background-site thinning did leak from the geothermal case)."""
+    case = pebigrid.load_case(EXAMPLES / name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # (not the user's: the import system's, where the test session imported a module
+        # by another route first; Python ignores it by default)
+        warnings.simplefilter("ignore", ImportWarning)
+        G = pebigrid.build_case(case)
+    assert G.num_cells > 0

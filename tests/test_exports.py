@@ -275,7 +275,7 @@ def test_tough_bad_input(tmp_path, fault_grid):
         pebigrid.write(fault_grid, path, gravity=(0.0, 0.0, -1.0))
     with pytest.raises(OptionError, match="name_length"):
         pebigrid.write(fault_grid, path, name_length=4)
-    with pytest.raises(TypeError, match="takes no option thickness"):
+    with pytest.raises(TypeError, match="takes no option 'thickness'"):
         pebigrid.write(fault_grid, tmp_path / "grid.npz", thickness=1.0)
     for error in (InvalidGeometryError, InvalidGridError):
         assert issubclass(error, ValueError)

@@ -732,7 +732,7 @@ def test_vtu_quality_fields_are_optional(tmp_path):
     assert {"cell_constraint", "site_index", "cell_layer", "adjacent_face_constraint",
             "cell_volumes", "sites"} <= set(cells)
     assert "centroid_offset" not in cells and "max_orthogonality_angle" not in cells
-    with pytest.raises(TypeError, match="takes no option quality"):
+    with pytest.raises(TypeError, match="takes no option 'quality'"):
         pebigrid.write(g, tmp_path / "a.mat", quality=True)
 
 

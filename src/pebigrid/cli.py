@@ -100,6 +100,17 @@ def _say(args: argparse.Namespace, text: str) -> None:
         print(text, flush=True)
 
 
+def _warn(args: argparse.Namespace, caught: Sequence[Any]) -> None:
+    """The warnings a build recorded, each once, as ``pebigrid: warning: ...`` lines on
+    stderr (``demo`` and ``build`` alike), unless ``-q``."""
+    seen = set()
+    for w in caught:
+        text = _one_line(str(w.message))
+        if text not in seen and not getattr(args, "quiet", False):
+            seen.add(text)
+            print(f"{PROG}: warning: {text}", file=sys.stderr, flush=True)
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -214,8 +225,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes "
                    f"{grid.num_nodes}; fault faces {int((grid.face_constraint >= 0).sum())}, "
                    f"well cells {int((grid.cell_constraint >= 0).sum())}")
-        for w in {str(w.message).split(";")[0] for w in caught}:
-            _say(args, f"  note: {w}")
+        _warn(args, caught)
     else:
         grid = demo_grid(name, args.cells, args.seed)
         t_build = time.perf_counter() - t0
@@ -244,6 +254,14 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 BUILDER_NAMES = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d"}
+
+
+def _snake(kind: str) -> str:
+    """A grid kind as pebigrid's function names spell it (``pebiGrid2D`` ->
+    ``pebi_grid_2d``), so that ``demo`` and ``build`` name builders alike."""
+    import re
+
+    return re.sub(r"(?<=[a-z])(?=[A-Z0-9])|(?<=[0-9])(?=[A-Z][a-z])", "_", kind).lower()
 
 
 # ------------------------------------------------------------------------- warm-up
@@ -485,6 +503,13 @@ def _run_build(args: argparse.Namespace) -> int:
     overrides = {k: parse_value(v) for k, v in args.overrides}
     case = load_case(args.case, overrides)
     out, png, report = _output_paths(args, case)
+    if out is not None:  # a writer option it does not take: said now, not after the build
+        from .io import check_write_options
+
+        try:
+            check_write_options(out, case.write_options)
+        except TypeError as e:
+            raise PebigridError(f"{case.source}: output.options: {e}") from None
     timings: list[tuple[str, float]] = [("read case file", time.perf_counter() - t0)]
     t0 = time.perf_counter()
     _first_run(args, case.dim)
@@ -524,15 +549,10 @@ def _run_build(args: argparse.Namespace) -> int:
                                      else what), t_layers))
         t_end += t_layers
     timings.append(("build (total)", t_end - t0))
-    seen = set()
-    for w in caught:
-        text = _one_line(str(w.message))
-        if text not in seen and not getattr(args, "quiet", False):
-            seen.add(text)
-            print(f"{PROG}: warning: {text}", file=sys.stderr, flush=True)
+    _warn(args, caught)
 
     name = case.title or Path(case.source).name
-    _say(args, f"{name}: {grid.kind} grid in {_seconds(t_end - t0)}")
+    _say(args, f"{name}: {_snake(grid.kind)} grid in {_seconds(t_end - t0)}")
     if grid.dim == 3 and case.layers is not None:
         _say(args, f"  areal grid: cells {grid_2d.num_cells}; {case.layers.num_layers} layers")
     _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes {grid.num_nodes}"

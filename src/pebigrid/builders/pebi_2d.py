@@ -21,12 +21,17 @@ from scipy.spatial import cKDTree
 
 from .._options import numbers, random_generator
 from .budget import check_cells, polyline_length
-from ..errors import (ConstraintConflictError, InternalError, InvalidGeometryError, OptionError,
-                      PebigridError)
+from ..errors import (ConstraintConflictError, ConvergenceWarning, InternalError,
+                      InvalidGeometryError, OptionError, PebigridError)
 from ..geometry.polygons import as_boundary, rectangle
 from ..grid.core import Grid
 
 __all__ = ["composite_pebi_grid_2d", "pebi_grid_2d"]
+
+#: the DistMesh background counts as settled once no interior point moves more than this
+#: fraction of its local cell size in a step: the sites' Voronoi cells no longer change
+#: meaningfully (its own ``tol``, 1e-3, is far stricter than a grid needs)
+_DISTMESH_SETTLED = 0.02
 
 
 def _domain(domain_size, boundary, origin=(0.0, 0.0)):
@@ -907,7 +912,8 @@ def _drop_crowding_delaunay(fixed, bg, bnd, short, intrinsic, h, rounds=4, _inde
         dd = np.where(d[bad] >= nfix, np.linalg.norm(sites[d[bad]] - m, axis=1), np.inf)
         # (equidistant to rounding -- map coordinates, mirror-symmetric sites: the lower
         # index, whichever triangle the triangulation lists first)
-        tie = np.abs(dc - dd) <= 1e-9 * np.minimum(dc, dd)
+        with np.errstate(invalid="ignore"):  # inf - inf: neither is a background site
+            tie = np.abs(dc - dd) <= 1e-9 * np.minimum(dc, dd)
         near = np.where(np.where(tie, c[bad] < d[bad], dc < dd), c[bad], d[bad])
         near = np.where(np.isfinite(np.minimum(dc, dd)), near, -1)
         drop = np.where(own >= 0, own, near)
@@ -1374,8 +1380,8 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     max_iter : int, optional
         Iteration cap of the background smoothing: centroidal (L-BFGS) steps, default
         15; DistMesh steps, default 75 (MRST's modified DistMesh stops at 200).
-        Non-convergence of DistMesh is reported in ``G.info["distmesh"]`` and by a
-        ``ConvergenceWarning``.
+        DistMesh's state is in ``G.info["distmesh"]``; a ``ConvergenceWarning`` only
+        where it is still moving (a step of more than 2% of a cell size) at the cap.
     callback : callable, optional
         ``callback(iteration, points, max_move)`` for progress (return True to stop);
         ``points`` is None and ``max_move`` the gradient norm for the centroidal
@@ -1517,14 +1523,26 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         # half the local size (refined 1D cells near crossings and V junctions) would
         # only give it stiff, chaotic bars
         fixed = _thin(cons.fixed, 0.5 * field_(cons.fixed)) if len(cons.fixed) else cons.fixed
-        res = distmesh_2d(polygon_signed_distance(bnd.polygon), rel_size, h * f_min,
-                          bnd.bounds, fixed_points=fixed if len(fixed) else None,
-                          max_iter=iters, seed=seed, callback=callback, linearize=linearize)
+        with warnings.catch_warnings():
+            # the iteration cap is this builder's budget (MRST's too): judged below
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            res = distmesh_2d(polygon_signed_distance(bnd.polygon), rel_size, h * f_min,
+                              bnd.bounds, fixed_points=fixed if len(fixed) else None,
+                              max_iter=iters, seed=seed, callback=callback,
+                              linearize=linearize)
         bg = res.points[res.num_fixed:]
         bg = cons.remove_background_conflicts(bg, field_(bg)) if len(bg) else bg
         lattice = None
-        extra["distmesh"] = dict(converged=bool(res.converged),
+        settled = bool(res.converged) or float(res.max_move) <= _DISTMESH_SETTLED
+        extra["distmesh"] = dict(converged=bool(res.converged), settled=settled,
                                  iterations=int(res.iterations), max_move=float(res.max_move))
+        if not settled:
+            warnings.warn(
+                f"the DistMesh background was still moving after max_iter = {res.iterations} "
+                f"steps (largest step {res.max_move:.3g} cell sizes, settled below "
+                f"{_DISTMESH_SETTLED:g}): cells may be less regular than usual; raise "
+                f"max_iter, or use background='cvt' (G.info['distmesh'])",
+                ConvergenceWarning, stacklevel=2)
     bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
     if cvt is not None:
         extra["cvt"] = cvt

@@ -51,7 +51,7 @@ from typing import Any
 from ..errors import ReadError, WriteError
 from ..grid.core import Grid
 
-__all__ = ["read", "supported_formats", "write"]
+__all__ = ["check_write_options", "read", "supported_formats", "write"]
 
 
 @dataclass(frozen=True)
@@ -148,15 +148,52 @@ def write(grid: Grid, path: str | os.PathLike, *, file_format: str | None = None
     """
     if not isinstance(grid, Grid):
         raise TypeError(f"write expects a pebigrid.Grid, got {type(grid).__name__}")
+    module = check_write_options(path, options, file_format=file_format)
+    module.write(grid, path, **options)
+
+
+def check_write_options(path: str | os.PathLike, options: dict[str, Any], *,
+                        file_format: str | None = None) -> ModuleType:
+    """Check, before any work, that :func:`write` can write ``path`` with ``options``:
+    the format is known and its writer takes every option (the command line calls this
+    before it builds the grid).  Returns the format's module.
+
+    Raises
+    ------
+    WriteError
+        If the extension (or ``file_format``) names no supported format.
+    TypeError
+        If the format's writer does not take one of the ``options`` (with the closest
+        option it does take, where one is close).
+
+    Examples
+    --------
+    >>> check_write_options("MESH", {"thicknes": 3.0})
+    Traceback (most recent call last):
+    ...
+    TypeError: the tough writer takes no option 'thicknes' (did you mean 'thickness'?)
+    """
+    import difflib
+
     module = _lookup(path, file_format, WriteError)
     if options:
-        params = inspect.signature(module.write).parameters
+        target = module.writer_for(path) if hasattr(module, "writer_for") else module.write
+        params = inspect.signature(target).parameters
         takes_any = any(q.kind is q.VAR_KEYWORD for q in params.values())
-        unknown = [k for k in options if k not in params or k in ("grid", "path")]
+        names = [k for k, q in params.items()
+                 if k not in ("grid", "path", "name", "workspace") and
+                 q.kind is not q.VAR_KEYWORD and q.kind is not q.POSITIONAL_ONLY]
+        unknown = [k for k in options if k not in names]
         if unknown and not takes_any:
             name = module.__name__.rsplit(".", 1)[-1]
-            raise TypeError(f"the {name} writer takes no option {', '.join(unknown)}")
-    module.write(grid, path, **options)
+            hints = []
+            for k in unknown:
+                close = difflib.get_close_matches(k, names, n=1)
+                hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            takes = f"; it takes {', '.join(names)}" if not any("did you" in h for h in hints) \
+                and names else ""
+            raise TypeError(f"the {name} writer takes no option {', '.join(hints)}{takes}")
+    return module
 
 
 def read(path: str | os.PathLike, *, file_format: str | None = None) -> Grid:

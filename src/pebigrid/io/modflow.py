@@ -536,6 +536,12 @@ def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
     write_modflow_disv(grid, p.parent, name=p.stem, **options)
 
 
+def writer_for(path: str | os.PathLike):
+    """The function whose options :func:`write` takes (for the up-front option check;
+    ``name`` and ``workspace`` come from the path)."""
+    return write_modflow_disu if Path(path).suffix.lower() == ".disu" else write_modflow_disv
+
+
 def read(path: str | os.PathLike) -> Grid:
     """The 2D grid of a MODFLOW 6 DISV model (the ``.disv`` file of a simulation folder).
 

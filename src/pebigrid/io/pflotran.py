@@ -298,6 +298,11 @@ def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
     write_pflotran_uge(grid, path, **options)
 
 
+def writer_for(path: str | os.PathLike):
+    """The function whose options :func:`write` takes (for the up-front option check)."""
+    return write_pflotran_uge
+
+
 def _header(line: str, keyword: str, prefix: str, lineno: int) -> int:
     words = line.split()
     if len(words) != 2 or words[0].upper() != keyword or not words[1].isdigit():

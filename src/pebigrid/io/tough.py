@@ -586,6 +586,11 @@ def write(grid: Grid, path: str | os.PathLike, **options: Any) -> None:
     write_tough_mesh(grid, path, **options)
 
 
+def writer_for(path: str | os.PathLike):
+    """The function whose options :func:`write` takes (for the up-front option check)."""
+    return write_tough_mesh
+
+
 # --------------------------------------------------------------------------- reading
 def _number(text: str) -> float:
     """A Fortran real: ``1.5``, ``1.5e-3``, ``1.5D-3``, ``1.5-3`` (exponent without E)."""
