@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import difflib
 import inspect
 import json
 import math
@@ -70,7 +71,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import CaseFileError, PebigridError
+from ..errors import CaseFileError, PebigridError, ReadError
+from .gis import OGR_SUFFIXES, geojson_crs, read_vector
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..grid.core import Grid
@@ -192,6 +194,10 @@ class Case:
         for a 2D grid.
     origin : (dim,) tuple of float [m] or None
         Lower corner of the ``size`` box (``[domain] origin``); None: at the origin.
+    crs : str or None
+        The coordinate reference system of the inputs: ``[domain] crs``, or what the GIS
+        files state (:mod:`pebigrid.cases.gis`); they must agree.  The grid keeps it in
+        ``G.info["crs"]``, and ``.vtu`` files store it.
     """
 
     source: str
@@ -214,6 +220,7 @@ class Case:
     title: str = ""
     layers: Layers | None = None
     origin: tuple[float, float, float] | None = None
+    crs: str | None = None
 
     @property
     def dim(self) -> int:
@@ -370,6 +377,27 @@ class _Ctx:
     def __init__(self, source: str, folder: Path) -> None:
         self.source = source
         self.folder = folder
+        self.crs: dict[str, str] = {}  # key -> the CRS its file states
+
+    def note_crs(self, key: str, crs: str | None) -> None:
+        if crs:
+            self.crs[key] = crs
+
+    def case_crs(self, declared: Any) -> str | None:
+        """The one CRS of the case: ``[domain] crs`` and every file's must agree (pebigrid
+        does not reproject)."""
+        if declared is not None and (not isinstance(declared, str) or not declared):
+            raise self.fail("domain.crs", f"expected a CRS name such as \"EPSG:32632\", got "
+                                          f"{_kind(declared)}")
+        named = dict(self.crs)
+        if declared:
+            named = {"domain.crs": declared, **named}
+        if len(set(named.values())) > 1:
+            listed = "; ".join(f"{k}: {v[:60]}" for k, v in named.items())
+            raise self.fail("", f"the inputs are in different coordinate reference systems "
+                                f"({listed}); reproject them to one (pebigrid does not "
+                                f"reproject)")
+        return next(iter(named.values()), None)
 
     def fail(self, key: str, problem: str) -> CaseFileError:
         return CaseFileError(f"{self.source}: {key}: {problem}" if key else
@@ -569,16 +597,34 @@ def _file_lines(ctx: _Ctx, key: str, value: Any,
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return _csv_lines(ctx, key, path)
+    if suffix in OGR_SUFFIXES:
+        return _geojson_lines(ctx, key, path, _gis_features(ctx, key, path), allowed)
     if suffix not in (".geojson", ".json"):
-        raise ctx.fail(key, f"cannot read {str(path)!r}: expected a .geojson, .json or "
-                            f".csv file")
+        raise ctx.fail(key, f"cannot read {str(path)!r}: expected {_FILE_KINDS}")
     text = _read_text(ctx, key, path)
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as e:
         raise ctx.fail(f"{key} ({path.name})", f"invalid JSON: {e.msg} (line {e.lineno})"
                        ) from None
+    ctx.note_crs(key, geojson_crs(obj))
     return _geojson_lines(ctx, key, path, obj, allowed)
+
+
+#: the files faults, wells and outlines may come from
+_FILE_KINDS = "a .geojson, .json, .csv, .shp, .gpkg or .fgb file"
+
+
+def _gis_features(ctx: _Ctx, key: str, path: Path) -> dict[str, Any]:
+    """The features of a shapefile/GeoPackage/FlatGeobuf as GeoJSON; its CRS noted."""
+    if not path.is_file():
+        raise ctx.fail(key, f"no such file: {str(path)!r}")
+    try:
+        features, crs = read_vector(path)
+    except ReadError as e:
+        raise ctx.fail(key, str(e)) from None
+    ctx.note_crs(key, crs)
+    return features
 
 
 def _boundary_file(ctx: _Ctx, key: str, value: Any) -> np.ndarray:
@@ -587,11 +633,15 @@ def _boundary_file(ctx: _Ctx, key: str, value: Any) -> np.ndarray:
     suffix = path.suffix.lower()
     if suffix == ".csv":
         lines = _csv_lines(ctx, key, path)
+    elif suffix in OGR_SUFFIXES:
+        lines = _geojson_lines(ctx, key, path, _gis_features(ctx, key, path),
+                               ("Polygon", "MultiPolygon", "LineString"))
     elif suffix in (".json", ".geojson"):
         try:
             obj = json.loads(_read_text(ctx, key, path))
         except json.JSONDecodeError as e:
             raise ctx.fail(where, f"invalid JSON: {e.msg} (line {e.lineno})") from None
+        ctx.note_crs(key, geojson_crs(obj))
         # a plain list of points, or a dataset like pebigrid's bundled ones
         if isinstance(obj, list):
             return _points(ctx, where, obj, min_points=3)
@@ -599,8 +649,7 @@ def _boundary_file(ctx: _Ctx, key: str, value: Any) -> np.ndarray:
             return _points(ctx, f"{where}.boundary", obj["boundary"], min_points=3)
         lines = _geojson_lines(ctx, key, path, obj, ("Polygon", "MultiPolygon", "LineString"))
     else:
-        raise ctx.fail(key, f"cannot read {str(path)!r}: expected a .geojson, .json or "
-                            f".csv file")
+        raise ctx.fail(key, f"cannot read {str(path)!r}: expected {_FILE_KINDS}")
     if len(lines) != 1:
         raise ctx.fail(where, f"expected one boundary polygon, got {len(lines)}")
     pts = lines[0][1]
@@ -772,8 +821,10 @@ def _grid_section(ctx: _Ctx, raw: Any) -> tuple[str, Any, dict[str, Any]]:
         if k in _NOT_GRID_OPTIONS and k in params:
             raise ctx.fail(key, f"not a [grid] option: {_NOT_GRID_OPTIONS[k]}")
         if k not in params:
+            close = difflib.get_close_matches(k, [*known, "builder", "cell_size"], n=1)
+            hint = f"did you mean grid.{close[0]}? " if close else ""
             raise ctx.fail(key, f"unknown option of {func.__name__} (builder = {builder!r}); "
-                                f"known options: {', '.join(known)}")
+                                f"{hint}known options: {', '.join(known)}")
         if k in _CALLABLE_ONLY:
             raise ctx.fail(key, f"needs a Python function; not available in case files "
                                 f"(use pebigrid.{func.__name__} from Python)")
@@ -800,8 +851,10 @@ def _optimize_section(ctx: _Ctx, raw: Any) -> dict[str, Any] | None:
         key = f"optimize.{k}"
         name = "method" if k == "algorithm" else k
         if k == "method" or name not in params:
-            raise ctx.fail(key, f"unknown option of the CVT optimisation; known options: "
-                                f"{', '.join(known)}")
+            close = difflib.get_close_matches(k, known, n=1)
+            hint = f"did you mean optimize.{close[0]}? " if close else ""
+            raise ctx.fail(key, f"unknown option of the CVT optimisation; {hint}known "
+                                f"options: {', '.join(known)}")
         if name == "method":
             if v not in ("lbfgs", "lloyd"):
                 raise ctx.fail(key, f"expected \"lbfgs\" or \"lloyd\", got {_kind(v)}")
@@ -936,7 +989,7 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
                                               f"{raw_grid['builder']!r} (3D: a box); give "
                                               f"size = [W, H, D] and optionally origin = "
                                               f"[x, y, z]")
-        _unknown(ctx, "domain", dom, ("size", "origin"))
+        _unknown(ctx, "domain", dom, ("size", "origin", "crs"))
         if "size" not in dom:
             raise ctx.fail("domain.size", "missing key (the box [W, H, D])")
         s = dom["size"]
@@ -950,7 +1003,7 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
                 raise ctx.fail("domain.origin", f"expected [x, y, z], got {_kind(o)}")
             origin = tuple(_number(ctx, f"domain.origin[{i}]", v) for i, v in enumerate(o))
     _unknown(ctx, "domain", dom, ("size", "origin") if is_3d else
-             ("size", "origin", "boundary", "boundary_file"))
+             ("size", "origin", "boundary", "boundary_file", "crs"))
     if not is_3d and "origin" in dom:
         if "size" not in dom:
             raise ctx.fail("domain.origin", "places the size = [W, H] box; a boundary is "
@@ -1009,7 +1062,8 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
                 options=options, optimize=optimize, output_file=paths["file"],
                 plot=paths["plot"], report=paths["report"], wells_file=paths["wells"],
                 write_options=dict(wopts),
-                title=title, layers=layers, origin=origin)
+                title=title, layers=layers, origin=origin,
+                crs=ctx.case_crs(dom.get("crs")))
 
 
 # -------------------------------------------------------------------------- building
@@ -1049,7 +1103,7 @@ def build_case(case: Case, progress: Progress | None = None, *,
         if case.origin is not None:
             kw["origin"] = case.origin
         try:
-            return _named_wells(func(case.cell_size, case.domain_size, **kw), case)
+            return _with_case_info(func(case.cell_size, case.domain_size, **kw), case)
         except PebigridError as e:
             raise _prefixed(e, f"{case.source}: ") from e
     if case.boundary is not None:
@@ -1080,18 +1134,21 @@ def build_case(case: Case, progress: Progress | None = None, *,
         kw["optimize"] = "cvt"
         kw["optimize_options"] = opts
     try:
-        grid = _named_wells(func(case.cell_size, case.domain_size, **kw), case)
+        grid = _with_case_info(func(case.cell_size, case.domain_size, **kw), case)
     except PebigridError as e:
         raise _prefixed(e, f"{case.source}: ") from e
     return layer_case(case, grid) if layers else grid
 
 
-def _named_wells(grid: Grid, case: Case) -> Grid:
+def _with_case_info(grid: Grid, case: Case) -> Grid:
     """``grid`` with the case's well names in ``info["well_names"]`` (for the completion
-    tables, :func:`pebigrid.well_completions`)."""
-    if not case.well_names:
-        return grid
-    return dataclasses.replace(grid, _info=dict(grid._info, well_names=tuple(case.well_names)))
+    tables, :func:`pebigrid.well_completions`) and its CRS in ``info["crs"]``."""
+    info = dict(grid._info)
+    if case.well_names:
+        info["well_names"] = tuple(case.well_names)
+    if case.crs:
+        info["crs"] = case.crs
+    return dataclasses.replace(grid, _info=info) if info != grid._info else grid
 
 
 def _prefixed(e: PebigridError, prefix: str) -> PebigridError:
@@ -1185,7 +1242,7 @@ def layer_case(case: Case, grid_2d: Grid) -> Grid:
             G = shift_depth(G, fold)
         except PebigridError as e:
             raise ctx.fail("layers.fold", str(e)) from e
-    return G
+    return _with_case_info(G, case)
 
 
 # ----------------------------------------------------------------- example cases

@@ -28,7 +28,9 @@ What the file holds
   ``boundary_segment``, the ``kind`` string and ``pebigrid_vtu_version``), the arrays of
   ``G.face_data`` as ``face_data.<name>``, and ``pebigrid_data``, a JSON string naming
   the kind, dtype and shape of every ``cell_data`` / ``face_data`` array, so that
-  :func:`read` restores them exactly.
+  :func:`read` restores them exactly; ``crs``, a string, where ``G.info["crs"]`` names
+  the coordinate reference system of the inputs (``EPSG:32632``, a WKT or PROJJSON text,
+  as the GIS files gave it; :func:`read` puts it back in ``G.info["crs"]``).
 
 Arrays are written as VTK's own XML writer does by default: raw binary appended after the
 XML, zlib-compressed in 32 KiB blocks, little-endian, with UInt64 headers (``compress=
@@ -609,6 +611,7 @@ def write(grid: Grid, path: str | os.PathLike, *, quality: bool = False,
         _string_array("kind", grid.kind),
         _string_array("vertical", grid_vertical(grid)),
         _string_array("grid_vertical", own),
+        *([_string_array("crs", str(grid.info["crs"]))] if grid.info.get("crs") else []),
         *data_fields,
     ]
     compressor = ' compressor="vtkZLibDataCompressor"' if compress else ""
@@ -941,6 +944,11 @@ def _read(p: Path, prefix: str) -> Grid:
             raise ReadError(f"{prefix}: corrupt pebigrid_data ({err})") from err
     grid = grid_from_arrays(arrays, kind_text, p, " as a pebigrid VTK XML file",
                             cell_data=extra["cell"], face_data=extra["face"])
+    if "crs" in field:  # the coordinate reference system of the inputs (GIS files)
+        from dataclasses import replace
+
+        crs = str(np.asarray(field["crs"]).ravel()[0])
+        grid = replace(grid, _info={**grid._info, "crs": crs})
     return _restore_vertical(grid, field)
 
 
