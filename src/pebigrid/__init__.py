@@ -33,6 +33,9 @@ _moved.install()  # old module paths (pebigrid.build, ...) keep working, with a 
 _LAZY = {
     "clipped_pebi_2d": "pebigrid.voronoi.clipped_2d",
     "warm_up": "pebigrid.warmup",
+    "to_meshio": "pebigrid.io.interop",
+    "from_meshio": "pebigrid.io.interop",
+    "to_pyvista": "pebigrid.io.interop",
     "kernels_cached": "pebigrid.warmup",
     "triangle_grid": "pebigrid.voronoi.triangles",
     "pebi": "pebigrid.voronoi.triangles",

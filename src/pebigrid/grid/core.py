@@ -13,9 +13,12 @@ Conventions (as MRST, but 0-based):
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import importlib.util
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -191,6 +194,58 @@ class Grid:
     def __repr__(self) -> str:
         return (f"Grid(dim={self.dim}, num_cells={self.num_cells}, num_faces={self.num_faces}, "
                 f"num_nodes={self.num_nodes}, kind={self.kind!r})")
+
+    def plot(self, ax: Any = None, **kw: Any) -> Any:
+        """Draw the grid on matplotlib axes (new ones by default) and return them:
+        :func:`pebigrid.plot_grid` for a 2D grid, :func:`pebigrid.plot_grid_3d` for a 3D
+        one, ``**kw`` passed on (needs matplotlib)."""
+        plot = importlib.import_module("pebigrid.plot")  # (the facade: plot imports Grid)
+        draw = plot.plot_grid if self.dim == 2 else plot.plot_grid_3d
+        return draw(self, ax, **kw)
+
+    #: above this many cells a notebook shows the table only (the picture would take long)
+    HTML_PICTURE_MAX_CELLS = 50_000
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: counts, extent, cell volumes and constraints as a small
+        table, and a picture of the grid (2D, up to :attr:`HTML_PICTURE_MAX_CELLS` cells,
+        when matplotlib is installed)."""
+        import html
+
+        vol = self.geometry.cell_volumes
+        lo, hi = self.nodes.min(axis=0), self.nodes.max(axis=0)
+        unit = "m^2" if self.dim == 2 else "m^3"
+        rows = [("kind", self.kind), ("cells", f"{self.num_cells:,}"),
+                ("faces", f"{self.num_faces:,}"), ("nodes", f"{self.num_nodes:,}"),
+                ("extent [m]", " x ".join(f"{a:.6g} .. {b:.6g}" for a, b in zip(lo, hi))),
+                (f"cell volumes [{unit}]",
+                 f"{vol.min():.4g} .. {vol.max():.4g} (sum {vol.sum():.6g})"
+                 if vol.size else "-"),
+                ("fault faces", f"{int((self.face_constraint >= 0).sum()):,} "
+                                f"({np.unique(self.face_constraint[self.face_constraint >= 0]).size}"
+                                f" faults)"),
+                ("well cells", f"{int((self.cell_constraint >= 0).sum()):,} "
+                               f"({np.unique(self.cell_constraint[self.cell_constraint >= 0]).size}"
+                               f" wells)")]
+        if self._info.get("crs"):
+            rows.append(("CRS", str(self._info["crs"])))
+        table = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+                        f"<td style='text-align:left'>{html.escape(v)}</td></tr>"
+                        for k, v in rows)
+        return (f"<div><table>{table}</table>{self._html_picture()}</div>")
+
+    def _html_picture(self) -> str:
+        if self.dim != 2 or self.num_cells > self.HTML_PICTURE_MAX_CELLS or \
+                importlib.util.find_spec("matplotlib") is None:
+            return ""
+        import base64
+        import io
+
+        buf = io.BytesIO()
+        importlib.import_module("pebigrid.plot").save_grid_png(self, buf, dpi=80,
+                                                               figsize=(6.0, 4.5))
+        data = base64.b64encode(buf.getvalue()).decode("ascii")
+        return f"<img src='data:image/png;base64,{data}' alt='the grid'/>"
 
 
 class GridData(Mapping):

@@ -40,7 +40,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGeometryError, InvalidGridError, OptionError, ReadError, WriteError
-from ..grid.core import Csr, Grid
+from ..grid.core import Grid
+from ..grid.from_polygons import grid_from_polygons_2d
 from ._common import check_readable
 from ..flow.connections import cell_centers
 
@@ -578,35 +579,13 @@ def read(path: str | os.PathLike) -> Grid:
     for row in cell2d:
         r = list(row)
         n = int(r[3])
-        ring = np.asarray(r[4:4 + n], np.int64)[::-1]  # MODFLOW is clockwise: ours ccw
-        rings.append(ring)
+        rings.append(np.asarray(r[4:4 + n], np.int64)[::-1])  # MODFLOW is clockwise
         centres.append((float(r[1]), float(r[2])))
-    counts = np.array([len(r) for r in rings])
-    ring = np.concatenate(rings)
-    owner = np.repeat(np.arange(len(rings)), counts)
-    start = np.repeat(np.cumsum(counts) - counts, counts)
-    nxt = ring[start + (np.arange(ring.size) - start + 1) % np.repeat(counts, counts)]
-    key = np.minimum(ring, nxt) * len(xy) + np.maximum(ring, nxt)
-    uniq, face_of, mult = np.unique(key, return_inverse=True, return_counts=True)
-    if np.any(mult > 2):
-        raise ReadError(f"{str(p)!r}: an edge is shared by more than two cells")
-    nf = uniq.size
-    # the first cell of a face is the one whose ring runs a -> b with a = its first node
-    nodes = np.zeros((nf, 2), np.int64)
-    nb = np.full((nf, 2), -1, np.int64)
-    first = np.full(nf, -1, np.int64)
-    order = np.argsort(face_of, kind="stable")
-    fo = face_of[order]
-    lead = np.r_[True, fo[1:] != fo[:-1]]
-    first[fo[lead]] = order[lead]
-    nodes[:, 0], nodes[:, 1] = ring[first], nxt[first]
-    nb[:, 0] = owner[first]
-    second = order[~lead]
-    nb[face_of[second], 1] = owner[second]
-    cell_faces = face_of  # ring order: counter-clockwise around every cell
     info = {"top": np.asarray(dis.top.array, float), "botm": np.asarray(dis.botm.array, float)}
     if dis.idomain.array is not None:
         info["idomain"] = np.asarray(dis.idomain.array, np.int64)
-    return Grid(nodes=xy, face_nodes=Csr(np.arange(nf + 1) * 2, nodes.ravel()),
-                cell_faces=Csr(np.concatenate([[0], np.cumsum(counts)]), cell_faces),
-                neighbors=nb, sites=np.array(centres), kind="modflowDisv", _info=info)
+    try:
+        return grid_from_polygons_2d(xy, rings, sites=np.array(centres), kind="modflowDisv",
+                                     info=info)
+    except InvalidGridError as e:
+        raise ReadError(f"{str(p)!r}: {e}") from None

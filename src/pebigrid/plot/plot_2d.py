@@ -207,7 +207,7 @@ def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
     Parameters
     ----------
     grid : Grid
-    path : str or os.PathLike
+    path : str, os.PathLike or a binary file object
     dpi : float
     figsize : (2,) tuple of float [inches]
     **kw
@@ -228,4 +228,4 @@ def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     plot_grid(grid, fig.add_subplot(), **kw)
-    fig.savefig(os.fspath(path), dpi=dpi, format="png")
+    fig.savefig(path if hasattr(path, "write") else os.fspath(path), dpi=dpi, format="png")
