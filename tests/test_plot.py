@@ -171,3 +171,35 @@ def test_save_grid_png_is_headless_and_leaves_pyplot_alone(tmp_path):
     save_grid_png(labelled_grid(), str(tmp_path / "values.png"), dpi=50,
                   cell_values=np.arange(20.0))
     assert (tmp_path / "values.png").stat().st_size > 0
+
+
+def test_pictures_label_axes_legend_colorbar_and_keep_map_coordinates_plain(tmp_path):
+    """Axis labels with units, a legend for faults and wells, a colorbar label, no
+    "+5.4e6" offset on map coordinates, and a figure as tall as the domain asks."""
+    from matplotlib.figure import Figure
+
+    x0, y0 = 512_000.0, 5_403_000.0
+    G = pebigrid.pebi_grid_2d(200.0, boundary=[[x0, y0], [x0 + 2000, y0],
+                                               [x0 + 2000, y0 + 6000], [x0, y0 + 6000]],
+                              face_constraints=[[[x0 + 300, y0 + 500],
+                                                 [x0 + 1700, y0 + 5000]]],
+                              cell_constraints=[[x0 + 1500, y0 + 1000]])
+    fig = Figure()
+    ax = plot_grid(G, fig.add_subplot(), cell_values=G.geometry.cell_volumes,
+                   value_label="area [m^2]")
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["faults", "well cells"]
+    assert fig.axes[-1].get_ylabel() == "area [m^2]"  # the colorbar
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    assert ax.xaxis.get_offset_text().get_text() == ""
+    assert ax.yaxis.get_offset_text().get_text() == ""
+    assert any(t.get_text().startswith("540") for t in ax.get_yticklabels())
+    from pebigrid.plot.plot_2d import _figure_size
+
+    w, h = _figure_size(G)
+    assert h > w  # a tall domain, a tall picture
+    no_labels = plot_grid(pebigrid.cartesian_grid_2d((2, 2), (1.0, 1.0)),
+                          Figure().add_subplot())
+    assert no_labels.get_legend() is None  # nothing to explain

@@ -41,6 +41,9 @@ def plot_grid(
     cmap: Any = None,
     colorbar: bool = True,
     title: str | None = None,
+    value_label: str | None = None,
+    units: str = "m",
+    legend: bool = True,
 ) -> Axes:
     """Draw a grid: cells, faces, face constraints and cell constraints.
 
@@ -75,6 +78,14 @@ def plot_grid(
     colorbar : bool
         Add a colorbar for ``cell_values``.
     title : str, optional
+    value_label : str, optional
+        Label of the colorbar of ``cell_values`` (e.g. ``"permeability [mD]"``).
+    units : str
+        Length unit of the axis labels (``x [m]``, ``y [m]``).  Tick labels are written
+        in full (``5403000``), never as an offset (``+5.4e6``): map coordinates read as
+        they are.
+    legend : bool
+        A legend for the faults and wells, where the grid has any.
 
     Returns
     -------
@@ -156,7 +167,24 @@ def plot_grid(
         ax.scatter(grid.sites[ok, 0], grid.sites[ok, 1], s=4, c=edge_color, label="sites",
                    zorder=5)
     if values is not None and colorbar:
-        ax.figure.colorbar(cells, ax=ax)
+        bar = ax.figure.colorbar(cells, ax=ax)
+        if value_label:
+            bar.set_label(value_label)
+    if legend and (on_constraint.any() or wells.any()):
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        handles = []
+        if on_constraint.any():
+            handles.append(Line2D([], [], color=constraint_color, lw=3 * linewidth,
+                                  label="faults"))
+        if wells.any():
+            handles.append(Patch(facecolor=well_color if values is None else "none",
+                                 edgecolor=well_color, label="well cells"))
+        ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.8)
+    ax.set_xlabel(f"x [{units}]")
+    ax.set_ylabel(f"y [{units}]")
+    ax.ticklabel_format(axis="both", style="plain", useOffset=False)
 
     lo = grid.nodes.min(axis=0) if grid.num_nodes else np.zeros(2)
     hi = grid.nodes.max(axis=0) if grid.num_nodes else np.ones(2)
@@ -167,6 +195,16 @@ def plot_grid(
     if title is not None:
         ax.set_title(title)
     return ax
+
+
+def _figure_size(grid: Grid) -> tuple[float, float]:
+    """8 inches wide, the height from the grid's extent (an outline 3 km x 9 km is drawn
+    tall, not squeezed into a 4:3 frame), with room for the labels."""
+    if grid.num_nodes == 0:
+        return (8.0, 6.0)
+    w, h = np.ptp(grid.nodes, axis=0)
+    aspect = float(h / w) if w > 0 else 1.0
+    return (8.0, float(np.clip(6.5 * aspect + 1.2, 3.0, 12.0)))
 
 
 def _rgba(color: Any) -> tuple[float, float, float, float]:
@@ -197,7 +235,7 @@ def _plot_3d(grid: Grid, ax, only_2d: dict, shared: dict) -> Axes:
 
 @renamed(G="grid")
 def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
-                  figsize: tuple[float, float] = (8.0, 6.0), **kw: Any) -> None:
+                  figsize: tuple[float, float] | None = None, **kw: Any) -> None:
     """Draw a grid with :func:`plot_grid` and save it as a PNG, headless (a 3D grid with
     :func:`~pebigrid.save_grid_3d_png`, ``title`` passed on).
 
@@ -209,7 +247,8 @@ def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
     grid : Grid
     path : str, os.PathLike or a binary file object
     dpi : float
-    figsize : (2,) tuple of float [inches]
+    figsize : (2,) tuple of float [inches], optional
+        Default: 8 inches wide, as tall as the grid's aspect ratio asks (3 to 12 inches).
     **kw
         Passed to :func:`plot_grid`.
     """
@@ -225,7 +264,7 @@ def save_grid_png(grid: Grid, path: str | os.PathLike, *, dpi: float = 150,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = Figure(figsize=figsize or _figure_size(grid), layout="constrained")
     FigureCanvasAgg(fig)
     plot_grid(grid, fig.add_subplot(), **kw)
     fig.savefig(path if hasattr(path, "write") else os.fspath(path), dpi=dpi, format="png")
