@@ -389,3 +389,37 @@ def test_demo_and_build_name_the_builder_alike(tmp_path, capsys):
     build = capsys.readouterr().out
     assert "pebi_grid_2d" in demo and "pebi_grid_2d grid in" in build
     assert "pebiGrid2D" not in demo + build
+
+
+def test_report_explains_flags_and_embeds(tmp_path, capsys):
+    """The report says what each metric means (with units), flags values past the bounds
+    a simulator tolerates, carries the build's warnings, and an HTML report is one
+    self-contained file (the picture embedded)."""
+    case = tmp_path / "case.toml"
+    case.write_text('[domain]\nsize = [1.0, 1.0]\n[[faults]]\npoints = [[0.2, 0.5], '
+                    '[0.8, 0.5]]\n[[wells]]\npoints = [0.5, 0.52]\n[grid]\ncell_size = 0.05\n')
+    assert main(["build", str(case), "-o", str(tmp_path / "g.vtu"), "--report",
+                 str(tmp_path / "r.md")]) == 0
+    md = (tmp_path / "r.md").read_text()
+    assert "## Warnings of the build" in md and "too close to a face constraint" in md
+    assert "| max_orthogonality_angle |" in md and "[rad]" in md
+    assert "num_sites_outside_cell" in md and "allowed near a clipped boundary" in md
+    assert main(["build", str(case), "-o", str(tmp_path / "g.vtu"), "--report",
+                 str(tmp_path / "r.html")]) == 0
+    page = (tmp_path / "r.html").read_text()
+    assert "src=\"data:image/png;base64," in page
+    capsys.readouterr()
+
+
+def test_attention_flags_values_past_their_bounds():
+    import dataclasses
+
+    from pebigrid.checks.metrics import attention, quality
+    from pebigrid.testing import example_grid_2d
+
+    q = quality(example_grid_2d())
+    assert attention(q) == {}
+    bad = dataclasses.replace(q, max_elongation=50.0, min_cell_volume_relative=1e-4)
+    flags = attention(bad)
+    assert set(flags) == {"max_elongation", "min_cell_volume_relative"}
+    assert "needle" in flags["max_elongation"]

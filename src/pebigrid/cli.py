@@ -594,7 +594,8 @@ def _run_build(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             _save_png(grid, picture, name)
             timings.append((f"picture {picture.name}", time.perf_counter() - t0))
-        _write_report(report, case, grid, picture, timings, grid_2d)
+        warned = list(dict.fromkeys(_one_line(str(w.message)) for w in caught))
+        _write_report(report, case, grid, picture, timings, grid_2d, warned)
         _say(args, f"  wrote {report}")
     if out is None and png is None and report is None:
         _say(args, "  (nothing written: give -o OUT, --plot or --report, or an [output] "
@@ -694,7 +695,15 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
         ["smallest cell / cell_size^d", _fmt(q.min_cell_volume_relative)],
         ["non-convex cells", _fmt(q.num_nonconvex_cells)],
     ]
-    tables = [("Grid", ["metric", "value"], summary)]
+    from .checks.metrics import METRIC_MEANINGS, attention
+
+    flags = attention(q)
+    if flags:  # the values a reservoir engineer should look at, first
+        rows = [[k, _fmt(getattr(q, k)), v] for k, v in flags.items()]
+        tables = [("Attention", ["metric", "value", "why"], rows)]
+    else:
+        tables = []
+    tables.append(("Grid", ["metric", "value"], summary))
     # a layered grid is judged on its areal grid; a 3D grid of 3D constraints is not
     # (yet): its fault faces are checked on their planes by the builder itself
     areal = grid if grid.dim == 2 else (grid_2d if grid_2d is not None and
@@ -730,16 +739,21 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
         tables.append((f"Well-cell centroid offsets{note.format('cells')}", cols, rows))
     timings = [*timings, ("quality, conformity, well offsets", time.perf_counter() - t0)]
     tables.append(("Timings", ["step", "time [s]"], [[k, f"{v:.3f}"] for k, v in timings]))
-    tables.append(("Full quality report (pebigrid.quality)", ["metric", "value"],
-                   [[k, v] for k, v in q._rows()]))
+    tables.append(("Full quality report (pebigrid.quality)", ["metric", "value", "meaning"],
+                   [[k, v + (" (!)" if k in flags else ""), METRIC_MEANINGS.get(k, "")]
+                    for k, v in q._rows()]))
     return tables
 
 
 def _write_report(path: Path, case: Any, grid: Any, picture: Path,
-                  timings: list[tuple[str, float]], grid_2d: Any = None) -> None:
+                  timings: list[tuple[str, float]], grid_2d: Any = None,
+                  warned: Sequence[str] = ()) -> None:
     import html
 
     tables = _report_tables(case, grid, timings, grid_2d)
+    if warned:  # what the build said, as the terminal showed it
+        tables.insert(0, ("Warnings of the build", ["#", "warning"],
+                          [[str(i + 1), w] for i, w in enumerate(warned)]))
     title = f"pebigrid report: {case.title or Path(case.source).name}"
     rel = os.path.relpath(picture, path.parent)
     src = f"case file `{case.source}`, builder `{case.builder}`, cell size {case.cell_size}"
@@ -751,7 +765,8 @@ def _write_report(path: Path, case: Any, grid: Any, picture: Path,
                  "table{border-collapse:collapse}td,th{border:1px solid #aaa;"
                  "padding:2px 8px}td{text-align:right}</style></head><body>",
                  f"<h1>{e(title)}</h1>", f"<p>{e(src.replace('`', ''))}</p>",
-                 f"<p><img src=\"{e(rel)}\" alt=\"grid\" style=\"max-width:100%\"></p>"]
+                 f"<p><img src=\"{_data_uri(picture) or e(rel)}\" alt=\"grid\" "
+                 f"style=\"max-width:100%\"></p>"]
         for head, cols, rows in tables:
             parts.append(f"<h2>{e(head)}</h2><table><tr>" +
                          "".join(f"<th>{e(c)}</th>" for c in cols) + "</tr>")
@@ -764,13 +779,24 @@ def _write_report(path: Path, case: Any, grid: Any, picture: Path,
         lines = [f"# {title}", "", src, "", f"![grid]({rel})", ""]
         for head, cols, rows in tables:
             lines += [f"## {head}", "", "| " + " | ".join(cols) + " |",
-                      "|" + "|".join("---" if c in ("metric", "step", "name") else "---:"
+                      "|" + "|".join("---" if c in ("metric", "step", "name", "why", "meaning", "warning")
+                                     else "---:"
                                      for c in cols) + "|"]
             lines += ["| " + " | ".join(v.replace("|", "\\|") for v in r) + " |"
                       for r in rows]
             lines.append("")
         text = "\n".join(lines)
     path.write_text(text, encoding="utf-8")
+
+
+def _data_uri(picture: Path) -> str:
+    """The PNG as a ``data:`` URI, so that an HTML report is one self-contained file."""
+    import base64
+
+    try:
+        return "data:image/png;base64," + base64.b64encode(picture.read_bytes()).decode()
+    except OSError:
+        return ""
 
 
 # -------------------------------------------------------------------------- example

@@ -573,6 +573,83 @@ def tpfa_linear_pressure_error(
 
 
 # --------------------------------------------------------------------------- report
+#: what each field of :class:`QualityReport` means, with its unit (the reports print it)
+METRIC_MEANINGS: dict[str, str] = {
+    "dim": "spatial dimension",
+    "num_cells": "cells", "num_faces": "faces", "num_nodes": "nodes",
+    "num_boundary_faces": "faces on the domain boundary (one cell)",
+    "num_interior_cells": "cells with no boundary face",
+    "max_faces_per_cell": "most faces of one cell",
+    "min_cell_volume": "smallest cell [m^2 in 2D, m^3 in 3D]",
+    "max_cell_volume": "largest cell [m^2 in 2D, m^3 in 3D]",
+    "total_volume": "sum of the cells [m^2 in 2D, m^3 in 3D]",
+    "num_nonpositive_volume_cells": "cells of zero or negative volume (must be 0)",
+    "domain_measure": "the domain's area or volume, when given",
+    "relative_volume_error": "|cells' sum - domain| / domain",
+    "max_closure_error": "largest |sum of outward face area vectors| per cell, relative "
+                         "(0 for closed cells)",
+    "min_face_area": "shortest face [m in 2D, m^2 in 3D]",
+    "max_face_area": "longest face [m in 2D, m^2 in 3D]",
+    "face_area_ratio": "longest face / shortest face (mixes cell sizes on graded grids)",
+    "min_relative_face_area": "shortest face / size of its smaller cell (sqrt(area) in 2D, "
+                              "volume^(2/3) in 3D)",
+    "num_duplicate_nodes": "nodes within 1e-12 diameters of another (must be 0)",
+    "max_orthogonality_angle": "largest angle between a face normal and the line of its "
+                               "two sites [rad] (0 on a PEBI grid)",
+    "max_bisector_offset": "largest distance of a face from the perpendicular bisector of "
+                           "its sites, relative to the sites' distance (0 on a PEBI grid)",
+    "num_split_cells": "cells sharing a site with another (a Voronoi cell cut apart by a "
+                       "non-convex boundary)",
+    "num_sites_outside_cell": "cells whose site lies outside the cell (allowed near a "
+                              "clipped boundary; TPFA then uses the site as the cell centre)",
+    "tpfa_site_error": "max relative error of a two-point-flux solve of a linear pressure, "
+                       "cell centres at the sites",
+    "tpfa_centroid_error": "the same, cell centres at the centroids (MRST's default)",
+    "max_elongation": "largest cell diameter^d / volume (1 for a regular hexagon or cube)",
+    "worst_elongation_at": "centroid of that cell [m]",
+    "num_elongated_cells": "cells of elongation above 5",
+    "max_neighbour_volume_ratio": "largest volume ratio of two cells sharing a face",
+    "worst_neighbour_ratio_at": "centroid of that face [m]",
+    "num_nonconvex_cells": "non-convex cells",
+    "cell_size": "the grid's cell size h [m]",
+    "min_cell_volume_relative": "smallest cell / h^d",
+    "pressure_gradient": "gradient of the linear pressure of the TPFA test",
+}
+
+#: where a value asks a look: ``field -> (bound, "above" or "below", why)``; past them
+#: a simulator's time step or conditioning suffers (the reports flag them)
+ATTENTION: dict[str, tuple[float, str, str]] = {
+    "face_area_ratio": (1e4, "above", "faces of very different sizes"),
+    "min_relative_face_area": (1e-3, "below", "tiny faces: ill-conditioned fluxes"),
+    "max_elongation": (10.0, "above", "needle or sliver cells"),
+    "max_neighbour_volume_ratio": (10.0, "above", "volume jumps between neighbours"),
+    "min_cell_volume_relative": (0.01, "below", "a cell far below h^d sets the time step"),
+    "max_orthogonality_angle": (0.1, "above", "non-orthogonal faces: TPFA inconsistent"),
+    "tpfa_site_error": (1e-6, "above", "TPFA does not reproduce a linear field"),
+    "num_nonpositive_volume_cells": (0, "above", "broken cells"),
+    "num_duplicate_nodes": (0, "above", "coincident nodes"),
+}
+
+
+def attention(report: QualityReport) -> dict[str, str]:
+    """The fields of ``report`` past the :data:`ATTENTION` bounds, each with why.
+
+    Examples
+    --------
+    >>> from pebigrid.testing import example_grid_2d
+    >>> attention(quality(example_grid_2d()))
+    {}
+    """
+    out = {}
+    for name, (bound, side, why) in ATTENTION.items():
+        value = getattr(report, name, None)
+        if value is None or not np.isfinite(value):
+            continue
+        if (value > bound) if side == "above" else (value < bound):
+            out[name] = f"{side} {bound:g}: {why}"
+    return out
+
+
 @dataclass(frozen=True)
 class QualityReport:
     """Quality metrics of a grid; see :func:`quality` for how each is computed.

@@ -181,7 +181,8 @@ def plot_grid(
         if wells.any():
             handles.append(Patch(facecolor=well_color if values is None else "none",
                                  edgecolor=well_color, label="well cells"))
-        ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.8)
+        # a fixed corner: loc="best" costs seconds, testing every cell polygon for overlap
+        ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
     ax.set_xlabel(f"x [{units}]")
     ax.set_ylabel(f"y [{units}]")
     ax.ticklabel_format(axis="both", style="plain", useOffset=False)
