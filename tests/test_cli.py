@@ -41,8 +41,11 @@ def heavy_modules_after(code: str) -> list[str]:
     return json.loads(out.strip().splitlines()[-1].replace("'", '"'))
 
 
+STAGE_LINE = re.compile(r"^pebigrid: \[ *[0-9.]+ s\] ")  # a build stage, off a terminal
+
+
 def assert_one_line_error(err: str, *fragments: str) -> None:
-    lines = err.strip().splitlines()
+    lines = [ln for ln in err.strip().splitlines() if not STAGE_LINE.match(ln)]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     for fragment in fragments:
@@ -423,3 +426,19 @@ def test_attention_flags_values_past_their_bounds():
     flags = attention(bad)
     assert set(flags) == {"max_elongation", "min_cell_volume_relative"}
     assert "needle" in flags["max_elongation"]
+
+
+def test_build_logs_each_stage_off_a_terminal(tmp_path, capsys):
+    """Off a terminal (a log, CI) a long build is never silent: a plain line per builder
+    stage on stderr, with the time since the build started; -q silences them."""
+    case = ROOT / "examples" / "example_1_3_four_lines.toml"
+    out = str(tmp_path / "g.vtu")
+    assert main(["build", str(case), "-o", out, "--plot", str(tmp_path / "g.png")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    stages = [ln for ln in err if STAGE_LINE.match(ln)]
+    names = [ln.split("] ", 1)[1] for ln in stages]
+    assert any(n.startswith("fault and well sites") for n in names), err
+    assert any(n.startswith("Voronoi cells, labels and checks") for n in names), err
+    assert main(["build", str(case), "-o", out, "--plot", str(tmp_path / "g.png"),
+                 "-q"]) == 0
+    assert not [ln for ln in capsys.readouterr().err.splitlines() if STAGE_LINE.match(ln)]

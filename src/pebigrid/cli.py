@@ -211,12 +211,10 @@ def _run_demo(args: argparse.Namespace) -> int:
     _first_run(args, 2)
     t0 = time.perf_counter()
     if args.cells is None:
-        from .cases.casefile import build_case, example_case, parse_case
+        from .cases.casefile import example_case, parse_case
 
         case = parse_case(example_case(name), source=f"example {name}")
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            grid = build_case(case, layers=False)
+        grid, caught, _ = _build_shown(args, case)
         t_build = time.perf_counter() - t0
         what = f"{BUILDER_NAMES.get(case.builder, case.builder)}, {len(case.faults)} faults"
         _say(args, f"{name}: {BUILDER_NAMES.get(case.builder, case.builder)} with "
@@ -353,8 +351,10 @@ class _Progress:
 
     _LABELS = {"background": "background smoothing", "cvt": "CVT"}
 
-    def __init__(self, show: bool) -> None:
+    def __init__(self, show: bool, log: bool = False) -> None:
         self.show = show
+        self.log = log  # a plain line per stage (not on a terminal)
+        self._stage = "working"
         self.last: dict[str, float] = {}
         self.iterations: dict[str, int] = {}
         self._rich: Any = None
@@ -391,9 +391,22 @@ class _Progress:
             now = time.perf_counter()
             with self._lock:
                 if self._rich is None and now - self._touched > 0.5:
-                    sys.stderr.write(f"\r{'working':<20} {now - self._t0:6.1f} s\033[K")
+                    sys.stderr.write(f"\r{self._stage:<40} {now - self._t0:6.1f} s\033[K")
                     sys.stderr.flush()
                     self._line = True
+
+    def stage(self, name: str, count: int | None, unit: str = "") -> None:
+        """A builder's step starts (:func:`pebigrid._stages.stage`): the label of the
+        display on a terminal; elsewhere (a log, CI) a plain line on stderr."""
+        label = name if count is None else f"{name} ({count:,}{' ' + unit if unit else ''})"
+        with self._lock:
+            self._stage = label
+            self._touched = time.perf_counter()
+            if self._rich is not None:
+                self._rich.update(self._tasks["working"], description=label)
+            elif self.log:
+                print(f"{PROG}: [{time.perf_counter() - self._t0:6.1f} s] {label}",
+                      file=sys.stderr, flush=True)
 
     def __call__(self, stage: str, iteration: int, total: int | None) -> None:
         self.last[stage] = time.perf_counter()
@@ -437,6 +450,28 @@ class _Progress:
 
 def _show_progress(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
+
+
+def _build_shown(args: argparse.Namespace, case: Any) -> tuple[Any, list, _Progress]:
+    """:func:`~pebigrid.cases.casefile.build_case` (``layers=False``) with the progress
+    display and the stage log, recording the warnings: ``(grid, warnings, progress)``."""
+    from ._stages import listening
+    from .cases.casefile import build_case
+
+    progress = _Progress(_show_progress(args), log=_log_stages(args))
+    try:
+        with warnings.catch_warnings(record=True) as caught, listening(progress.stage):
+            warnings.simplefilter("always")
+            grid = build_case(case, progress=progress, layers=False)
+    finally:
+        progress.close()
+    return grid, caught, progress
+
+
+def _log_stages(args: argparse.Namespace) -> bool:
+    """A plain line per build stage on stderr: when not on a terminal (a log file, CI), so
+    that a long build is never silent there."""
+    return not getattr(args, "quiet", False) and not sys.stderr.isatty()
 
 
 # ---------------------------------------------------------------------------- build
@@ -497,7 +532,7 @@ def _output_paths(args: argparse.Namespace, case: Any) -> tuple[Path | None, ...
 def _run_build(args: argparse.Namespace) -> int:
     import warnings
 
-    from .cases.casefile import build_case, layer_case, load_case, parse_value
+    from .cases.casefile import layer_case, load_case, parse_value
 
     t0 = time.perf_counter()
     overrides = {k: parse_value(v) for k, v in args.overrides}
@@ -516,14 +551,8 @@ def _run_build(args: argparse.Namespace) -> int:
     if time.perf_counter() - t0 > 0.5:
         timings.append(("compile kernels (first run)", time.perf_counter() - t0))
 
-    progress = _Progress(_show_progress(args))
     t0 = time.perf_counter()
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            grid_2d = build_case(case, progress=progress, layers=False)
-    finally:
-        progress.close()
+    grid_2d, caught, progress = _build_shown(args, case)
     t_end = time.perf_counter()
     start = t0
     for stage, label in (("background", "sites and background smoothing"),

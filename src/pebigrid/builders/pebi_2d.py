@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 
 from .._options import numbers, random_generator
 from .budget import check_cells, polyline_length
+from .._stages import stage
 from ..errors import (ConstraintConflictError, ConvergenceWarning, InternalError,
                       InvalidGeometryError, OptionError, PebigridError)
 from ..geometry.polygons import as_boundary, rectangle
@@ -495,6 +496,7 @@ class _Constraints:
         """
         from ..voronoi.clipped_2d import clipped_pebi_2d
 
+        stage("Voronoi cells, labels and checks", len(self.fixed) + len(bg), "sites")
         nfix = len(self.fixed)
         intrinsic = _intrinsic_short_pairs(self.fixed, short)
         if lattice is not None:
@@ -1276,6 +1278,8 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
     levels = int(mlq_max_level)
     if levels < 0:
         raise OptionError(f"mlq_max_level must be >= 0, got {mlq_max_level!r}")
+    stage("fault and well sites", len(face_constraints) + len(cell_constraints),
+          "faults and wells")
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h.min(),
                              cc * h.min(), circle_factor, interpolate_fc, interpolate_cc,
                              prot_layer, prot_d, join_gaps=gap, merge_parallel=merge,
@@ -1290,6 +1294,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
                 f"mlq_level_steps needs {levels} radii, got {mlq_level_steps!r}")
         base = _mlq_base(cons, float(h.max()), levels, steps)
     field_ = _size_field(cons, bnd, float(h.max()), grad, base)
+    stage("background sites, graded lattice")
     bg, info, lattice = _graded_background(cons, bnd, field_, float(h[0]), kind="square",
                                            aspect=float(h[1] / h[0]), max_iter=iters)
     bg, cvt = cons.optimize_background(bg, bnd, optimize, optimize_options, field_)
@@ -1471,6 +1476,8 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     ext = max(x1 - x0, y1 - y0)
     fc_eps = _check_factor("fc_eps", fc_eps) if fc_eps is not None else 0.25 * ext
     cc_eps = _check_factor("cc_eps", cc_eps) if cc_eps is not None else 0.25 * ext
+    stage("fault and well sites", len(face_constraints) + len(cell_constraints),
+          "faults and wells")
     cons = _make_constraints(bnd, face_constraints, cell_constraints, fc * h, cc * h,
                              circle_factor, interpolate_fc, interpolate_cc, prot_layer,
                              prot_d, fc_size_function=fc_rho, cc_size_function=cc_rho,
@@ -1505,6 +1512,7 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
     field_ = _size_field(cons, bnd, h, grad,
                          base if refine or size_function is not None else None)
     extra = {"size_field": _field_info(field_, cons), "cell_size": h}
+    stage(f"background sites, {'centroidal' if background == 'cvt' else 'DistMesh'}")
     if background == "cvt":
         origin = None
         if seed:

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 from .._options import numbers
 from .budget import check_cells, polyline_length, surface_area
 from .._deprecation import renamed
+from .._stages import stage
 from ..errors import (ConstraintConflictError, InvalidGeometryError, OptionError,
                       PebigridError)
 from ..geometry.polyhedra import box_domain
@@ -266,6 +267,7 @@ def _composite_once(cell_size, domain_size, *, face_constraints, cell_constraint
         cell_constraints = ()
     bg, shape = _lattice_3d(o, size, h)
     hw = cc * float((size / shape).min())
+    stage("well sites", len(cell_constraints), "wells")
     ws = line_sites_3d(cell_constraints, hw, cc_rho=cc_rho,
                        prot_layer=bool(prot_layer), prot_d=prot_d)
     npaths = len(ws.path_sites)
@@ -277,6 +279,7 @@ def _composite_once(cell_size, domain_size, *, face_constraints, cell_constraint
         # in a frame with the box corner at the origin: no digits lost in map coordinates
         local = [_shift_surface(sf, o, k) for k, sf in enumerate(face_constraints)]
         rho = None if fc_rho is None else (lambda x: fc_rho(np.asarray(x) + o))
+        stage("fault-surface sites", nfc, "faults")
         fs = surface_sites_3d(local, fcf * float((size / shape).min()), fc_rho=rho,
                               offset_factor=offset_factor, bbox=(np.zeros(3), size))
     L = float(np.linalg.norm(size))
@@ -329,7 +332,9 @@ def _composite_once(cell_size, domain_size, *, face_constraints, cell_constraint
     sites = np.vstack([fsites, ws.sites[wsite], prot, bg_kept])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
+    stage("3D Voronoi cells", len(sites), "sites")
     g = box_pebi_3d(sites, corners)
+    stage("fault faces, well cells and checks", g.num_cells, "cells")
     for attempt in (0, 1):
         # cell of every input site (-1 for merged duplicates)
         cell_of_input = np.full(len(sites), -1, np.int64)

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._stages import stage
 from ..errors import InvalidGeometryError, OptionError, PebigridError
 from ..grid.core import Grid
 from .intersections import surface_intersections_3d
@@ -89,9 +90,12 @@ def fracture_grid_3d(cell_size: float, domain_size: ArrayLike, *,
     surfaces = [np.asarray(s, dtype=float) for s in face_constraints]
     gamma = ds / g
     try:
+        stage("fracture intersections (0D, 1D)", len(surfaces), "fractures")
         inter = surface_intersections_3d(surfaces)
         g1 = line_grid_3d(inter, gamma[0], ds)
+        stage("fracture surface grids (2D)", len(surfaces), "fractures")
         g2 = surface_grid_3d(surfaces, g1, inter, ds, gamma[1], seed=seed)
+        stage("volume grid (3D)")
         G = volume_grid_3d(domain_size, surfaces, g2, ds, gamma[2], origin=origin,
                            min_gamma=min_gamma)
     except PebigridError as err:  # the steps' advice names their gamma, ours does not
