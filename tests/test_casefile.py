@@ -53,7 +53,8 @@ file = "out/grid.npz"
 
 
 def one_line(err: str, *fragments: str) -> str:
-    lines = err.strip().splitlines()
+    lines = [ln for ln in err.strip().splitlines()  # without the build's stage log
+             if not re.match(r"^pebigrid: \[ *[0-9.]+ s\] ", ln)]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     for fragment in fragments:
@@ -215,7 +216,7 @@ def test_build_uses_case_outputs_and_html_report(case_dir, capsys):
     assert capsys.readouterr().out == ""
     assert pebigrid.read(case_dir / "out" / "grid.npz").num_cells > 0
     html = (case_dir / "r.html").read_text()
-    assert html.startswith("<!DOCTYPE html>") and '<img src="r.png"' in html
+    assert html.startswith("<!DOCTYPE html>") and '<img src="data:image/png;base64,' in html
     assert "<td>main fault</td>" in html
     assert (case_dir / "r.png").read_bytes()[:8] == PNG_MAGIC
 
@@ -764,3 +765,30 @@ def test_2d_box_at_an_origin(tmp_path):
            "grid": {"cell_size": 0.25}}
     with pytest.raises(PebigridError, match="domain.origin"):
         parse_case(bad, folder=tmp_path)
+
+
+def test_size_function_tables_refine_near_points_and_lines(tmp_path):
+    """``[[grid.size_function]]``: cells of ``size`` at a well or along a line, growing to
+    cell_size over ``distance`` -- a size function without Python."""
+    text = ('[domain]\nsize = [1000.0, 1000.0]\n[grid]\ncell_size = 50.0\n'
+            '[[grid.size_function]]\npoints = [[300.0, 300.0]]\nsize = 10.0\n'
+            'distance = 200.0\n'
+            '[[grid.size_function]]\npoints = [[600.0, 100.0], [600.0, 900.0]]\n'
+            'size = 20.0\ndistance = 100.0\n')
+    (tmp_path / "c.toml").write_text(text)
+    case = pebigrid.load_case(tmp_path / "c.toml")
+    f = case.options["size_function"]
+    np.testing.assert_allclose(f(np.array([[300.0, 300.0], [300.0, 400.0], [600.0, 500.0],
+                                           [50.0, 950.0]])), [0.2, 0.6, 0.4, 1.0])
+    G = pebigrid.build_case(case)
+    vol = G.geometry.cell_volumes
+    c = G.geometry.cell_centroids
+    near = np.linalg.norm(c - [300.0, 300.0], axis=1) < 30
+    far = np.linalg.norm(c - [100.0, 900.0], axis=1) < 100
+    assert vol[near].mean() < 0.2 * vol[far].mean()
+    (tmp_path / "bad.toml").write_text(text.replace("size = 10.0", "size = 80.0"))
+    with pytest.raises(pebigrid.CaseFileError, match=r"size_function\[0\].size.*at most"):
+        pebigrid.load_case(tmp_path / "bad.toml")
+    (tmp_path / "bad2.toml").write_text(text.replace("distance = 200.0\n", ""))
+    with pytest.raises(pebigrid.CaseFileError, match=r"size_function\[0\].distance"):
+        pebigrid.load_case(tmp_path / "bad2.toml")

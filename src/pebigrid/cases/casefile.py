@@ -825,11 +825,54 @@ def _grid_section(ctx: _Ctx, raw: Any) -> tuple[str, Any, dict[str, Any]]:
             hint = f"did you mean grid.{close[0]}? " if close else ""
             raise ctx.fail(key, f"unknown option of {func.__name__} (builder = {builder!r}); "
                                 f"{hint}known options: {', '.join(known)}")
+        if k == "size_function" and isinstance(v, list) and isinstance(cell_size, float):
+            options[k] = _refinement_size_function(ctx, key, v, cell_size)
+            continue
         if k in _CALLABLE_ONLY:
+            hint = (" (size_function: a list of [[grid.size_function]] tables with points, "
+                    "size and distance)" if k == "size_function" else "")
             raise ctx.fail(key, f"needs a Python function; not available in case files "
-                                f"(use pebigrid.{func.__name__} from Python)")
+                                f"(use pebigrid.{func.__name__} from Python){hint}")
         options[k] = _check_option(ctx, key, v, params[k].default)
     return builder, cell_size, options
+
+
+def _refinement_size_function(ctx: _Ctx, key: str, tables: list,
+                              cell_size: float) -> Callable[[np.ndarray], np.ndarray]:
+    """``size_function`` from ``[[grid.size_function]]`` tables: near each feature (a
+    point, or a polyline of 2+ ``points``) the cells are ``size`` [m], growing linearly
+    to ``cell_size`` at ``distance`` [m] from it; the smallest demand wins."""
+    import shapely
+
+    features = []
+    for i, t in enumerate(tables):
+        k = f"{key}[{i}]"
+        if not isinstance(t, dict):
+            raise ctx.fail(k, f"expected a table with points, size and distance, got "
+                              f"{_kind(t)}")
+        _unknown(ctx, k, t, ("points", "size", "distance"))
+        for need in ("points", "size", "distance"):
+            if need not in t:
+                raise ctx.fail(f"{k}.{need}", "missing key")
+        pts = _points(ctx, f"{k}.points", t["points"], allow_single=True, min_points=1)
+        size = _number(ctx, f"{k}.size", t["size"], positive=True)
+        dist = _number(ctx, f"{k}.distance", t["distance"], positive=True)
+        if size > cell_size:
+            raise ctx.fail(f"{k}.size", f"a refinement: expected at most cell_size = "
+                                        f"{cell_size:g}, got {size:g}")
+        geom = shapely.Point(pts[0]) if len(pts) == 1 else shapely.LineString(pts)
+        features.append((geom, size / cell_size, dist))
+
+    def size_function(xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        points = shapely.points(xy)
+        out = np.ones(len(xy))
+        for geom, rel, dist in features:
+            d = shapely.distance(points, geom)
+            out = np.minimum(out, rel + (1.0 - rel) * np.clip(d / dist, 0.0, 1.0))
+        return out
+
+    return size_function
 
 
 def _optimize_section(ctx: _Ctx, raw: Any) -> dict[str, Any] | None:
