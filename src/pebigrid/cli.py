@@ -333,9 +333,9 @@ def _first_run(args: argparse.Namespace, dim: int) -> None:
     if not cold:
         return
     if not getattr(args, "quiet", False):
-        print(f"first run: compiling pebigrid's {' and '.join(c.upper() for c in cold)} "
-              "numerical kernels (numba) once -- about half a minute per scope; later runs "
-              "load them from the cache ('pebigrid warm-up' does this ahead)",
+        print(f"{PROG}: first run: compiling the {' and '.join(c.upper() for c in cold)} "
+              "numerical kernels (numba) once, 30-60 s per scope; later runs load them "
+              "from the cache ('pebigrid warm-up' does this ahead)",
               file=sys.stderr, flush=True)
     _compile_kernels(args, cold)
 

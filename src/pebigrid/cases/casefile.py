@@ -845,11 +845,15 @@ def _refinement_size_function(ctx: _Ctx, key: str, tables: list,
     import shapely
 
     features = []
+    rasters = []
     for i, t in enumerate(tables):
         k = f"{key}[{i}]"
         if not isinstance(t, dict):
             raise ctx.fail(k, f"expected a table with points, size and distance, got "
                               f"{_kind(t)}")
+        if "raster" in t:
+            rasters.append(_raster_size(ctx, k, t, cell_size))
+            continue
         _unknown(ctx, k, t, ("points", "size", "distance"))
         for need in ("points", "size", "distance"):
             if need not in t:
@@ -870,9 +874,51 @@ def _refinement_size_function(ctx: _Ctx, key: str, tables: list,
         for geom, rel, dist in features:
             d = shapely.distance(points, geom)
             out = np.minimum(out, rel + (1.0 - rel) * np.clip(d / dist, 0.0, 1.0))
+        for size in rasters:
+            out = np.minimum(out, size(xy) / cell_size)
         return out
 
     return size_function
+
+
+def _raster_size(ctx: _Ctx, key: str, t: dict, cell_size: float) -> Callable:
+    """A ``[[grid.size_function]]`` table with ``raster = "file.tif"``: the property-adapted
+    size of :func:`pebigrid.geomodel.raster.raster_size_function`, from ``h_min`` where the
+    property changes (or exceeds ``threshold``) to ``cell_size`` elsewhere."""
+    from ..geomodel.raster import raster_size_function, read_raster
+
+    _unknown(ctx, key, t, ("raster", "h_min", "threshold", "smooth", "grow", "log"))
+    if "h_min" not in t:
+        raise ctx.fail(f"{key}.h_min", "missing key (the cell size where the property "
+                                       "changes fastest, or above the threshold)")
+    h_min = _number(ctx, f"{key}.h_min", t["h_min"], positive=True)
+    if h_min > cell_size:
+        raise ctx.fail(f"{key}.h_min", f"expected at most cell_size = {cell_size:g}, got "
+                                       f"{h_min:g}")
+    path = ctx.path(f"{key}.raster", t["raster"])
+    try:
+        raster = read_raster(path)
+    except ReadError as e:
+        raise ctx.fail(f"{key}.raster", str(e)) from None
+    ctx.note_crs(f"{key}.raster", raster.crs)
+    kw: dict[str, Any] = {}
+    if "threshold" in t:
+        kw["threshold"] = _number(ctx, f"{key}.threshold", t["threshold"])
+    if "smooth" in t:
+        kw["smooth"] = _number(ctx, f"{key}.smooth", t["smooth"])
+    if "grow" in t:
+        if not isinstance(t["grow"], int) or isinstance(t["grow"], bool) or t["grow"] < 0:
+            raise ctx.fail(f"{key}.grow", f"expected an integer >= 0, got {_kind(t['grow'])}")
+        kw["grow"] = t["grow"]
+    if "log" in t:
+        if not isinstance(t["log"], bool):
+            raise ctx.fail(f"{key}.log", f"expected true or false, got {_kind(t['log'])}")
+        kw["log"] = t["log"]
+    try:
+        return raster_size_function(raster.values, raster.extent, h_min=h_min,
+                                    h_max=cell_size, **kw)
+    except PebigridError as e:
+        raise ctx.fail(key, str(e)) from None
 
 
 def _optimize_section(ctx: _Ctx, raw: Any) -> dict[str, Any] | None:

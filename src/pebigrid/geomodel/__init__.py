@@ -1,6 +1,6 @@
 """Geomodelling on grids: ``layers`` (depth shifts, folds, erosion, lognormal layer
-properties, sampling a box), ``raster`` (size functions and fault lines from rasters,
-channelised fields)."""
+properties, sampling a box), ``raster`` (rasters from GeoTIFF, size functions and fault
+lines from rasters, channelised fields)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ _NAMES = {
     "peaks": ".layers",
     "sample_from_box": ".layers",
     "shift_depth": ".layers",
+    "Raster": ".raster",
+    "read_raster": ".raster",
     "RasterSizeFunction": ".raster",
     "channelised_field": ".raster",
     "raster_contours": ".raster",

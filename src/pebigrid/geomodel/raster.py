@@ -27,10 +27,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._options import non_negative, positive, random_generator
-from ..errors import InvalidGeometryError, OptionError
+from ..errors import InvalidGeometryError, OptionError, ReadError
 
-__all__ = ["RasterSizeFunction", "channelised_field", "raster_contours",
-           "raster_size_function"]
+__all__ = ["Raster", "RasterSizeFunction", "channelised_field", "raster_contours",
+           "raster_size_function", "read_raster"]
 
 
 # ----------------------------------------------------------------------------- checks
@@ -123,6 +123,65 @@ class RasterSizeFunction:
         """The smallest size the function takes, ``sizes.min()`` [m] (DistMesh's
         ``h0``)."""
         return float(self.sizes.min())
+
+
+@dataclass(frozen=True)
+class Raster:
+    """A raster property as this module takes it: ``values`` ``(ny, nx)``, row 0 at ``y0``,
+    over ``extent = (x0, x1, y0, y1)`` [m], and the CRS the file states (or None)."""
+
+    values: NDArray[np.float64]
+    extent: tuple[float, float, float, float]
+    crs: str | None = None
+
+    def __call__(self, xy: ArrayLike) -> NDArray[np.float64]:
+        """The values at points ``(n, 2)``, bilinear between pixel centres."""
+        return _bilinear(self.values, self.extent,
+                         np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+
+
+def read_raster(path, *, band: int = 1) -> Raster:
+    """A band of a GeoTIFF (or any raster GDAL reads) as a :class:`Raster`, through
+    rasterio (``pip install "pebigrid[raster]"``).
+
+    The file's north-up rows are flipped so that row 0 is at ``y0``, as this module
+    expects; its CRS is kept (``EPSG:32632`` where GDAL finds a code, else WKT).
+
+    Raises
+    ------
+    ReadError
+        rasterio missing, the file unreadable, a rotated or sheared raster, or no-data or
+        non-finite pixels (fill them first: a grid cannot be sized by a hole).
+    """
+    try:
+        import rasterio
+    except ImportError:
+        raise ReadError("reading rasters needs rasterio: pip install \"pebigrid[raster]\" "
+                        "(or pass the values and extent as arrays)") from None
+    try:
+        with rasterio.open(path) as src:
+            t = src.transform
+            data = src.read(band, masked=True)
+            crs = src.crs.to_string() if src.crs is not None else None
+    except Exception as e:  # noqa: BLE001 -- GDAL's errors are many and not ours
+        raise ReadError(f"cannot read {str(path)!r} as a raster: {e}") from None
+    if t.b != 0 or t.d != 0:
+        raise ReadError(f"{str(path)!r}: a rotated or sheared raster (transform {tuple(t)[:6]}); "
+                        f"warp it north-up first (gdalwarp)")
+    values = np.ma.filled(np.ma.asarray(data, dtype=np.float64), np.nan)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        raise ReadError(f"{str(path)!r}: {int(bad.sum())} no-data or non-finite pixels of "
+                        f"{values.size}; fill them first (e.g. gdal_fillnodata)")
+    ny, nx = values.shape
+    x0, x1 = sorted((t.c, t.c + t.a * nx))
+    y0, y1 = sorted((t.f, t.f + t.e * ny))
+    if t.e < 0:  # north-up: row 0 is the top
+        values = values[::-1]
+    if t.a < 0:
+        values = values[:, ::-1]
+    return Raster(np.ascontiguousarray(values), (float(x0), float(x1), float(y0), float(y1)),
+                  crs)
 
 
 def raster_size_function(values: ArrayLike, extent: ArrayLike, *,

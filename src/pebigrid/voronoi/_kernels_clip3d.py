@@ -641,10 +641,10 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
 
 def clip_parts(part_lo, part_hi, items, sites, buckets, planes, init, limits, regions, out,
                stop):
-    """Clip the items of every part (``part_lo[p] .. part_hi[p] - 1``) in parallel, part
-    ``p`` into its own output region (on all threads where the work pays for them; the
-    parallel kernel is compiled only then) ``vb[p]:vb[p + 1]`` (vertices), ``fb`` (faces),
-    ``eb`` (face entries, vertex numbers local to the item).
+    """Clip the items of every part (``part_lo[p] .. part_hi[p] - 1``), part ``p`` into its
+    own output region ``vb[p]:vb[p + 1]`` (vertices), ``fb`` (faces), ``eb`` (face
+    entries, vertex numbers local to the item); the parts run in parallel where the work
+    pays for the threads (the parallel kernel is compiled only then).
 
     An item is the cell of site ``item_site[r]``, clipped by the bisectors of the other
     sites in increasing distance (a grid of buckets, ``grid = (x0, y0, z0, h)``,
