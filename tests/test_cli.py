@@ -442,3 +442,23 @@ def test_build_logs_each_stage_off_a_terminal(tmp_path, capsys):
     assert main(["build", str(case), "-o", out, "--plot", str(tmp_path / "g.png"),
                  "-q"]) == 0
     assert not [ln for ln in capsys.readouterr().err.splitlines() if STAGE_LINE.match(ln)]
+
+
+def test_messages_name_constraints_as_the_case_file_does(tmp_path, capsys):
+    """A builder says ``cell constraint 0``; the user wrote ``[[wells]]``: the command
+    line names it ``wells[0]`` (with its name), in warnings and in errors."""
+    case = tmp_path / "case.toml"
+    case.write_text('[domain]\nsize = [1.0, 1.0]\n[[faults]]\nname = "F1"\npoints = [[0.2, 0.5], '
+                    '[0.8, 0.5]]\n[[wells]]\nname = "P1"\npoints = [0.5, 0.52]\n'
+                    '[grid]\ncell_size = 0.05\n')
+    assert main(["build", str(case), "-o", str(tmp_path / "g.vtu")]) == 0
+    err = capsys.readouterr().err
+    assert "wells[0] ('P1')" in err and "cell constraint 0" not in err
+    bad = tmp_path / "bad.toml"  # intersecting faults: refused by the composite 3D builder
+    bad.write_text('[domain]\nsize = [1.0, 1.0, 1.0]\n[grid]\nbuilder = "composite3d"\n'
+                   'cell_size = 0.2\n[[faults]]\npoints = [[0.5, -1, -1], [0.5, 2, -1], '
+                   '[0.5, 2, 2], [0.5, -1, 2]]\n[[faults]]\nname = "F2"\npoints = [[-1, 0.5, '
+                   '-1], [2, 0.5, -1], [2, 0.5, 2], [-1, 0.5, 2]]\n')
+    assert main(["build", str(bad), "-o", str(tmp_path / "b.vtu")]) == 2
+    err = capsys.readouterr().err
+    assert "faults[1] ('F2')" in err and "face_constraints[1]" not in err, err

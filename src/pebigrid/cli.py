@@ -100,12 +100,16 @@ def _say(args: argparse.Namespace, text: str) -> None:
         print(text, flush=True)
 
 
-def _warn(args: argparse.Namespace, caught: Sequence[Any]) -> None:
+def _warn(args: argparse.Namespace, caught: Sequence[Any], case: Any = None) -> None:
     """The warnings a build recorded, each once, as ``pebigrid: warning: ...`` lines on
-    stderr (``demo`` and ``build`` alike), unless ``-q``."""
+    stderr (``demo`` and ``build`` alike), constraints named as in the case file, unless
+    ``-q``."""
+    from .cases.casefile import in_case_terms
+
     seen = set()
     for w in caught:
         text = _one_line(str(w.message))
+        text = text if case is None else in_case_terms(text, case)
         if text not in seen and not getattr(args, "quiet", False):
             seen.add(text)
             print(f"{PROG}: warning: {text}", file=sys.stderr, flush=True)
@@ -223,7 +227,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         _say(args, f"  cells {grid.num_cells}, faces {grid.num_faces}, nodes "
                    f"{grid.num_nodes}; fault faces {int((grid.face_constraint >= 0).sum())}, "
                    f"well cells {int((grid.cell_constraint >= 0).sum())}")
-        _warn(args, caught)
+        _warn(args, caught, case)
     else:
         grid = demo_grid(name, args.cells, args.seed)
         t_build = time.perf_counter() - t0
@@ -578,7 +582,7 @@ def _run_build(args: argparse.Namespace) -> int:
                                      else what), t_layers))
         t_end += t_layers
     timings.append(("build (total)", t_end - t0))
-    _warn(args, caught)
+    _warn(args, caught, case)
 
     name = case.title or Path(case.source).name
     _say(args, f"{name}: {_snake(grid.kind)} grid in {_seconds(t_end - t0)}")
@@ -623,7 +627,10 @@ def _run_build(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             _save_png(grid, picture, name)
             timings.append((f"picture {picture.name}", time.perf_counter() - t0))
-        warned = list(dict.fromkeys(_one_line(str(w.message)) for w in caught))
+        from .cases.casefile import in_case_terms
+
+        warned = list(dict.fromkeys(in_case_terms(_one_line(str(w.message)), case)
+                                    for w in caught))
         _write_report(report, case, grid, picture, timings, grid_2d, warned)
         _say(args, f"  wrote {report}")
     if out is None and png is None and report is None:

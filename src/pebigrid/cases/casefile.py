@@ -61,6 +61,7 @@ import difflib
 import inspect
 import json
 import math
+import re
 import os
 import sys
 import warnings
@@ -194,6 +195,10 @@ class Case:
         for a 2D grid.
     origin : (dim,) tuple of float [m] or None
         Lower corner of the ``size`` box (``[domain] origin``); None: at the origin.
+    fault_refs, well_refs : list of str
+        Where each fault or well line comes from in the case file (``faults[2]``, or
+        ``faults[2]#F1`` for a line of a file): messages name constraints so
+        (:func:`in_case_terms`).
     crs : str or None
         The coordinate reference system of the inputs: ``[domain] crs``, or what the GIS
         files state (:mod:`pebigrid.cases.gis`); they must agree.  The grid keeps it in
@@ -221,6 +226,8 @@ class Case:
     layers: Layers | None = None
     origin: tuple[float, float, float] | None = None
     crs: str | None = None
+    fault_refs: list[str] = field(default_factory=list)
+    well_refs: list[str] = field(default_factory=list)
 
     @property
     def dim(self) -> int:
@@ -674,7 +681,7 @@ def _triangles(ctx: _Ctx, key: str, v: Any, num_points: int) -> np.ndarray:
     return np.asarray(v, dtype=np.int64)
 
 
-def _constraints_3d(ctx: _Ctx, key: str, value: Any, wells: bool) -> list[tuple[str, Any]]:
+def _constraints_3d(ctx: _Ctx, key: str, value: Any, wells: bool) -> list[tuple[str, Any, str]]:
     """3D wells ((k, 3) polylines) or faults ((k, 3) planar polygons or (points,
     triangles) surfaces)."""
     if not isinstance(value, list):
@@ -685,7 +692,7 @@ def _constraints_3d(ctx: _Ctx, key: str, value: Any, wells: bool) -> list[tuple[
         k = f"{key}[{i}]"
         if isinstance(entry, list):  # JSON shorthand: the points themselves
             out.append((k, _points(ctx, k, entry, allow_single=wells,
-                                   min_points=1 if wells else 3, dim=3)))
+                                   min_points=1 if wells else 3, dim=3), k))
             continue
         entry = _table(ctx, k, entry)
         if "file" in entry:
@@ -702,14 +709,14 @@ def _constraints_3d(ctx: _Ctx, key: str, value: Any, wells: bool) -> list[tuple[
                       min_points=1 if wells else 3, dim=3)
         if "triangles" in entry:
             out.append((name, (pts, _triangles(ctx, f"{k}.triangles", entry["triangles"],
-                                               len(pts)))))
+                                               len(pts))), k))
         else:
-            out.append((name, pts))
+            out.append((name, pts, k))
     return out
 
 
 def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
-                 dim: int = 2) -> list[tuple[str, Any]]:
+                 dim: int = 2) -> list[tuple[str, Any, str]]:
     if dim == 3:
         return _constraints_3d(ctx, key, value, wells)
     if not isinstance(value, list):
@@ -721,7 +728,7 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
         k = f"{key}[{i}]"
         if isinstance(entry, list):  # JSON shorthand: the points themselves
             out.append((k, _points(ctx, k, entry, allow_single=wells,
-                                   min_points=1 if wells else 2)))
+                                   min_points=1 if wells else 2), k))
             continue
         entry = _table(ctx, k, entry)
         _unknown(ctx, k, entry, ("name", "points", "file"))
@@ -734,7 +741,7 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
                               "\"...\"" if not has_p else "give points or file, not both")
         if has_p:
             out.append((name, _points(ctx, f"{k}.points", entry["points"],
-                                      allow_single=wells, min_points=1 if wells else 2)))
+                                      allow_single=wells, min_points=1 if wells else 2), k))
             continue
         lines = _file_lines(ctx, f"{k}.file", entry["file"], allowed)
         for j, (label, pts) in enumerate(lines):
@@ -743,7 +750,7 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
                                             f"fault needs at least 2")
             sub = label or str(j)
             out.append((name if len(lines) == 1 and "name" in entry else f"{name}#{sub}",
-                        pts))
+                        pts, f"{k}#{sub}" if len(lines) > 1 else k))
     return out
 
 
@@ -1146,8 +1153,9 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
     wopts = _table(ctx, "output.options", out.get("options", {}))
     return Case(source=source, folder=ctx.folder, builder=builder, cell_size=cell_size,
                 domain_size=domain_size, boundary=boundary,
-                faults=[p for _, p in faults], fault_names=[n for n, _ in faults],
-                wells=[p for _, p in wells], well_names=[n for n, _ in wells],
+                faults=[p for _, p, _ in faults], fault_names=[n for n, _, _ in faults],
+                wells=[p for _, p, _ in wells], well_names=[n for n, _, _ in wells],
+                fault_refs=[r for _, _, r in faults], well_refs=[r for _, _, r in wells],
                 options=options, optimize=optimize, output_file=paths["file"],
                 plot=paths["plot"], report=paths["report"], wells_file=paths["wells"],
                 write_options=dict(wopts),
@@ -1194,7 +1202,7 @@ def build_case(case: Case, progress: Progress | None = None, *,
         try:
             return _with_case_info(func(case.cell_size, case.domain_size, **kw), case)
         except PebigridError as e:
-            raise _prefixed(e, f"{case.source}: ") from e
+            raise _prefixed(e, f"{case.source}: ", case) from e
     if case.boundary is not None:
         kw["boundary"] = case.boundary
     if case.origin is not None:
@@ -1225,7 +1233,7 @@ def build_case(case: Case, progress: Progress | None = None, *,
     try:
         grid = _with_case_info(func(case.cell_size, case.domain_size, **kw), case)
     except PebigridError as e:
-        raise _prefixed(e, f"{case.source}: ") from e
+        raise _prefixed(e, f"{case.source}: ", case) from e
     return layer_case(case, grid) if layers else grid
 
 
@@ -1240,9 +1248,38 @@ def _with_case_info(grid: Grid, case: Case) -> Grid:
     return dataclasses.replace(grid, _info=info) if info != grid._info else grid
 
 
-def _prefixed(e: PebigridError, prefix: str) -> PebigridError:
+_CONSTRAINT_REF = re.compile(r"\b(face|cell)(?:_constraints\[(\d+)\]| constraint (\d+)\b)")
+
+
+def in_case_terms(text: str, case: Case) -> str:
+    """``text`` (a builder's message) with the constraints named as the case file names
+    them: ``face_constraints[3]`` / ``face constraint 3`` become ``faults[1]#F2`` (and
+    the entry's ``name``, where it has one), ``cell constraint 0`` becomes ``wells[0]``.
+
+    Examples
+    --------
+    >>> case = parse_case({"domain": {"size": [1.0, 1.0]}, "grid": {"cell_size": 0.1},
+    ...                    "faults": [{"name": "F1", "points": [[0.1, 0.1], [0.9, 0.9]]}],
+    ...                    "wells": [{"points": [0.5, 0.2]}]})
+    >>> in_case_terms("face_constraints[0] meets cell constraint 0", case)
+    "faults[0] ('F1') meets wells[0]"
+    """
+    def named(m: re.Match) -> str:
+        refs, names = ((case.fault_refs, case.fault_names) if m.group(1) == "face" else
+                       (case.well_refs, case.well_names))
+        i = int(m.group(2) or m.group(3))
+        if i >= len(refs):
+            return m.group(0)
+        ref, name = refs[i], names[i]
+        return ref if name in (ref, "") else f"{ref} ({name!r})"
+
+    return _CONSTRAINT_REF.sub(named, text)
+
+
+def _prefixed(e: PebigridError, prefix: str, case: Case | None = None) -> PebigridError:
+    text = str(e) if case is None else in_case_terms(str(e), case)
     try:
-        return type(e)(f"{prefix}{e}")
+        return type(e)(f"{prefix}{text}")
     except Exception:  # pragma: no cover - a subclass with another signature
         return e
 
