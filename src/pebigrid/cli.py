@@ -341,7 +341,11 @@ def _first_run(args: argparse.Namespace, dim: int) -> None:
               "numerical kernels (numba) once, 30-60 s per scope; later runs load them "
               "from the cache ('pebigrid warm-up' does this ahead)",
               file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
     _compile_kernels(args, cold)
+    if not getattr(args, "quiet", False):
+        print(f"{PROG}: kernels compiled and cached in {_seconds(time.perf_counter() - t0)}",
+              file=sys.stderr, flush=True)
 
 
 # ------------------------------------------------------------------------- progress
