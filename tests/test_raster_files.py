@@ -60,3 +60,27 @@ def test_case_file_size_function_from_a_geotiff(tmp_path):
     high = r(G.geometry.cell_centroids) > np.quantile(perm, 0.85)
     vol = G.geometry.cell_volumes
     assert np.median(vol[high]) < 0.5 * np.median(vol[~high])
+
+
+def test_layers_folded_by_a_depth_shift_raster(tmp_path):
+    """``[layers] fold_file``: every node moves by the raster's value at its (x, y)."""
+    ny = nx = 20
+    xs = X0 + (np.arange(nx) + 0.5) * DX
+    shift = np.tile(0.02 * (xs - X0) - 2.0, (ny, 1))  # linear in x: bilinear is exact
+    _tif(tmp_path / "shift.tif", shift)
+    w = nx * DX
+    base = (f'[domain]\nboundary = [[{X0}, {Y0}], [{X0 + w}, {Y0}], [{X0 + w}, {Y0 + w}], '
+            f'[{X0}, {Y0 + w}]]\n[grid]\ncell_size = 40.0\n'
+            '[layers]\nthickness = 5.0\ncount = 3\nz_top = 1000.0\n')
+    (tmp_path / "flat.toml").write_text(base)
+    (tmp_path / "fold.toml").write_text(base + 'fold_file = "shift.tif"\n')
+    flat = pebigrid.build_case(pebigrid.load_case(tmp_path / "flat.toml"))
+    case = pebigrid.load_case(tmp_path / "fold.toml")
+    assert case.layers.fold == "raster" and case.crs == "EPSG:32632"
+    folded = pebigrid.build_case(case)
+    x = np.clip(flat.nodes[:, 0], xs[0], xs[-1])  # constant beyond the outer centres
+    np.testing.assert_allclose(folded.nodes[:, 2] - flat.nodes[:, 2],
+                               0.02 * (x - X0) - 2.0, atol=1e-9)
+    (tmp_path / "bad.toml").write_text(base + 'fold = "peaks"\nfold_file = "shift.tif"\n')
+    with pytest.raises(pebigrid.CaseFileError, match="fold_file"):
+        pebigrid.load_case(tmp_path / "bad.toml")

@@ -109,8 +109,9 @@ _NOT_OPTIMIZE_OPTIONS = ("sites", "boundary", "fixed_points", "forbidden_circles
                          "callback", "density")
 _OUTPUT_KEYS = ("file", "plot", "report", "wells", "options")
 _LAYER_KEYS = ("thickness", "count", "z_top", "fold", "fold_amplitude", "fold_scale",
+               "fold_file",
                "erode_top", "erode_bottom")
-FOLDS = ("peaks",)
+FOLDS = ("peaks", "raster")
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,11 +124,14 @@ class Layers:
         Layer thicknesses, top to bottom (:func:`pebigrid.make_layered_grid`).
     z_top : float [m]
         Depth of the top surface; depth grows downward.
-    fold : {"peaks"} or None
+    fold : {"peaks", "raster"} or None
         Folding with :func:`pebigrid.geomodel.shift_depth`: ``z += fold_amplitude *
         peaks(6 (x - cx) / sx, 6 (y - cy) / sy)``, ``(cx, cy)`` the centre of the domain's
         bounding box and ``(sx, sy) = fold_scale`` (default its extent), so that
-        ``peaks``' square ``[-3, 3]^2`` covers the box.
+        ``peaks``' square ``[-3, 3]^2`` covers the box; ``"raster"`` (``fold_file =
+        "shift.tif"``): ``z += fold_amplitude * raster(x, y)``, the raster's values [m]
+        bilinear between pixel centres (a depth-shift map, e.g. a top surface minus its
+        mean).
     fold_amplitude : float [m]
         Depth shift per unit of ``peaks`` (whose values lie in about [-6.55, 8.11]).
     fold_scale : (2,) tuple of float [m] or None
@@ -143,6 +147,7 @@ class Layers:
     fold: str | None = None
     fold_amplitude: float = 1.0
     fold_scale: tuple[float, float] | None = None
+    fold_raster: Any = None
     erode_top: tuple[int, ...] | None = None
     erode_bottom: tuple[int, ...] | None = None
 
@@ -997,6 +1002,22 @@ def _layers_section(ctx: _Ctx, raw: Any) -> Layers:
         thickness = np.full(count, one)
     z_top = _number(ctx, "layers.z_top", lay["z_top"]) if "z_top" in lay else 0.0
     fold = lay.get("fold")
+    fold_raster = None
+    if "fold_file" in lay:
+        if fold not in (None, "raster"):
+            raise ctx.fail("layers.fold_file", f"a depth-shift raster is fold = \"raster\"; "
+                                               f"got fold = {fold!r} as well")
+        from ..geomodel.raster import read_raster
+
+        path = ctx.path("layers.fold_file", lay["fold_file"])
+        try:
+            fold_raster = read_raster(path)
+        except ReadError as e:
+            raise ctx.fail("layers.fold_file", str(e)) from None
+        ctx.note_crs("layers.fold_file", fold_raster.crs)
+        fold = "raster"
+    elif fold == "raster":
+        raise ctx.fail("layers.fold", "fold = \"raster\" needs fold_file = \"shift.tif\"")
     if fold in (None, "none", False):
         fold = None
         for k in ("fold_amplitude", "fold_scale"):
@@ -1035,7 +1056,7 @@ def _layers_section(ctx: _Ctx, raw: Any) -> Layers:
         else:
             erode[k] = (_integer(ctx, key, v, 0),)
     return Layers(thickness=thickness, z_top=z_top, fold=fold, fold_amplitude=amplitude,
-                  fold_scale=scale, erode_top=erode["erode_top"],
+                  fold_scale=scale, fold_raster=fold_raster, erode_top=erode["erode_top"],
                   erode_bottom=erode["erode_bottom"])
 
 
@@ -1368,6 +1389,17 @@ def layer_case(case: Case, grid_2d: Grid) -> Grid:
             G = shift_depth(G, fold)
         except PebigridError as e:
             raise ctx.fail("layers.fold", str(e)) from e
+    elif spec.fold == "raster":
+        raster, amp = spec.fold_raster, spec.fold_amplitude
+
+        def shift(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            return amp * raster(np.column_stack([np.ravel(x), np.ravel(y)])).reshape(
+                np.shape(x))
+
+        try:
+            G = shift_depth(G, shift)
+        except PebigridError as e:
+            raise ctx.fail("layers.fold_file", str(e)) from e
     return _with_case_info(G, case)
 
 
