@@ -792,3 +792,33 @@ def test_size_function_tables_refine_near_points_and_lines(tmp_path):
     (tmp_path / "bad2.toml").write_text(text.replace("distance = 200.0\n", ""))
     with pytest.raises(pebigrid.CaseFileError, match=r"size_function\[0\].distance"):
         pebigrid.load_case(tmp_path / "bad2.toml")
+
+
+@pytest.mark.parametrize("builder", ["pebi", "composite", "composite3d", "fracture3d"])
+def test_every_option_listed_as_known_is_accepted(builder):
+    """The "known options" an unknown-option error lists are exactly what a case file
+    takes (Python-function-only options are not listed)."""
+    import inspect
+
+    from pebigrid.cases.casefile import _builder_function, parse_case
+
+    dim3 = builder in ("composite3d", "fracture3d")
+    domain = {"size": [1.0, 1.0, 1.0] if dim3 else [1.0, 1.0]}
+    with pytest.raises(pebigrid.CaseFileError, match="known options: ") as err:
+        parse_case({"domain": domain, "grid": {"builder": builder, "cell_size": 0.2,
+                                                "no_such_option": 1}})
+    known = str(err.value).split("known options: ")[1].split(", ")
+    params = inspect.signature(_builder_function(builder)).parameters
+    samples = {"prot_d": 0.05, "fc_eps": 0.1, "cc_eps": 0.1, "max_cells": 10**6,
+               "mlq_level_steps": [0.2], "mlq_max_level": 1, "seed": 1, "min_gamma": 0.01,
+               "gamma_factors": [1.0, 1.0, 1.0], "max_iter": 3,
+               "size_function": [{"points": [[0.5, 0.5]], "size": 0.1, "distance": 0.3}]}
+    for name in known:
+        default = params[name].default
+        value = samples.get(name, default)
+        assert value is not None, f"no sample value for {name}"
+        grid = {"builder": builder, "cell_size": 0.2, name: value}
+        if name == "mlq_level_steps":
+            grid["mlq_max_level"] = 1
+        case = parse_case({"domain": domain, "grid": grid})
+        assert name in case.options

@@ -817,7 +817,10 @@ def _grid_section(ctx: _Ctx, raw: Any) -> tuple[str, Any, dict[str, Any]]:
     func = _builder_function(builder)
     params = {n: p for n, p in inspect.signature(func).parameters.items()
               if p.kind is p.KEYWORD_ONLY}
-    known = sorted(n for n in params if n not in _NOT_GRID_OPTIONS)
+    # the options a case file takes (the Python-function-only ones are not among them;
+    # size_function is, as tables)
+    known = sorted(n for n in params if n not in _NOT_GRID_OPTIONS and
+                   (n not in _CALLABLE_ONLY or n == "size_function"))
     renamed = getattr(func, "__renamed__", {})  # old option names (docs/conventions.md)
     options: dict[str, Any] = {}
     for k, v in grid.items():
