@@ -3,6 +3,7 @@ the grid and its VTU file."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -117,3 +118,17 @@ def test_missing_or_broken_gis_file_is_a_case_file_error(tmp_path):
     (tmp_path / "broken.gpkg").write_bytes(b"not a geopackage")
     with pytest.raises(pebigrid.CaseFileError, match="cannot read"):
         pebigrid.load_case(_case(tmp_path, "broken.gpkg", "outline.csv"))
+
+
+@pytest.mark.parametrize("name", ["g.mat", "g.npz", "MESH", "g.uge"])
+def test_crs_beside_formats_without_a_place_for_it(tmp_path, name):
+    G = pebigrid.pebi_grid_2d(0.25, (1, 1))
+    G = dataclasses.replace(G, _info={**G.info, "crs": UTM32})
+    pebigrid.write(G, tmp_path / name)
+    side = pebigrid.io.crs_sidecar(tmp_path / name)
+    assert side.read_text().strip() == UTM32
+    if name in ("g.mat", "g.npz"):  # (MESH and .uge hold no grid to read back)
+        assert pebigrid.read(tmp_path / name).info["crs"] == UTM32
+    # a grid without a CRS written over it removes the stale sidecar
+    pebigrid.write(pebigrid.pebi_grid_2d(0.25, (1, 1)), tmp_path / name)
+    assert not side.exists()

@@ -51,7 +51,7 @@ from typing import Any
 from ..errors import ReadError, WriteError
 from ..grid.core import Grid
 
-__all__ = ["check_write_options", "read", "supported_formats", "write"]
+__all__ = ["check_write_options", "crs_sidecar", "read", "supported_formats", "write"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,11 @@ def write(grid: Grid, path: str | os.PathLike, *, file_format: str | None = None
         ``.vtu`` (per-cell quality fields, :func:`pebigrid.io.vtk.cell_quality_fields`);
         ``.mat`` and ``.npz`` take none.
 
+    A grid that knows its coordinate reference system (``G.info["crs"]``, from GIS
+    inputs) keeps it: inside a ``.vtu`` (FieldData ``crs``), beside every other format in
+    a one-line text file ``<file>.crs`` (:func:`crs_sidecar`); :func:`read` gives it back
+    in ``G.info["crs"]``.
+
     Raises
     ------
     WriteError
@@ -150,6 +155,25 @@ def write(grid: Grid, path: str | os.PathLike, *, file_format: str | None = None
         raise TypeError(f"write expects a pebigrid.Grid, got {type(grid).__name__}")
     module = check_write_options(path, options, file_format=file_format)
     module.write(grid, path, **options)
+    _write_crs(grid, path, module)
+
+
+def crs_sidecar(path: str | os.PathLike) -> Path:
+    """The file beside a grid file that holds its CRS (``grid.mat`` -> ``grid.mat.crs``),
+    for the formats that have no place for it (all but ``.vtu``, which stores it inside)."""
+    p = Path(path)
+    return p.with_name(p.name + ".crs")
+
+
+def _write_crs(grid: Grid, path: str | os.PathLike, module: ModuleType) -> None:
+    crs = grid.info.get("crs")
+    side = crs_sidecar(path)
+    if module.__name__.endswith(".vtk"):
+        return
+    if crs:
+        side.write_text(f"{crs}\n", encoding="utf-8")
+    elif side.exists():  # a stale one from an earlier grid of another CRS
+        side.unlink()
 
 
 def check_write_options(path: str | os.PathLike, options: dict[str, Any], *,
@@ -219,7 +243,15 @@ def read(path: str | os.PathLike, *, file_format: str | None = None) -> Grid:
         simulator formats (TOUGH ``MESH``, ``.uge``, ``.disv``), which hold no whole grid:
         the message names the function that reads them into arrays.
     """
-    return _lookup(path, file_format).read(path)
+    grid = _lookup(path, file_format).read(path)
+    side = crs_sidecar(path)
+    if "crs" not in grid.info and side.is_file():
+        from dataclasses import replace
+
+        crs = side.read_text(encoding="utf-8").strip()
+        if crs:
+            grid = replace(grid, _info={**grid._info, "crs": crs})
+    return grid
 
 from .._lazy import lazy_exports
 
