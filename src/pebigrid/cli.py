@@ -785,6 +785,10 @@ def _report_tables(case: Any, grid: Any, timings: list[tuple[str, float]],
     return tables
 
 
+#: report columns of text (left-aligned in Markdown); the others hold numbers
+_TEXT_COLUMNS = ("metric", "step", "name", "why", "meaning", "warning")
+
+
 def _write_report(path: Path, case: Any, grid: Any, picture: Path,
                   timings: list[tuple[str, float]], grid_2d: Any = None,
                   warned: Sequence[str] = ()) -> None:
@@ -819,8 +823,7 @@ def _write_report(path: Path, case: Any, grid: Any, picture: Path,
         lines = [f"# {title}", "", src, "", f"![grid]({rel})", ""]
         for head, cols, rows in tables:
             lines += [f"## {head}", "", "| " + " | ".join(cols) + " |",
-                      "|" + "|".join("---" if c in ("metric", "step", "name", "why", "meaning", "warning")
-                                     else "---:"
+                      "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:"
                                      for c in cols) + "|"]
             lines += ["| " + " | ".join(v.replace("|", "\\|") for v in r) + " |"
                       for r in rows]

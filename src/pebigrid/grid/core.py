@@ -213,6 +213,7 @@ class Grid:
         import html
 
         vol = self.geometry.cell_volumes
+        fc, cc = self.face_constraint, self.cell_constraint
         lo, hi = self.nodes.min(axis=0), self.nodes.max(axis=0)
         unit = "m^2" if self.dim == 2 else "m^3"
         rows = [("kind", self.kind), ("cells", f"{self.num_cells:,}"),
@@ -221,11 +222,9 @@ class Grid:
                 (f"cell volumes [{unit}]",
                  f"{vol.min():.4g} .. {vol.max():.4g} (sum {vol.sum():.6g})"
                  if vol.size else "-"),
-                ("fault faces", f"{int((self.face_constraint >= 0).sum()):,} "
-                                f"({np.unique(self.face_constraint[self.face_constraint >= 0]).size}"
+                ("fault faces", f"{int((fc >= 0).sum()):,} ({np.unique(fc[fc >= 0]).size}"
                                 f" faults)"),
-                ("well cells", f"{int((self.cell_constraint >= 0).sum()):,} "
-                               f"({np.unique(self.cell_constraint[self.cell_constraint >= 0]).size}"
+                ("well cells", f"{int((cc >= 0).sum()):,} ({np.unique(cc[cc >= 0]).size}"
                                f" wells)")]
         if self._info.get("crs"):
             rows.append(("CRS", str(self._info["crs"])))
