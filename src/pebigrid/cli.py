@@ -266,6 +266,68 @@ def _snake(kind: str) -> str:
     return re.sub(r"(?<=[a-z])(?=[A-Z0-9])|(?<=[0-9])(?=[A-Z][a-z])", "_", kind).lower()
 
 
+# ------------------------------------------------------------------------ ensemble
+def _add_ensemble(sub: Any, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser(
+        "ensemble", parents=[common],
+        help="grid many realisations of a case's [[fracture_sets]] (Dask)",
+        description=(
+            "Draw N realisations of the case's [[fracture_sets]] (realisation k: seed "
+            "SeedSequence([S, k])), grid each in a process of its own, on a Dask "
+            "LocalCluster of --workers processes or the scheduler at --scheduler, and "
+            "write OUT/realisation_<k>.npz and OUT/results.csv (one row per realisation: "
+            "seed, status, error, cells, time, cell shape). A rerun skips finished "
+            "realisations; a failing one is recorded, never fatal."))
+    p.add_argument("case", metavar="CASE", help="case file with [[fracture_sets]]")
+    p.add_argument("--realisations", "-n", type=_positive_int, required=True, metavar="N")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the ensemble (default 0)")
+    p.add_argument("-o", "--output", default="ensemble", metavar="DIR",
+                   help="folder of the grids and results.csv (default: ensemble)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler (tcp://host:8786); workers must see DIR")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="K",
+                   help="worker processes of the local cluster (default: CPU count; 1: "
+                        "no Dask, one after the other)")
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help="per realisation: stop it and record a timeout after this long")
+    p.add_argument("--memory", type=_positive_int, default=None, metavar="MB",
+                   help="per realisation: cap its memory (an error, not a dead machine)")
+    p.add_argument("--set", dest="overrides", action="append", type=_key_value, default=[],
+                   metavar="KEY=VALUE", help="override a case-file value (as for build)")
+    p.set_defaults(func=_run_ensemble)
+
+
+def _run_ensemble(args: argparse.Namespace) -> int:
+    from .cases.casefile import parse_value
+    from .cases.ensemble import ensemble
+
+    overrides = {k: parse_value(v) for k, v in args.overrides}
+    t0 = time.perf_counter()
+    live = _show_progress(args)
+    counts: dict[str, int] = {}
+
+    def progress(done: int, total: int, row: dict) -> None:
+        counts[row["status"]] = counts.get(row["status"], 0) + 1
+        text = (f"realisations {done}/{total} ({', '.join(f'{v} {k}' for k, v in counts.items())})"
+                f" {time.perf_counter() - t0:6.1f} s")
+        if live:
+            sys.stderr.write(f"\r{text}\033[K")
+            sys.stderr.flush()
+        elif not getattr(args, "quiet", False):
+            print(f"{PROG}: {text}", file=sys.stderr, flush=True)
+
+    rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
+                    overrides=overrides, scheduler=args.scheduler, workers=args.workers,
+                    timeout=args.timeout, memory_mb=args.memory, progress=progress)
+    if live:
+        sys.stderr.write("\n")
+    ok = sum(r["status"] == "ok" for r in rows)
+    _say(args, f"{ok} of {len(rows)} realisations gridded in "
+               f"{_seconds(time.perf_counter() - t0)}; table {Path(args.output) / 'results.csv'}")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------- warm-up
 def _add_warm_up(sub: Any, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser(
@@ -540,11 +602,11 @@ def _output_paths(args: argparse.Namespace, case: Any) -> tuple[Path | None, ...
 def _run_build(args: argparse.Namespace) -> int:
     import warnings
 
-    from .cases.casefile import layer_case, load_case, parse_value
+    from .cases.casefile import layer_case, load_case, parse_value, realise
 
     t0 = time.perf_counter()
     overrides = {k: parse_value(v) for k, v in args.overrides}
-    case = load_case(args.case, overrides)
+    case = realise(load_case(args.case, overrides), 0)  # [[fracture_sets]]: realisation 0
     out, png, report = _output_paths(args, case)
     if out is not None:  # a writer option it does not take: said now, not after the build
         from .io import check_write_options
@@ -976,7 +1038,8 @@ def _run_convert(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------- main
 _COMMANDS: tuple[Callable[[Any, argparse.ArgumentParser], None], ...] = (
-    _add_demo, _add_build, _add_example, _add_info, _add_plot, _add_convert, _add_warm_up)
+    _add_demo, _add_build, _add_example, _add_info, _add_plot, _add_convert, _add_warm_up,
+    _add_ensemble)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -91,7 +91,7 @@ BUILDERS = {"pebi": "pebi_grid_2d", "composite": "composite_pebi_grid_2d",
 #: ``fracture3d``: intersecting planar fractures by the 0D-3D hierarchy, no wells
 BUILDERS_3D = ("composite3d", "fracture3d")
 _TOP_KEYS = ("title", "description", "domain", "faults", "face_constraints", "wells",
-             "cell_constraints", "grid", "optimize", "layers", "output")
+             "cell_constraints", "fracture_sets", "grid", "optimize", "layers", "output")
 # builder parameters that other sections set
 _NOT_GRID_OPTIONS = {
     "domain_size": "set it as [domain] size",
@@ -200,6 +200,10 @@ class Case:
         for a 2D grid.
     origin : (dim,) tuple of float [m] or None
         Lower corner of the ``size`` box (``[domain] origin``); None: at the origin.
+    fracture_sets : list of FractureSet
+        ``[[fracture_sets]]``: stochastic fracture sets (density, orientation, size) that
+        :func:`realise` draws into faults for a seed (a realisation of an ensemble);
+        :func:`build_case` builds realisation 0.
     fault_refs, well_refs : list of str
         Where each fault or well line comes from in the case file (``faults[2]``, or
         ``faults[2]#F1`` for a line of a file): messages name constraints so
@@ -233,6 +237,7 @@ class Case:
     crs: str | None = None
     fault_refs: list[str] = field(default_factory=list)
     well_refs: list[str] = field(default_factory=list)
+    fracture_sets: list = field(default_factory=list)
 
     @property
     def dim(self) -> int:
@@ -759,6 +764,83 @@ def _constraints(ctx: _Ctx, key: str, value: Any, wells: bool,
     return out
 
 
+def _fracture_sets(ctx: _Ctx, value: Any, dim: int) -> list:
+    """``[[fracture_sets]]`` tables as :class:`~pebigrid.geometry.fracture_sets.FractureSet`
+    (``density``; ``orientation = [strike, kappa]`` in 2D, ``[dip_direction, dip,
+    kappa]`` in 3D; ``size = ["power_law", alpha, l_min, l_max]`` and the like)."""
+    from ..geometry.fracture_sets import FractureSet
+
+    if not isinstance(value, list):
+        raise ctx.fail("fracture_sets", f"expected a list of tables ([[fracture_sets]]), "
+                                        f"got {_kind(value)}")
+    out = []
+    n_orient = 2 if dim == 2 else 3
+    for i, t in enumerate(value):
+        k = f"fracture_sets[{i}]"
+        t = _table(ctx, k, t)
+        _unknown(ctx, k, t, ("name", "density", "orientation", "size"))
+        for need in ("density", "orientation", "size"):
+            if need not in t:
+                raise ctx.fail(f"{k}.{need}", "missing key")
+        density = _number(ctx, f"{k}.density", t["density"], positive=True)
+        o = t["orientation"]
+        if not isinstance(o, list) or len(o) != n_orient:
+            what = "[strike, kappa]" if dim == 2 else "[dip_direction, dip, kappa]"
+            raise ctx.fail(f"{k}.orientation", f"expected {what} (degrees; kappa the "
+                                               f"concentration), got {_kind(o)}")
+        orientation = tuple(_number(ctx, f"{k}.orientation[{j}]", v) for j, v in enumerate(o))
+        size = t["size"]
+        if not (isinstance(size, list) and size and isinstance(size[0], str)):
+            raise ctx.fail(f"{k}.size", f"expected [\"constant\", l], [\"lognormal\", mu, "
+                                        f"sigma] or [\"power_law\", alpha, l_min, l_max], "
+                                        f"got {_kind(size)}")
+        params = tuple(_number(ctx, f"{k}.size[{j + 1}]", v) for j, v in enumerate(size[1:]))
+        try:
+            out.append(FractureSet(density, orientation, (size[0], *params),
+                                   str(t.get("name", k))))
+        except PebigridError as e:
+            raise ctx.fail(k, str(e)) from None
+    return out
+
+
+def realise(case: Case, seed: int) -> Case:
+    """The case with its ``[[fracture_sets]]`` drawn into faults for ``seed``: the fixed
+    faults first, then the drawn traces (2D) or disc polygons (3D), named
+    ``fracture_sets[i]#j``; the same seed, the same case.
+
+    Raises
+    ------
+    CaseFileError
+        A density out of reach of the sizes in this domain.
+    """
+    from ..geometry.fracture_sets import fracture_network_2d, fracture_network_3d
+
+    if not case.fracture_sets:
+        return case
+    lines, names = [], []
+    try:
+        for i, fset in enumerate(case.fracture_sets):
+            if case.dim == 2:
+                drawn = fracture_network_2d(case.boundary_polygon, [fset],
+                                            seed=_set_seed(seed, i))
+            else:
+                box = fracture_network_3d(case.domain_size, [fset], seed=_set_seed(seed, i))
+                o = np.asarray(case.origin if case.origin is not None else (0.0,) * 3)
+                drawn = [p + o for p in box]
+            lines += drawn
+            names += [f"fracture_sets[{i}]#{j}" for j in range(len(drawn))]
+    except PebigridError as e:
+        raise CaseFileError(f"{case.source}: fracture_sets: {e}") from None
+    return dataclasses.replace(
+        case, faults=[*case.faults, *lines], fault_names=[*case.fault_names, *names],
+        fault_refs=[*case.fault_refs, *names], fracture_sets=[])
+
+
+def _set_seed(seed: int, index: int) -> int:
+    """The seed of fracture set ``index`` of realisation ``seed`` (independent streams)."""
+    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
 def _builder_function(name: str) -> Callable[..., Grid]:
     if name == "fracture3d":
         from .. import hierarchy
@@ -1170,6 +1252,7 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
     optimize = _optimize_section(ctx, data["optimize"]) if "optimize" in data else None
     layers = _layers_section(ctx, data["layers"]) if "layers" in data else None
 
+    fracture_sets = _fracture_sets(ctx, data.get("fracture_sets", []), 3 if is_3d else 2)
     out = _table(ctx, "output", data.get("output", {}))
     _unknown(ctx, "output", out, _OUTPUT_KEYS)
     paths = {k: ctx.path(f"output.{k}", out[k]) if k in out else None
@@ -1180,6 +1263,7 @@ def parse_case(data: Mapping[str, Any], *, source: str = "<case>",
                 faults=[p for _, p, _ in faults], fault_names=[n for n, _, _ in faults],
                 wells=[p for _, p, _ in wells], well_names=[n for n, _, _ in wells],
                 fault_refs=[r for _, _, r in faults], well_refs=[r for _, _, r in wells],
+                fracture_sets=fracture_sets,
                 options=options, optimize=optimize, output_file=paths["file"],
                 plot=paths["plot"], report=paths["report"], wells_file=paths["wells"],
                 write_options=dict(wopts),
@@ -1216,6 +1300,8 @@ def build_case(case: Case, progress: Progress | None = None, *,
         The builder's errors (bad geometry, conflicting constraints), with the case
         file's name in front of the message.
     """
+    if case.fracture_sets:
+        case = realise(case, 0)
     func = _builder_function(case.builder)
     kw: dict[str, Any] = dict(case.options)
     if case.dim == 3:

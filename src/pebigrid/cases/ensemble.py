@@ -1,0 +1,257 @@
+"""Ensembles: many realisations of a case with ``[[fracture_sets]]``, one grid each, on
+this machine or a Dask cluster (issue 17).
+
+Realisation ``k`` of an ensemble of seed ``S`` draws its fractures with the seed
+``SeedSequence([S, k])`` (independent streams; the same ``S`` and ``k``, the same grid,
+bit for bit, wherever it runs), builds the grid in a fresh Python process of its own
+(``python -m pebigrid.cases.ensemble``: a time-out and a memory cap that hold, and a
+crash that cannot take the others down), and writes ``realisation_<k>.npz`` in the output
+folder.  The table ``results.csv`` beside them gets one row per realisation: the seed,
+the status (``ok``, ``error`` with its message, ``timeout``), cells, faces, fractures,
+seconds, and the cell-shape figures; a rerun skips the realisations that have a row and,
+for ``ok``, their file (resumable after an interruption).
+
+The tasks run on Dask (``dask.distributed``): a ``LocalCluster`` of ``workers`` processes
+by default, or the scheduler at ``scheduler`` (``tcp://host:8786``), whose workers must
+see the output folder (shared storage) and have pebigrid installed.  Without Dask,
+``workers=1`` runs them here one after the other.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CaseFileError, PebigridError
+
+__all__ = ["COLUMNS", "ensemble", "realisation_seed"]
+
+#: the columns of ``results.csv``
+COLUMNS = ("realisation", "seed", "status", "error", "cells", "faces", "fractures",
+           "seconds", "max_elongation", "max_neighbour_volume_ratio",
+           "min_cell_volume_relative", "file")
+
+
+def realisation_seed(seed: int, k: int) -> int:
+    """The seed of realisation ``k`` of an ensemble of seed ``seed``.
+
+    Examples
+    --------
+    >>> realisation_seed(0, 1) == realisation_seed(0, 1) != realisation_seed(0, 2)
+    True
+    """
+    return int(np.random.SeedSequence([int(seed), int(k)]).generate_state(1)[0])
+
+
+def _run_realisation(case_path: str, overrides: dict, k: int, seed: int, out_dir: str,
+                     timeout: float | None, memory_mb: int | None) -> dict[str, Any]:
+    """Realisation ``k`` in a subprocess (a Dask task, or called here): its result row."""
+    out = Path(out_dir) / f"realisation_{k}.npz"
+    cmd = [sys.executable, "-m", "pebigrid.cases.ensemble", case_path, json.dumps(overrides),
+           str(seed), str(out)]
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"realisation": k, "seed": seed, "status": "ok", "error": "",
+                           "file": out.name}
+    env = dict(os.environ)
+    if memory_mb:
+        env["PEBIGRID_MEMORY_MB"] = str(int(memory_mb))
+    try:
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        row.update(status="timeout", error=f"no grid within {timeout:g} s", file="")
+        row["seconds"] = round(time.perf_counter() - t0, 3)
+        return row
+    row["seconds"] = round(time.perf_counter() - t0, 3)
+    lines = run.stdout.strip().splitlines()
+    if run.returncode != 0 or not lines:
+        err = (run.stderr.strip().splitlines() or ["the build process died"])[-1]
+        row.update(status="error", error=err[:500], file="")
+        return row
+    row.update(json.loads(lines[-1]))
+    return row
+
+
+_INTS = ("realisation", "seed", "cells", "faces", "fractures")
+_FLOATS = ("seconds", "max_elongation", "max_neighbour_volume_ratio",
+           "min_cell_volume_relative")
+
+
+def _typed(row: dict[str, Any]) -> dict[str, Any]:
+    """A row with numbers as numbers (a row read back from the CSV holds text)."""
+    out: dict[str, Any] = {}
+    for c in COLUMNS:
+        v = row.get(c, "")
+        if v in ("", None):
+            out[c] = None if c in _INTS or c in _FLOATS else ""
+        elif c in _INTS:
+            out[c] = int(v)
+        elif c in _FLOATS:
+            out[c] = float(v)
+        else:
+            out[c] = str(v)
+    return out
+
+
+def _read_table(path: Path) -> dict[int, dict[str, Any]]:
+    if not path.is_file():
+        return {}
+    with path.open(newline="") as f:
+        return {int(r["realisation"]): _typed(r) for r in csv.DictReader(f)}
+
+
+def _write_table(path: Path, rows: dict[int, dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for k in sorted(rows):
+            w.writerow({c: "" if rows[k].get(c) is None else rows[k][c] for c in COLUMNS})
+    tmp.replace(path)  # a complete table at every moment (an interruption loses no row)
+
+
+def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
+             out_dir: str | os.PathLike = "ensemble", overrides: dict | None = None,
+             scheduler: str | None = None, workers: int | None = None,
+             timeout: float | None = None, memory_mb: int | None = None,
+             progress: Callable[[int, int, dict], None] | None = None
+             ) -> list[dict[str, Any]]:
+    """Grid ``realisations`` realisations of a case file's ``[[fracture_sets]]``.
+
+    Parameters
+    ----------
+    case : path
+        A case file (read by every worker: shared storage on a cluster).
+    realisations : int
+        How many; realisation ``k`` has the seed :func:`realisation_seed` ``(seed, k)``.
+    seed : int
+    out_dir : path
+        Grid files ``realisation_<k>.npz`` and the table ``results.csv``.
+    overrides : dict, optional
+        ``--set`` overrides of the case (``{"grid.cell_size": 3.0}``).
+    scheduler : str, optional
+        Address of a running Dask scheduler; default a ``LocalCluster``.
+    workers : int, optional
+        Worker processes of the ``LocalCluster`` (default: the CPU count); 1 without a
+        scheduler runs here, without Dask.
+    timeout : float [s], optional
+        Per realisation: one that takes longer is stopped and recorded as ``timeout``.
+    memory_mb : int, optional
+        Per realisation: the address-space cap of its process (an out-of-memory
+        realisation is an ``error``, not a dead machine).
+    progress : callable, optional
+        ``progress(done, total, row)`` after each realisation.
+
+    Returns
+    -------
+    list of dict
+        The table's rows, by realisation (also in ``results.csv``).
+
+    Raises
+    ------
+    CaseFileError
+        The case cannot be read, or has no ``[[fracture_sets]]``.
+    """
+    from .casefile import load_case
+
+    if isinstance(realisations, bool) or not isinstance(realisations, (int, np.integer)) \
+            or realisations < 1:
+        raise CaseFileError(f"realisations must be a positive integer, got {realisations!r}")
+    overrides = dict(overrides or {})
+    loaded = load_case(case, overrides)  # bad input: an error here, before any task
+    if not loaded.fracture_sets:
+        raise CaseFileError(f"{loaded.source}: an ensemble needs [[fracture_sets]] (the "
+                            f"stochastic fractures each realisation draws)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / "results.csv"
+    rows = _read_table(table)
+    todo = [k for k in range(int(realisations))
+            if k not in rows or (rows[k].get("status") == "ok" and
+                                 not (out / rows[k].get("file", "")).is_file())]
+    args = [(str(Path(case).resolve()), overrides, k, realisation_seed(seed, k),
+             str(out.resolve()), timeout, memory_mb) for k in todo]
+    done = int(realisations) - len(todo)
+
+    def record(row: dict[str, Any]) -> None:
+        nonlocal done
+        row = _typed(row)
+        rows[int(row["realisation"])] = row
+        _write_table(table, rows)
+        done += 1
+        if progress is not None:
+            progress(done, int(realisations), row)
+
+    if args and scheduler is None and workers == 1:
+        for a in args:
+            record(_run_realisation(*a))
+    elif args:
+        _on_dask(args, record, scheduler, workers)
+    return [rows[k] for k in sorted(rows) if k < int(realisations)]
+
+
+def _on_dask(args: list[tuple], record: Callable[[dict], None], scheduler: str | None,
+             workers: int | None) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise PebigridError("ensembles on several workers need Dask: pip install "
+                            "\"pebigrid[ensemble]\" (or pass workers=1)") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+    try:
+        with Client(scheduler or cluster) as client:
+            futures = [client.submit(_run_realisation, *a, pure=False, key=f"realisation-{a[2]}")
+                       for a in args]
+            for fut in as_completed(futures):
+                record(fut.result())
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _build_one(case_path: str, overrides: dict, seed: int, out: str) -> dict[str, Any]:
+    """In the realisation's own process: build, write, measure (the row's figures)."""
+    from ..checks.metrics import quality
+    from ..io import write
+    from .casefile import build_case, load_case, realise
+
+    case = realise(load_case(case_path, overrides), seed)
+    grid = build_case(case)
+    write(grid, out)
+    q = quality(grid)
+    return {"cells": grid.num_cells, "faces": grid.num_faces,
+            "fractures": len(case.faults), "max_elongation": round(q.max_elongation, 4),
+            "max_neighbour_volume_ratio": round(q.max_neighbour_volume_ratio, 4),
+            "min_cell_volume_relative": q.min_cell_volume_relative}
+
+
+def _main(argv: list[str]) -> int:
+    case_path, overrides, seed, out = argv
+    cap = os.environ.get("PEBIGRID_MEMORY_MB")
+    if cap:
+        import resource
+
+        limit = int(cap) * 1024 * 1024
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    try:
+        row = _build_one(case_path, json.loads(overrides), int(seed), out)
+    except (PebigridError, MemoryError) as e:
+        print(f"{type(e).__name__}: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    print(json.dumps(row))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

@@ -1,0 +1,103 @@
+"""Ensembles of fracture realisations (pebigrid.cases.ensemble, ``pebigrid ensemble``):
+recorded, identical to serial, resumable, failures and time-outs recorded."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+import pebigrid
+from pebigrid.cases.ensemble import ensemble, realisation_seed
+from pebigrid.cli import main
+
+CASE = """
+[domain]
+size = [100.0, 80.0]
+
+[[faults]]
+points = [[10.0, 40.0], [90.0, 45.0]]
+
+[[fracture_sets]]
+name = "NE"
+density = 0.02
+orientation = [35.0, 8.0]
+size = ["power_law", 2.5, 8.0, 40.0]
+
+[grid]
+builder = "pebi"
+cell_size = 8.0
+"""
+
+
+@pytest.fixture
+def case(tmp_path):
+    path = tmp_path / "case.toml"
+    path.write_text(CASE)
+    return path
+
+
+def _grids(folder, n):
+    return [pebigrid.read(folder / f"realisation_{k}.npz") for k in range(n)]
+
+
+def test_serial_ensemble_records_every_realisation(case, tmp_path):
+    rows = ensemble(case, 3, seed=5, out_dir=tmp_path / "a", workers=1)
+    assert [int(r["realisation"]) for r in rows] == [0, 1, 2]
+    assert all(r["status"] == "ok" for r in rows), rows
+    assert [int(r["seed"]) for r in rows] == [realisation_seed(5, k) for k in range(3)]
+    grids = _grids(tmp_path / "a", 3)
+    assert len({g.num_cells for g in grids}) > 1  # three different networks
+    for g, r in zip(grids, rows):
+        assert g.num_cells == r["cells"] and r["fractures"] >= 2  # the fault and the drawn
+    with (tmp_path / "a" / "results.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 3
+
+
+def test_rerun_skips_finished_realisations(case, tmp_path):
+    out = tmp_path / "r"
+    ensemble(case, 3, out_dir=out, workers=1)
+    (out / "realisation_1.npz").unlink()  # as if interrupted while writing it
+    ran = []
+    rows = ensemble(case, 4, out_dir=out, workers=1,
+                    progress=lambda done, total, row: ran.append(int(row["realisation"])))
+    assert sorted(ran) == [1, 3] and len(rows) == 4
+    assert all(r["status"] == "ok" for r in rows)
+
+
+def test_failures_and_timeouts_are_recorded_not_fatal(case, tmp_path):
+    rows = ensemble(case, 2, out_dir=tmp_path / "f", workers=1,
+                    overrides={"grid.max_cells": 10})
+    assert {r["status"] for r in rows} == {"error"}
+    assert "max_cells" in rows[0]["error"] or "cells" in rows[0]["error"]
+    rows = ensemble(case, 1, out_dir=tmp_path / "t", workers=1, timeout=0.05)
+    assert rows[0]["status"] == "timeout" and "0.05 s" in rows[0]["error"]
+
+
+def test_bad_ensembles_are_refused_before_any_task(tmp_path, capsys):
+    plain = tmp_path / "plain.toml"
+    plain.write_text('[domain]\nsize = [1.0, 1.0]\n[grid]\ncell_size = 0.1\n')
+    with pytest.raises(pebigrid.CaseFileError, match="needs \\[\\[fracture_sets\\]\\]"):
+        ensemble(plain, 2, out_dir=tmp_path / "x", workers=1)
+    assert main(["ensemble", str(plain), "-n", "2", "--workers", "1", "-o",
+                 str(tmp_path / "x")]) == 2
+    assert "fracture_sets" in capsys.readouterr().err
+    with pytest.raises(pebigrid.CaseFileError, match="positive integer"):
+        ensemble(plain, 0, out_dir=tmp_path / "x", workers=1)
+
+
+@pytest.mark.slow
+def test_local_cluster_gives_the_serial_grids(case, tmp_path):
+    """Two Dask worker processes, the same grids bit for bit as one after the other."""
+    pytest.importorskip("distributed")
+    serial = ensemble(case, 4, seed=2, out_dir=tmp_path / "s", workers=1)
+    dask = ensemble(case, 4, seed=2, out_dir=tmp_path / "d", workers=2)
+    def same(rows):
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+    assert same(serial) == same(dask)
+    for a, b in zip(_grids(tmp_path / "s", 4), _grids(tmp_path / "d", 4)):
+        assert np.array_equal(a.nodes, b.nodes)
+        assert np.array_equal(a.face_nodes.indices, b.face_nodes.indices)
+        assert np.array_equal(a.face_constraint, b.face_constraint)
