@@ -50,7 +50,6 @@ cell_size = 2.4
 
 
 def main() -> None:
-    import pebigrid
     from pebigrid.cases.ensemble import ensemble
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -92,7 +91,6 @@ def main() -> None:
             print(f"10^4 realisations on {machines:3d} machine(s) x {cores:2d} cores: "
                   f"~{minutes:7.1f} min (+ about a minute of cluster start; the "
                   f"scheduler's ~1 ms per task is {1e4 * 1e-3 / 60:.1f} min in all)")
-        del pebigrid
 
 
 def _same(a: Path, b: Path, k: int) -> bool:

@@ -22,7 +22,7 @@ def _lengths(lines):
 def test_p21_is_reached_inside_a_non_convex_domain():
     ell = [[0, 0], [200, 0], [200, 60], [80, 60], [80, 150], [0, 150]]
     area = shapely.Polygon(ell).area
-    lines = fracture_network_2d(ell, SETS_2D, seed=4)
+    lines = fracture_network_2d(None, SETS_2D, boundary=ell, seed=4)
     p21 = _lengths(lines).sum() / area
     assert 0.08 <= p21 < 0.08 + 2 * 40.0 / area  # each set overshoots by one trace at most
     poly = shapely.Polygon(ell).buffer(1e-9)

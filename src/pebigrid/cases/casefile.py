@@ -821,7 +821,7 @@ def realise(case: Case, seed: int) -> Case:
     try:
         for i, fset in enumerate(case.fracture_sets):
             if case.dim == 2:
-                drawn = fracture_network_2d(case.boundary_polygon, [fset],
+                drawn = fracture_network_2d(None, [fset], boundary=case.boundary_polygon,
                                             seed=_set_seed(seed, i))
             else:
                 box = fracture_network_3d(case.domain_size, [fset], seed=_set_seed(seed, i))

@@ -129,30 +129,36 @@ def _within_budget(s: FractureSet, index: int, drawn: int, reached: float,
             f"sizes in this domain")
 
 
-def _domain_2d(domain):
+def _domain_2d(domain_size, boundary):
     import shapely
 
-    arr = np.asarray(domain, dtype=np.float64)
-    if arr.shape == (2,):
-        if not np.all(arr > 0):
-            raise InvalidGeometryError(f"domain size must be positive, got {domain!r}")
+    if (domain_size is None) == (boundary is None):
+        raise InvalidGeometryError("give either domain_size (W, H) or boundary (a polygon)")
+    if domain_size is not None:
+        arr = np.asarray(domain_size, dtype=np.float64)
+        if arr.shape != (2,) or not np.all(arr > 0):
+            raise InvalidGeometryError(f"domain_size must be (W, H) > 0, got {domain_size!r}")
         return shapely.box(0.0, 0.0, float(arr[0]), float(arr[1]))
+    arr = np.asarray(boundary, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 3:
-        raise InvalidGeometryError("domain must be (W, H) or a polygon [[x, y], ...]")
+        raise InvalidGeometryError("boundary must be a polygon [[x, y], ...]")
     poly = shapely.Polygon(arr)
     if not poly.is_valid or poly.area <= 0:
         raise InvalidGeometryError("domain polygon must be simple with a positive area")
     return poly
 
 
-def fracture_network_2d(domain: ArrayLike, sets: list[FractureSet], *,
+def fracture_network_2d(domain_size: ArrayLike | None, sets: list[FractureSet], *,
+                        boundary: ArrayLike | None = None,
                         seed: int | None = 0) -> list[NDArray[np.float64]]:
-    """Straight fracture traces of the ``sets`` in ``domain``, truncated to it.
+    """Straight fracture traces of the ``sets`` in the domain, truncated to it.
 
     Parameters
     ----------
-    domain : (W, H) or (k, 2) array_like [m]
-        A box ``[0, W] x [0, H]`` or a simple polygon.
+    domain_size : (W, H) array_like [m] or None
+        The box ``[0, W] x [0, H]``; None with ``boundary``.
+    boundary : (k, 2) array_like [m], optional
+        A simple polygon instead of the box.
     sets : list of FractureSet
         ``density`` is P21; ``orientation = (strike, kappa)``.
     seed : int or None
@@ -166,7 +172,7 @@ def fracture_network_2d(domain: ArrayLike, sets: list[FractureSet], *,
     """
     import shapely
 
-    poly = _domain_2d(domain)
+    poly = _domain_2d(domain_size, boundary)
     rng = random_generator(seed)
     area = poly.area
     x0, y0, x1, y1 = poly.bounds
@@ -250,13 +256,13 @@ def _polygon_area(p: NDArray) -> float:
                                       .sum(axis=0)))
 
 
-def fracture_network_3d(domain: ArrayLike, sets: list[FractureSet], *, seed: int | None = 0,
-                        vertices: int = 8) -> list[NDArray[np.float64]]:
+def fracture_network_3d(domain_size: ArrayLike, sets: list[FractureSet], *,
+                        seed: int | None = 0, vertices: int = 8) -> list[NDArray[np.float64]]:
     """Planar disc fractures of the ``sets`` in a box, as polygons truncated to it.
 
     Parameters
     ----------
-    domain : (W, H, D) array_like [m]
+    domain_size : (W, H, D) array_like [m]
         The box ``[0, W] x [0, H] x [0, D]``.
     sets : list of FractureSet
         ``density`` is P32; ``orientation = (dip_direction, dip, kappa)``; sizes are disc
@@ -272,9 +278,9 @@ def fracture_network_3d(domain: ArrayLike, sets: list[FractureSet], *, seed: int
         Planar convex polygons inside the box (``face_constraints`` of
         :func:`pebigrid.fracture_grid_3d` or :func:`pebigrid.composite_pebi_grid_3d`).
     """
-    size = np.asarray(domain, dtype=np.float64).ravel()
+    size = np.asarray(domain_size, dtype=np.float64).ravel()
     if size.shape != (3,) or not np.all(size > 0):
-        raise InvalidGeometryError(f"domain must be (W, H, D) > 0, got {domain!r}")
+        raise InvalidGeometryError(f"domain_size must be (W, H, D) > 0, got {domain_size!r}")
     if int(vertices) < 3:
         raise OptionError(f"vertices must be at least 3, got {vertices!r}")
     rng = random_generator(seed)
