@@ -51,7 +51,8 @@ def test_demo_says_so_when_it_compiles(tmp_path, capsys, monkeypatch, cold):
 @pytest.mark.slow
 def test_warm_up_compiles_what_the_demo_needs(tmp_path):
     """From an empty cache: after the 2D warm-up, the README's demo compiles no kernel of
-    ours (the stages run the same kernels with the same argument types)."""
+    ours (the stages run the same kernels with the same argument types); after the 3D one
+    too, no kernel has been compiled for two signatures."""
     code = f"""
 from numba.core import event
 from pebigrid.warmup import warm_up, kernels_cached
@@ -68,6 +69,15 @@ event.register("numba:compile", Listener())
 from pebigrid.cli import main
 assert main(["demo", "branets", "-o", {str(tmp_path / "b.vtu")!r}, "--no-plot"]) == 0
 print("COMPILED", sorted(m for m in compiled if m.startswith("pebigrid")))
+warm_up(["3d"])
+import sys
+from numba.core.registry import CPUDispatcher
+for name, module in list(sys.modules.items()):
+    for attr, f in list(vars(module).items()) if name.startswith("pebigrid") else []:
+        if isinstance(f, CPUDispatcher) and f.__module__ == name:
+            sigs = [str(s) for s in f.signatures]
+            if len(sigs) > 1 or any("Literal" in s for s in sigs):
+                print("RECOMPILED", name, attr, sigs)
 """
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
@@ -75,6 +85,9 @@ print("COMPILED", sorted(m for m in compiled if m.startswith("pebigrid")))
     assert run.returncode == 0, run.stderr[-3000:]
     assert "COMPILED []" in run.stdout, run.stdout[-2000:]
     assert "first run" not in run.stderr
+    # each kernel compiles one signature: a literal constant or a second integer width at
+    # one call site would compile it again (seconds each, on every first run)
+    assert "RECOMPILED" not in run.stdout, run.stdout[-3000:]
 
 
 @pytest.mark.slow

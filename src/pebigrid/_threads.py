@@ -34,3 +34,18 @@ def serial_below(work: int, threshold: int = SERIAL_BELOW):
         yield
     finally:
         numba.set_num_threads(before)
+
+
+#: from this many query points scipy's k-d tree queries run on all cores
+QUERY_THREADS_FROM = 4096
+
+
+def query_workers(work: int, threshold: int = QUERY_THREADS_FROM) -> int:
+    """``workers`` for scipy's ``cKDTree`` queries of ``work`` points: all cores (``-1``)
+    for large queries, one thread for small ones -- and one thread whenever numba runs on
+    one (``NUMBA_NUM_THREADS=1``, or :func:`numba.set_num_threads`), so that a process
+    told to use one core (an ensemble's task beside others) uses one.  A query's answer
+    does not depend on it."""
+    import numba
+
+    return -1 if work >= threshold and numba.get_num_threads() > 1 else 1

@@ -193,8 +193,11 @@ class MovingDelaunay:
         cx, cy = x[ic], y[ic]
         bax, bay, cax, cay = bx - xa, by - ya, cx - xa, cy - ya
         bdx, bdy, cdx, cdy = bx - xd, by - yd, cx - xd, cy - yd
-        score = -((bax * cax + bay * cay) / (bax * cay - bay * cax)
-                  + (cdx * bdx + cdy * bdy) / (cdx * bdy - cdy * bdx))
+        # minus the cotangent sum; a flat triangle's cotangent is infinite (an angle of pi
+        # flips, inf > tol) or undefined (coincident points, nan: left as it is)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = -((bax * cax + bay * cay) / (bax * cay - bay * cax)
+                      + (cdx * bdx + cdy * bdy) / (cdx * bdy - cdy * bdx))
         bad = np.flatnonzero(score > self.FLIP_TOL)
         return t[bad], k[bad], u[bad], score[bad]
 

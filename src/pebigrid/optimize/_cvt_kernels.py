@@ -65,7 +65,7 @@ def cell_moments_rows(lo, hi, cells, sx, sy, buckets, hull, tol_d, segments, tou
         i = cells[c]
         if nbr.shape[0] == 0:
             nv, cur, status, _, _, _ = clip_in_rings(i, sx, sy, buckets, hull, tol_d,
-                                                     0.0, _NEAREST, (X, Y, Lb, near, nd))
+                                                     0.0, np.int64(_NEAREST), (X, Y, Lb, near, nd))
         else:
             nv, cur, status = clip_listed(i, sx, sy, nbr[c], hull, tol_d, (X, Y, Lb))
         out_nv[c] = nv

@@ -63,6 +63,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from .._options import random_generator
 from ..errors import InvalidGeometryError, OptionError
 from ..geometry.polygons import as_boundary, as_points
@@ -84,7 +85,6 @@ _CHUNK = 1 << 16      # cells per kernel call when a density needs the cell vert
 _WIDTH = 16           # vertices stored per cell (more: recomputed)
 _DUPLICATE_TOL = 1e-9  # relative to the bounding-box diagonal, as clipped_pebi_2d
 _SERIAL_BELOW = 32768  # cells below which kernels use one thread
-_QUERY_SERIAL_BELOW = 4096  # points below which KD-tree queries use one thread
 #: Sites seen on average in the 3 x 3 buckets around a site above which the neighbours
 #: come from a k-nearest query instead (graded sites crowd the buckets of a junction).
 _CROWDED = 96
@@ -261,7 +261,7 @@ def _neighbours(tree: cKDTree, site: NDArray[np.float64], k: int) -> NDArray[np.
     """The ``k`` nearest sites of each of ``site`` (itself among them), nearest first and
     equal distances by index."""
     k = min(k, tree.n)
-    d, idx = tree.query(site, k=k, workers=_workers(len(site)))
+    d, idx = tree.query(site, k=k, workers=query_workers(len(site)))
     d, idx = d.reshape(len(site), k), idx.reshape(len(site), k)
     if np.any(d[:, 1:] == d[:, :-1]):    # (ties in the order of the index, not the tree's)
         idx = np.take_along_axis(idx, np.lexsort((idx, d), axis=-1), axis=-1)
@@ -273,12 +273,6 @@ def _threads(work: int):
     from .._threads import serial_below
 
     return serial_below(work, _SERIAL_BELOW)
-
-
-def _workers(work: int) -> int:
-    """``workers`` for scipy's cKDTree queries (threads only for jobs that pay for them;
-    a query's answer does not depend on them)."""
-    return -1 if work >= _QUERY_SERIAL_BELOW else 1
 
 
 def _run(args, cells: NDArray[np.int64], width: int, tree: cKDTree | None = None):
@@ -611,13 +605,14 @@ class _Feasible:
             # the nearest few circles of the class (radii within a factor 2: a site inside
             # more than eight of them is inside one of its eight nearest)
             # (only the points with a centre of the class within reach: most have none)
-            d1, _ = tree.query(p, k=1, distance_upper_bound=rmax, workers=_workers(len(p)))
+            d1, _ = tree.query(p, k=1, distance_upper_bound=rmax,
+                               workers=query_workers(len(p)))
             near = np.flatnonzero(d1 < rmax)
             if near.size == 0:
                 continue
             k = min(8, idx.size)
             d, j = tree.query(p[near], k=k, distance_upper_bound=rmax,
-                              workers=_workers(near.size))
+                              workers=query_workers(near.size))
             d = d.reshape(near.size, k)
             j = j.reshape(near.size, k)
             who, col = np.nonzero(d < rmax)

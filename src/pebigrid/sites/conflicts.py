@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from ..errors import InvalidGeometryError
 from ..geometry.polygons import as_points
 
@@ -43,7 +44,8 @@ def conflict_mask(points: ArrayLike, centres: ArrayLike, radii: ArrayLike) -> ND
     if len(pts) == 0 or len(cen) == 0:
         return out
     if float(r.max()) > 0:
-        hits = cKDTree(pts).query_ball_point(cen, r * (1 + 1e-9), workers=-1)
+        hits = cKDTree(pts).query_ball_point(cen, r * (1 + 1e-9),
+                                                 workers=query_workers(len(cen)))
         inside = [np.asarray(h, np.int64) for h in hits if h]
         if inside:
             out[np.concatenate(inside)] = True

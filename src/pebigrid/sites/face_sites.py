@@ -28,6 +28,7 @@ import shapely
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from .._options import flags
 from .._deprecation import renamed
 from ..errors import ConstraintConflictError, OptionError
@@ -354,7 +355,7 @@ def _feature_size(net: EdgeNetwork, samples, sample_edge, bnd, tol, step):
     idx = _feature_index(net, bnd, step)
     sa, sb, sid, seg_of, spts, tree, first_dir = idx
     k = min(32, len(spts))
-    _, j = tree.query(samples, k=k, workers=-1 if len(samples) > 20000 else 1)
+    _, j = tree.query(samples, k=k, workers=query_workers(len(samples), 20000))
     j = j.reshape(len(samples), k)
     cs = seg_of[j]
     ce = sid[cs]

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from ..errors import InvalidGeometryError, OptionError
 
 __all__ = ["DEFAULT_GRADATION", "SizeField", "SizeRefinement"]
@@ -154,7 +155,7 @@ class SizeField:
             return h, src
         g = self.gradation
         top = float(h.max())
-        workers = -1 if len(xy) > 4096 else 1
+        workers = query_workers(len(xy))
         offset = 0
         idx_all = np.argsort(self.sizes, kind="stable")
         for lo, tree, hs in self._classes:

@@ -294,7 +294,8 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         topo = _edges_of(X, mesh.tri, mesh.nbr)
         simp, t, n, a, b, c, d = topo
         cc = _circumcentres(X, simp)
-        L = np.linalg.norm(cc[t] - cc[n], axis=1)
+        with np.errstate(invalid="ignore"):  # flat triangles: infinite circumcentres
+            L = np.linalg.norm(cc[t] - cc[n], axis=1)
         L[~np.isfinite(L)] = np.inf
         hl = _edge_scale(X, local_size, a, b)
         exact = on_common_circle(site_circles, a, b, c, d)

@@ -37,7 +37,7 @@ def _clip_one(i, sx, sy, nbr, hull_x, hull_y, n_sites, tol_d, tol_flag, certify,
         X[0, k] = hull_x[k] - xi
         Y[0, k] = hull_y[k] - yi
         Lb[0, k] = n_sites + k
-    cur = 0
+    cur = np.int64(0)  # not a literal: one compiled signature for every caller
     r2 = 0.0
     for k in range(nv):
         r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
@@ -463,7 +463,7 @@ def clip_in_rings(i, sx, sy, buckets, hull, tol_d, tol_flag, nearest, work):
         Y[0, k] = hull_y[k] - yi
         Lb[0, k] = n + k
     nv = nh
-    cur = 0
+    cur = np.int64(0)  # not a literal: one compiled signature for every caller
     # rings 0 and 1: the kmax nearest, sorted by insertion (a few dozen sites)
     kmax = min(nearest, cap)
     cnt = 0
@@ -583,7 +583,7 @@ def clip_listed(i, sx, sy, nbr, hull, tol_d, work):
         Lb[0, k] = n + k
         r2 = max(r2, X[0, k] * X[0, k] + Y[0, k] * Y[0, k])
     nv = nh
-    cur = 0
+    cur = np.int64(0)  # not a literal: one compiled signature for every caller
     for t in range(nbr.size):
         j = nbr[t]
         if j < 0 or j >= n:
@@ -880,7 +880,7 @@ def splice_pieces(ptr, he_a, he_b, he_lab, touch, piece_site, piece_ptr, pa, pb,
     glab = np.empty(nhe, np.int64)
     gsite = np.empty(nhe, np.int64)
     c = 0
-    h = 0
+    h = np.int64(0)  # not a literal: one compiled signature of _copy_half_edges
     k = 0
     cell_ptr[0] = 0
     for s in range(n):

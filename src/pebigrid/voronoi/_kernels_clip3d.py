@@ -504,7 +504,7 @@ def _clip_part(lo, hi, items, sites, buckets, planes, template, limits, ends, ou
                 st = STATUS_DEGENERATE
                 break
         r2 = _max_r2(vx, vl, stt[_NV], sx, sy, sz)
-        hs = 0
+        hs = np.int64(0)  # not a literal: one signature of the heap helpers
         t = 0 if st == STATUS_OK else -1
         bi = _axis_bucket(sx, gx, h, nx)
         bj = _axis_bucket(sy, gy, h, ny)

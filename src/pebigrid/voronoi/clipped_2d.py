@@ -33,6 +33,7 @@ import shapely
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_boundary, as_points
@@ -275,7 +276,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
             cap = min(4 * cap, n + hull.num + 8)  # the last size always suffices
             m = cap
             nv1 = np.zeros(over.size, np.int64)
-            lab1 = np.zeros((over.size, m), np.int64)
+            lab1 = np.zeros((over.size, m), lab.dtype)  # as the first pass: one signature
             flag1 = np.zeros((over.size, m), np.bool_)
             st1 = np.zeros(over.size, np.int64)
             K.clip_cells_grid(over, sx, sy, grid, (hx, hy), tol_d, tol_flag, m, cap,
@@ -289,7 +290,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
     tree = cKDTree(pts)
     kk = min(k0, n - 1)
     if kk > 0:
-        _, idx = tree.query(pts, k=kk + 1, workers=-1)
+        _, idx = tree.query(pts, k=kk + 1, workers=query_workers(n))
         idx = idx[:, 1:]
     else:
         idx = np.zeros((n, 0), np.int64)
@@ -302,7 +303,7 @@ def _clip_all(pts, buckets, hull, n, tol_d, tol_flag, k0):
     extra = {}
     if redo.size:
         k1 = min(max(4 * k0, 64), n - 1)
-        _, idx1 = tree.query(pts[redo], k=k1 + 1, workers=-1)
+        _, idx1 = tree.query(pts[redo], k=k1 + 1, workers=query_workers(redo.size))
         idx1 = np.ascontiguousarray(idx1[:, 1:])
         p1, i1 = _neighbour_csr(idx1)
         nv1, lab1, flag1, st1, _ = _run_kernel(redo, pts, p1, i1, hull, n, tol_d, tol_flag,
@@ -384,7 +385,7 @@ def _vertex_certify(cells, idx, pts, tree, hull, n, tol_d, tol_flag):
         keys = _cell_keys(owner, labels, vptr)
         xy = _vertex_coords(keys, pts, hull, n)
         rv = np.hypot(*(xy - pts[owner]).T)
-        dist, near = tree.query(xy, k=kq, workers=-1)
+        dist, near = tree.query(xy, k=kq, workers=query_workers(len(xy)))
         dist = dist.reshape(len(xy), kq)
         near = near.reshape(len(xy), kq)
         other = (near != owner[:, None])

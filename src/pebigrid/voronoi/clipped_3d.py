@@ -779,9 +779,9 @@ def _clipped_pebi_3d(sites, boundary, duplicate_tol, snap_tol):
             node = rep[uid[fv]]
             del rep
         else:
-            node = uid[fv]
+            node = uid[fv].astype(np.int64)  # as rep[...]: one compiled signature
         del pa, pb
-        cnt, fnode = K.clean_faces(fcnt, node)
+        cnt, fnode = K.clean_faces(fcnt.astype(np.int64), node)  # one signature
         del node
         good = cnt >= 3
         # 4. cells: items, or pieces joined across diagonals

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from .._threads import query_workers
 from ..errors import InternalError, InvalidGeometryError, OptionError
 from ..geometry.graph import lowest_in_component
 from ..geometry.polygons import as_points
@@ -327,7 +328,7 @@ def mirrored_diagram(pts: NDArray[np.float64], dom: ConvexPolyhedron, r_snap: fl
     normals = dom.normals
     dist = dom.local_offsets[None, :] - pts @ normals.T  # (n, m), > 0 inside
     if n > _K + 1:
-        dk, knn = cKDTree(pts).query(pts, k=_K + 1, workers=-1)
+        dk, knn = cKDTree(pts).query(pts, k=_K + 1, workers=query_workers(len(pts)))
         need = dist < (_REACH * dk[:, -1])[:, None]
         # of those, only the sites whose cell among their neighbours meets the plane
         ci, cp = np.nonzero(need)
