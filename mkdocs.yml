@@ -32,6 +32,7 @@ nav:
   - Gallery: gallery.md
   - Case files: case-files.md
   - To a simulation: simulation.md
+  - Ensembles: ensembles.md
   - From MRST upr: upr.md
   - API reference: api.md
   - Conventions: conventions.md

@@ -26,27 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-CASE = """
-title = "statistical network"
-[domain]
-size = [35.0, 120.0]
-
-[[fracture_sets]]
-name = "set A"
-density = 0.05
-orientation = [80.0, 6.0]
-size = ["power_law", 2.5, 5.0, 30.0]
-
-[[fracture_sets]]
-name = "set B"
-density = 0.03
-orientation = [170.0, 6.0]
-size = ["lognormal", 1.8, 0.4]
-
-[grid]
-builder = "composite"
-cell_size = 2.4
-"""
+#: the bundled ensemble example (two fracture sets, composite builder, h = 2.4 m)
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "examples" / "fracture_ensemble.toml"
 
 
 def main() -> None:
@@ -59,8 +41,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        case = tmp / "case.toml"
-        case.write_text(CASE)
+        case = CASE
         runs = {}
         for w in [1, *args.workers]:
             out = tmp / f"w{w}"

@@ -4,6 +4,10 @@ recorded, identical to serial, resumable, failures and time-outs recorded."""
 from __future__ import annotations
 
 import csv
+import doctest
+import importlib.util
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +35,8 @@ cell_size = 8.0
 """
 
 
+
+
 @pytest.fixture
 def case(tmp_path):
     path = tmp_path / "case.toml"
@@ -53,6 +59,28 @@ def test_serial_ensemble_records_every_realisation(case, tmp_path):
         assert g.num_cells == r["cells"] and r["fractures"] >= 2  # the fault and the drawn
     with (tmp_path / "a" / "results.csv").open() as f:
         assert len(list(csv.DictReader(f))) == 3
+
+
+def test_python_api_and_its_example():
+    import pebigrid.cases.ensemble as module
+
+    assert pebigrid.ensemble is ensemble
+    assert doctest.testmod(module).failed == 0
+
+
+def test_one_thread_per_task_reaches_the_kd_tree_queries():
+    import numba
+
+    from pebigrid._threads import query_workers
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert query_workers(10**6) == 1  # NUMBA_NUM_THREADS=1: one core, queries too
+    finally:
+        numba.set_num_threads(before)
+    assert query_workers(10) == 1
+    assert query_workers(10**6) == (-1 if before > 1 else 1)
 
 
 def test_rerun_skips_finished_realisations(case, tmp_path):
@@ -92,7 +120,11 @@ def test_local_cluster_gives_the_serial_grids(case, tmp_path):
     """Two Dask worker processes, the same grids bit for bit as one after the other."""
     pytest.importorskip("distributed")
     serial = ensemble(case, 4, seed=2, out_dir=tmp_path / "s", workers=1)
-    dask = ensemble(case, 4, seed=2, out_dir=tmp_path / "d", workers=2)
+    boards = []
+    dask = ensemble(case, 4, seed=2, out_dir=tmp_path / "d", workers=2,
+                    dashboard=boards.append)
+    if importlib.util.find_spec("bokeh") is not None:  # the ensemble extra has it
+        assert len(boards) == 1 and boards[0].startswith("http"), boards
     def same(rows):
         return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
 
@@ -101,3 +133,17 @@ def test_local_cluster_gives_the_serial_grids(case, tmp_path):
         assert np.array_equal(a.nodes, b.nodes)
         assert np.array_equal(a.face_nodes.indices, b.face_nodes.indices)
         assert np.array_equal(a.face_constraint, b.face_constraint)
+
+
+@pytest.mark.slow
+def test_a_dense_realisation_builds_without_numpy_warnings():
+    """Realisation 5 of the bundled ensemble (examples/fracture_ensemble.toml, the
+    benchmark's network (53 fractures) flattened a triangle in the
+    DistMesh flips: numpy's divide warnings reached the user."""
+    from pebigrid.cases.casefile import build_case, load_case, realise
+
+    case = Path(__file__).resolve().parents[1] / "examples" / "fracture_ensemble.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        grid = build_case(realise(load_case(case), 5))
+    assert grid.num_cells > 3000

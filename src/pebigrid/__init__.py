@@ -39,6 +39,7 @@ _LAZY = {
     "FractureSet": "pebigrid.geometry.fracture_sets",
     "fracture_network_2d": "pebigrid.geometry.fracture_sets",
     "fracture_network_3d": "pebigrid.geometry.fracture_sets",
+    "ensemble": "pebigrid.cases.ensemble",
     "kernels_cached": "pebigrid.warmup",
     "triangle_grid": "pebigrid.voronoi.triangles",
     "pebi": "pebigrid.voronoi.triangles",

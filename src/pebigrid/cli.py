@@ -317,9 +317,14 @@ def _run_ensemble(args: argparse.Namespace) -> int:
         elif not getattr(args, "quiet", False):
             print(f"{PROG}: {text}", file=sys.stderr, flush=True)
 
+    def dashboard(address: str) -> None:
+        if not getattr(args, "quiet", False):
+            print(f"{PROG}: Dask dashboard at {address}", file=sys.stderr, flush=True)
+
     rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
                     overrides=overrides, scheduler=args.scheduler, workers=args.workers,
-                    timeout=args.timeout, memory_mb=args.memory, progress=progress)
+                    timeout=args.timeout, memory_mb=args.memory, progress=progress,
+                    dashboard=dashboard)
     if live:
         sys.stderr.write("\n")
     ok = sum(r["status"] == "ok" for r in rows)

@@ -53,8 +53,12 @@ def realisation_seed(seed: int, k: int) -> int:
 
 
 def _run_realisation(case_path: str, overrides: dict, k: int, seed: int, out_dir: str,
-                     timeout: float | None, memory_mb: int | None) -> dict[str, Any]:
-    """Realisation ``k`` in a subprocess (a Dask task, or called here): its result row."""
+                     timeout: float | None, memory_mb: int | None,
+                     one_thread: bool = False) -> dict[str, Any]:
+    """Realisation ``k`` in a subprocess (a Dask task, or called here): its result row.
+
+    ``one_thread``: the process computes on one core (numba's kernels, scipy's k-d tree
+    queries, BLAS), as a task beside others on a worker's cores should."""
     out = Path(out_dir) / f"realisation_{k}.npz"
     cmd = [sys.executable, "-m", "pebigrid.cases.ensemble", case_path, json.dumps(overrides),
            str(seed), str(out)]
@@ -64,6 +68,9 @@ def _run_realisation(case_path: str, overrides: dict, k: int, seed: int, out_dir
     env = dict(os.environ)
     if memory_mb:
         env["PEBIGRID_MEMORY_MB"] = str(int(memory_mb))
+    if one_thread:
+        for var in _THREAD_VARIABLES:
+            env[var] = "1"
     try:
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
@@ -79,6 +86,11 @@ def _run_realisation(case_path: str, overrides: dict, k: int, seed: int, out_dir
     row.update(json.loads(lines[-1]))
     return row
 
+
+#: the thread counts a realisation's process reads: numba's kernels (and through
+#: :func:`pebigrid._threads.query_workers` scipy's k-d tree queries), OpenMP, BLAS
+_THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                     "MKL_NUM_THREADS")
 
 _INTS = ("realisation", "seed", "cells", "faces", "fractures")
 _FLOATS = ("seconds", "max_elongation", "max_neighbour_volume_ratio",
@@ -122,7 +134,8 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
              out_dir: str | os.PathLike = "ensemble", overrides: dict | None = None,
              scheduler: str | None = None, workers: int | None = None,
              timeout: float | None = None, memory_mb: int | None = None,
-             progress: Callable[[int, int, dict], None] | None = None
+             progress: Callable[[int, int, dict], None] | None = None,
+             dashboard: Callable[[str], None] | None = None
              ) -> list[dict[str, Any]]:
     """Grid ``realisations`` realisations of a case file's ``[[fracture_sets]]``.
 
@@ -149,11 +162,41 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
         realisation is an ``error``, not a dead machine).
     progress : callable, optional
         ``progress(done, total, row)`` after each realisation.
+    dashboard : callable, optional
+        ``dashboard(address)`` once the Dask cluster is up, with the address of its
+        dashboard (a web page of the tasks and workers) when it has one: a
+        ``LocalCluster`` has one when bokeh is installed (it is, with the ``ensemble``
+        extra), a scheduler when it was started with one.
 
     Returns
     -------
     list of dict
         The table's rows, by realisation (also in ``results.csv``).
+
+    Notes
+    -----
+    On Dask each realisation computes on one core (``NUMBA_NUM_THREADS=1`` and the like
+    in its process): the ensemble's parallelism is the workers', and threads beside them
+    would only compete for the same cores.  ``workers=1`` without a scheduler runs the
+    realisations here, one after the other, each on all cores.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (folder / "case.toml").write_text('''
+    ... [domain]
+    ... size = [100.0, 80.0]
+    ... [[fracture_sets]]
+    ... density = 0.01
+    ... orientation = [35.0, 8.0]
+    ... size = ["constant", 30.0]
+    ... [grid]
+    ... cell_size = 10.0
+    ... ''')
+    >>> rows = ensemble(folder / "case.toml", 2, seed=1, out_dir=folder / "runs", workers=1)
+    >>> [(r["realisation"], r["status"]) for r in rows]
+    [(0, 'ok'), (1, 'ok')]
 
     Raises
     ------
@@ -194,12 +237,14 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
         for a in args:
             record(_run_realisation(*a))
     elif args:
-        _on_dask(args, record, scheduler, workers)
+        _on_dask(args, record, scheduler, workers, dashboard)
     return [rows[k] for k in sorted(rows) if k < int(realisations)]
 
 
 def _on_dask(args: list[tuple], record: Callable[[dict], None], scheduler: str | None,
-             workers: int | None) -> None:
+             workers: int | None, dashboard: Callable[[str], None] | None) -> None:
+    import importlib.util
+
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -207,17 +252,30 @@ def _on_dask(args: list[tuple], record: Callable[[dict], None], scheduler: str |
                             "\"pebigrid[ensemble]\" (or pass workers=1)") from None
     cluster = None
     if scheduler is None:
+        # a dashboard on a free port where bokeh can draw it (none otherwise: no warning)
+        board = ":0" if importlib.util.find_spec("bokeh") is not None else None
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None)
+                               processes=True, dashboard_address=board)
     try:
         with Client(scheduler or cluster) as client:
-            futures = [client.submit(_run_realisation, *a, pure=False, key=f"realisation-{a[2]}")
-                       for a in args]
+            if dashboard is not None and _has_dashboard(client):
+                dashboard(client.dashboard_link)
+            futures = [client.submit(_run_realisation, *a, True, pure=False,
+                                     key=f"realisation-{a[2]}") for a in args]
             for fut in as_completed(futures):
                 record(fut.result())
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def _has_dashboard(client: Any) -> bool:
+    """Whether the client's scheduler serves a dashboard."""
+    try:
+        services = client.scheduler_info().get("services", {})
+    except Exception:  # noqa: BLE001 -- an old or foreign scheduler: no dashboard named
+        return False
+    return "dashboard" in services
 
 
 def _build_one(case_path: str, overrides: dict, seed: int, out: str) -> dict[str, Any]:
