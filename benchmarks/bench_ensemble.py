@@ -62,10 +62,12 @@ def main() -> None:
             print(f"{w:7d} {t:9.1f} {60 * len(rows) / t:10.1f} {base_t / t:9.2f} "
                   f"{'yes' if same else 'NO':>10}  {status}")
         ok = [r for r in base_rows if r["status"] == "ok"]
-        task = float(np.mean([r["seconds"] for r in ok])) if ok else float("nan")
         cells = float(np.mean([r["cells"] for r in ok])) if ok else float("nan")
-        print(f"\nper task: {task:.2f} s for {cells:.0f} cells on average (build, process "
-              f"start, write)")
+        # a task's cost on one core beside others: the widest run's time per task and core
+        w_max = max(runs)
+        task = runs[w_max][0] * w_max / args.realisations
+        print(f"\nper task: {task:.2f} s on one core beside {w_max - 1} other(s), for "
+              f"{cells:.0f} cells on average (process start, imports, build, write)")
         for machines, cores in ((1, 2), (10, 16), (100, 32)):
             workers = machines * cores
             minutes = 1e4 * (task + 1e-3) / workers / 60

@@ -101,6 +101,26 @@ def test_failures_and_timeouts_are_recorded_not_fatal(case, tmp_path):
     assert "max_cells" in rows[0]["error"] or "cells" in rows[0]["error"]
     rows = ensemble(case, 1, out_dir=tmp_path / "t", workers=1, timeout=0.05)
     assert rows[0]["status"] == "timeout" and "0.05 s" in rows[0]["error"]
+    rows = ensemble(case, 1, out_dir=tmp_path / "t", workers=1)  # kept as recorded
+    assert rows[0]["status"] == "timeout"
+    rows = ensemble(case, 1, out_dir=tmp_path / "t", workers=1, retry_failed=True)
+    assert rows[0]["status"] == "ok" and (tmp_path / "t" / rows[0]["file"]).is_file()
+
+
+def test_a_folder_holds_one_ensemble(case, tmp_path):
+    """Resuming into a folder of another seed, other overrides or an edited case would
+    mix two ensembles (the old rows were kept as done): refused, naming what differs."""
+    out = tmp_path / "one"
+    ensemble(case, 1, seed=3, out_dir=out, workers=1)
+    with pytest.raises(pebigrid.OptionError, match="another ensemble \\(its seed differ"):
+        ensemble(case, 2, seed=4, out_dir=out, workers=1)
+    with pytest.raises(pebigrid.OptionError, match="its overrides differ"):
+        ensemble(case, 2, seed=3, out_dir=out, workers=1, overrides={"grid.cell_size": 9.0})
+    case.write_text(CASE.replace("density = 0.02", "density = 0.03"))
+    with pytest.raises(pebigrid.OptionError, match="case file's content"):
+        ensemble(case, 2, seed=3, out_dir=out, workers=1)
+    case.write_text(CASE)
+    assert len(ensemble(case, 2, seed=3, out_dir=out, workers=1)) == 2  # the same: resumes
 
 
 def test_bad_ensembles_are_refused_before_any_task(tmp_path, capsys):
@@ -147,3 +167,42 @@ def test_a_dense_realisation_builds_without_numpy_warnings():
         warnings.simplefilter("error")
         grid = build_case(realise(load_case(case), 5))
     assert grid.num_cells > 3000
+
+
+CASE_3D = """
+[domain]
+size = [6.0, 6.0, 6.0]
+
+[[fracture_sets]]
+name = "sub-vertical"
+density = 0.12
+orientation = [90.0, 80.0, 20.0]
+size = ["constant", 2.5]
+
+[grid]
+builder = "fracture3d"
+cell_size = 0.5
+"""
+
+
+@pytest.mark.slow
+def test_a_3d_ensemble_records_every_realisation(tmp_path):
+    """Discs drawn in a box (P32), gridded by the 3D hierarchy: every realisation gets a
+    row, with its grid or a refusal the builder names (a pebigrid error class, not a
+    crash).  (Truncated at the box, most such networks are refused today: fractures
+    reaching the box are the open 3D part of issue 15.)"""
+    import pebigrid.errors as errors
+
+    refusals = {name for name, c in vars(errors).items()
+                if isinstance(c, type) and issubclass(c, errors.PebigridError)}
+    case = tmp_path / "case3d.toml"
+    case.write_text(CASE_3D)
+    rows = ensemble(case, 3, seed=1, out_dir=tmp_path / "e3", workers=1, timeout=600)
+    assert [r["realisation"] for r in rows] == [0, 1, 2]
+    for r in rows:
+        if r["status"] == "ok":
+            g = pebigrid.read(tmp_path / "e3" / r["file"])
+            assert g.dim == 3 and g.num_cells == r["cells"] and r["fractures"] >= 1
+        else:
+            assert r["status"] == "error", r
+            assert r["error"].split(":")[0] in refusals, r["error"]

@@ -293,6 +293,8 @@ def _add_ensemble(sub: Any, common: argparse.ArgumentParser) -> None:
                    help="per realisation: stop it and record a timeout after this long")
     p.add_argument("--memory", type=_positive_int, default=None, metavar="MB",
                    help="per realisation: cap its memory (an error, not a dead machine)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the realisations recorded as error or timeout")
     p.add_argument("--set", dest="overrides", action="append", type=_key_value, default=[],
                    metavar="KEY=VALUE", help="override a case-file value (as for build)")
     p.set_defaults(func=_run_ensemble)
@@ -324,7 +326,7 @@ def _run_ensemble(args: argparse.Namespace) -> int:
     rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
                     overrides=overrides, scheduler=args.scheduler, workers=args.workers,
                     timeout=args.timeout, memory_mb=args.memory, progress=progress,
-                    dashboard=dashboard)
+                    dashboard=dashboard, retry_failed=args.retry_failed)
     if live:
         sys.stderr.write("\n")
     ok = sum(r["status"] == "ok" for r in rows)

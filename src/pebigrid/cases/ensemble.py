@@ -20,6 +20,7 @@ see the output folder (shared storage) and have pebigrid installed.  Without Das
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import subprocess
@@ -31,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CaseFileError, PebigridError
+from ..errors import CaseFileError, OptionError, PebigridError
 
 __all__ = ["COLUMNS", "ensemble", "realisation_seed"]
 
@@ -135,7 +136,8 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
              scheduler: str | None = None, workers: int | None = None,
              timeout: float | None = None, memory_mb: int | None = None,
              progress: Callable[[int, int, dict], None] | None = None,
-             dashboard: Callable[[str], None] | None = None
+             dashboard: Callable[[str], None] | None = None,
+             retry_failed: bool = False
              ) -> list[dict[str, Any]]:
     """Grid ``realisations`` realisations of a case file's ``[[fracture_sets]]``.
 
@@ -167,6 +169,9 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
         dashboard (a web page of the tasks and workers) when it has one: a
         ``LocalCluster`` has one when bokeh is installed (it is, with the ``ensemble``
         extra), a scheduler when it was started with one.
+    retry_failed : bool
+        Run again the realisations recorded as ``error`` or ``timeout`` (say with a
+        longer ``timeout``); by default a rerun keeps them.
 
     Returns
     -------
@@ -202,6 +207,9 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
     ------
     CaseFileError
         The case cannot be read, or has no ``[[fracture_sets]]``.
+    OptionError
+        ``out_dir`` holds an ensemble of another case, other overrides or another seed
+        (``ensemble.json`` there says which): resuming it would mix two ensembles.
     """
     from .casefile import load_case
 
@@ -216,10 +224,13 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = out / "results.csv"
+    _claim(out, case, overrides, seed)
     rows = _read_table(table)
+    redo = ("error", "timeout") if retry_failed else ()
     todo = [k for k in range(int(realisations))
-            if k not in rows or (rows[k].get("status") == "ok" and
-                                 not (out / rows[k].get("file", "")).is_file())]
+            if k not in rows or rows[k].get("status") in redo
+            or (rows[k].get("status") == "ok" and
+                not (out / rows[k].get("file", "")).is_file())]
     args = [(str(Path(case).resolve()), overrides, k, realisation_seed(seed, k),
              str(out.resolve()), timeout, memory_mb) for k in todo]
     done = int(realisations) - len(todo)
@@ -239,6 +250,35 @@ def ensemble(case: str | os.PathLike, realisations: int, *, seed: int = 0,
     elif args:
         _on_dask(args, record, scheduler, workers, dashboard)
     return [rows[k] for k in sorted(rows) if k < int(realisations)]
+
+
+def _claim(out: Path, case: str | os.PathLike, overrides: dict, seed: int) -> None:
+    """Write ``out/ensemble.json`` (what the folder's ensemble is: the case file's
+    content, the overrides, the seed), or check that it describes this ensemble."""
+    text = Path(case).read_bytes()
+    what = {"case": str(Path(case).resolve()),
+            "case_sha256": hashlib.sha256(text).hexdigest(),
+            "overrides": {k: overrides[k] for k in sorted(overrides)}, "seed": int(seed)}
+    path = out / "ensemble.json"
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict):
+            differ = [k for k in ("case_sha256", "overrides", "seed")
+                      if old.get(k) != json.loads(json.dumps(what[k]))]
+            if differ:
+                names = {"case_sha256": "case file's content", "overrides": "overrides",
+                         "seed": "seed"}
+                raise OptionError(
+                    f"{out} holds another ensemble (its {', '.join(names[k] for k in differ)}"
+                    f" differ: see {path}): resuming it would mix the two; use another "
+                    f"output folder, or delete that one")
+            return
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(what, indent=1))
+    tmp.replace(path)
 
 
 def _on_dask(args: list[tuple], record: Callable[[dict], None], scheduler: str | None,
