@@ -107,6 +107,36 @@ def test_failures_and_timeouts_are_recorded_not_fatal(case, tmp_path):
     assert rows[0]["status"] == "ok" and (tmp_path / "t" / rows[0]["file"]).is_file()
 
 
+def test_an_interrupted_run_resumes(case, tmp_path):
+    """Ctrl-C in the middle of `pebigrid ensemble`: the rows done are kept, no half grid
+    file is left, and the same command again runs only the rest."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "int"
+    cmd = [sys.executable, "-m", "pebigrid", "ensemble", str(case), "-n", "4",
+           "--workers", "1", "-o", str(out)]
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.perf_counter()
+    while not (out / "results.csv").is_file() and time.perf_counter() - t0 < 300:
+        time.sleep(0.05)
+    run.send_signal(signal.SIGINT)
+    _, err = run.communicate(timeout=120)
+    assert run.returncode == 130, err
+    assert "the same command again resumes" in err
+    with (out / "results.csv").open() as f:
+        done = {int(r["realisation"]) for r in csv.DictReader(f)}
+    assert 1 <= len(done) < 4
+    assert not list(out.glob(".realisation_*"))  # no half-written grid
+    ran = []
+    rows = ensemble(case, 4, out_dir=out, workers=1,
+                    progress=lambda d, t, row: ran.append(int(row["realisation"])))
+    assert sorted(ran) == sorted(set(range(4)) - done)
+    assert [r["status"] for r in rows] == ["ok"] * 4
+
+
 def test_a_folder_holds_one_ensemble(case, tmp_path):
     """Resuming into a folder of another seed, other overrides or an edited case would
     mix two ensembles (the old rows were kept as done): refused, naming what differs."""

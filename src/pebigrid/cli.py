@@ -323,10 +323,18 @@ def _run_ensemble(args: argparse.Namespace) -> int:
         if not getattr(args, "quiet", False):
             print(f"{PROG}: Dask dashboard at {address}", file=sys.stderr, flush=True)
 
-    rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
-                    overrides=overrides, scheduler=args.scheduler, workers=args.workers,
-                    timeout=args.timeout, memory_mb=args.memory, progress=progress,
-                    dashboard=dashboard, retry_failed=args.retry_failed)
+    try:
+        rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
+                        overrides=overrides, scheduler=args.scheduler, workers=args.workers,
+                        timeout=args.timeout, memory_mb=args.memory, progress=progress,
+                        dashboard=dashboard, retry_failed=args.retry_failed)
+    except KeyboardInterrupt:
+        if live:
+            sys.stderr.write("\n")
+        print(f"{PROG}: {sum(counts.values())} realisation(s) done in this run are in "
+              f"{Path(args.output) / 'results.csv'}; the same command again resumes",
+              file=sys.stderr, flush=True)
+        raise
     if live:
         sys.stderr.write("\n")
     ok = sum(r["status"] == "ok" for r in rows)

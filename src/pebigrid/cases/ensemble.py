@@ -326,7 +326,14 @@ def _build_one(case_path: str, overrides: dict, seed: int, out: str) -> dict[str
 
     case = realise(load_case(case_path, overrides), seed)
     grid = build_case(case)
-    write(grid, out)
+    # written whole or not at all: an interrupted realisation leaves no half file that a
+    # rerun could take for its grid
+    part = Path(out).with_name(f".{Path(out).stem}.{os.getpid()}{Path(out).suffix}")
+    try:
+        write(grid, part)
+        os.replace(part, out)
+    finally:
+        part.unlink(missing_ok=True)
     q = quality(grid)
     return {"cells": grid.num_cells, "faces": grid.num_faces,
             "fractures": len(case.faults), "max_elongation": round(q.max_elongation, 4),
