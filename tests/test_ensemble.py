@@ -107,9 +107,11 @@ def test_failures_and_timeouts_are_recorded_not_fatal(case, tmp_path):
     assert rows[0]["status"] == "ok" and (tmp_path / "t" / rows[0]["file"]).is_file()
 
 
-def test_an_interrupted_run_resumes(case, tmp_path):
-    """Ctrl-C in the middle of `pebigrid ensemble`: the rows done are kept, no half grid
-    file is left, and the same command again runs only the rest."""
+@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_resumes(case, tmp_path, how):
+    """Ctrl-C (or a batch system's SIGTERM) in the middle of `pebigrid ensemble`: the
+    rows done are kept, no half grid file is left, and the same command again runs only
+    the rest."""
     import signal
     import subprocess
     import sys
@@ -118,11 +120,13 @@ def test_an_interrupted_run_resumes(case, tmp_path):
     out = tmp_path / "int"
     cmd = [sys.executable, "-m", "pebigrid", "ensemble", str(case), "-n", "4",
            "--workers", "1", "-o", str(out)]
-    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # (SIGINT as at a terminal: a shell's background job would have it ignored)
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.perf_counter()
     while not (out / "results.csv").is_file() and time.perf_counter() - t0 < 300:
         time.sleep(0.05)
-    run.send_signal(signal.SIGINT)
+    run.send_signal(getattr(signal, how))
     _, err = run.communicate(timeout=120)
     assert run.returncode == 130, err
     assert "the same command again resumes" in err

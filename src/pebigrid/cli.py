@@ -323,6 +323,12 @@ def _run_ensemble(args: argparse.Namespace) -> int:
         if not getattr(args, "quiet", False):
             print(f"{PROG}: Dask dashboard at {address}", file=sys.stderr, flush=True)
 
+    import signal
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # a batch system's time limit: stop as Ctrl-C does
+
+    before = signal.signal(signal.SIGTERM, stop)
     try:
         rows = ensemble(args.case, args.realisations, seed=args.seed, out_dir=args.output,
                         overrides=overrides, scheduler=args.scheduler, workers=args.workers,
@@ -335,6 +341,8 @@ def _run_ensemble(args: argparse.Namespace) -> int:
               f"{Path(args.output) / 'results.csv'}; the same command again resumes",
               file=sys.stderr, flush=True)
         raise
+    finally:
+        signal.signal(signal.SIGTERM, before)
     if live:
         sys.stderr.write("\n")
     ok = sum(r["status"] == "ok" for r in rows)
