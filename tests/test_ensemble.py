@@ -107,7 +107,7 @@ def test_failures_and_timeouts_are_recorded_not_fatal(case, tmp_path):
     assert rows[0]["status"] == "ok" and (tmp_path / "t" / rows[0]["file"]).is_file()
 
 
-@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("how", ["SIGINT", pytest.param("SIGTERM", marks=pytest.mark.slow)])
 def test_an_interrupted_run_resumes(case, tmp_path, how):
     """Ctrl-C (or a batch system's SIGTERM) in the middle of `pebigrid ensemble`: the
     rows done are kept, no half grid file is left, and the same command again runs only
@@ -199,6 +199,9 @@ def test_a_dense_realisation_builds_without_numpy_warnings():
     case = Path(__file__).resolve().parents[1] / "examples" / "fracture_ensemble.toml"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # (not the user's: the import system's, where the test session imported a module
+        # by another route first; Python ignores it by default)
+        warnings.simplefilter("ignore", ImportWarning)
         grid = build_case(realise(load_case(case), 5))
     assert grid.num_cells > 3000
 
