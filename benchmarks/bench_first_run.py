@@ -5,7 +5,7 @@ Run on demand (not part of the test suite)::
 
     python benchmarks/bench_first_run.py              # empty cache, then warm, 2D demo
     python benchmarks/bench_first_run.py --3d         # and a 3D case file
-    python benchmarks/bench_first_run.py --fresh-venv # also: a new venv, pip install .
+    python benchmarks/bench_first_run.py --fresh-venv # also: a new venv, pip install ".[test]"
 
 Each run is ``pebigrid demo branets -o branets.vtu --plot branets.png`` (the README's
 first command after ``pip install``) in a subprocess with ``NUMBA_CACHE_DIR`` pointing to
@@ -17,8 +17,8 @@ machine's speed, to set the figures against those of other machines (NOTES.md: 8
 point on the reference machine).
 
 ``--fresh-venv`` first builds a virtual environment in a temporary folder and installs the
-checkout into it (``pip install .``, non-editable, as a user would from a release); the
-demo then runs from that venv.  That needs network access to PyPI and a few minutes.
+checkout into it (``pip install ".[test]"``, non-editable, what the README's first
+command installs); the demo then runs from that venv.  That needs network access to PyPI and a few minutes.
 """
 
 from __future__ import annotations
@@ -62,8 +62,9 @@ def fresh_venv(where: Path) -> Path:
     py = where / "bin" / "python"
     subprocess.run([str(py), "-m", "pip", "install", "-q", "--upgrade", "pip"], check=True)
     t = time.perf_counter()
-    subprocess.run([str(py), "-m", "pip", "install", "-q", str(ROOT)], check=True)
-    print(f"pip install . into a new venv: {time.perf_counter() - t:.1f} s")
+    # what the README's first command installs (the demo's --plot needs matplotlib)
+    subprocess.run([str(py), "-m", "pip", "install", "-q", f"{ROOT}[test]"], check=True)
+    print(f"pip install '.[test]' into a new venv: {time.perf_counter() - t:.1f} s")
     return where / "bin" / "pebigrid"
 
 

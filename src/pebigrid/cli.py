@@ -423,7 +423,7 @@ def _first_run(args: argparse.Namespace, dim: int) -> None:
         return
     if not getattr(args, "quiet", False):
         print(f"{PROG}: first run: compiling the {' and '.join(c.upper() for c in cold)} "
-              "numerical kernels (numba) once, 30-60 s per scope; later runs load them "
+              "numerical kernels (numba) once, 20-60 s per scope; later runs load them "
               "from the cache ('pebigrid warm-up' does this ahead)",
               file=sys.stderr, flush=True)
     t0 = time.perf_counter()

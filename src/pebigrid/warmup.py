@@ -3,7 +3,7 @@
 pebigrid's loops over cells and faces are numba kernels, compiled to machine code the first
 time they run and kept in numba's on-disk cache (``__pycache__`` beside the sources, or
 ``NUMBA_CACHE_DIR``).  The first build after an install therefore spends most of its time
-compiling -- about 35 s for the 2D kernels and 45 s more for the 3D ones on a 2-core
+compiling -- about 25 s for the 2D kernels and 40 s more for the 3D ones on a 2-core
 machine of 2026 -- and every later run loads them in a fraction of a second.
 
 :func:`warm_up` does that compilation at a moment of the user's choosing (``pebigrid
