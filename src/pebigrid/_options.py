@@ -40,6 +40,15 @@ def non_negative(name: str, value) -> float:
     return v
 
 
+def child_seed(seed: int, k: int) -> int:
+    """An independent seed ``k`` drawn from ``seed`` (``SeedSequence([seed, k])``): the
+    stream of fracture set ``k`` of a realisation, or of realisation ``k`` of an
+    ensemble; the same two integers, the same seed, on any machine."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([int(seed), int(k)]).generate_state(1)[0])
+
+
 def random_generator(seed, name: str = "seed"):
     """A numpy ``Generator`` from ``seed``: None, a non-negative integer, a sequence of
     them, a ``SeedSequence`` or a ``Generator`` (returned as it is); anything else (a

@@ -72,6 +72,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._options import child_seed
 from ..errors import CaseFileError, PebigridError, ReadError
 from .gis import OGR_SUFFIXES, geojson_crs, read_vector
 
@@ -822,9 +823,9 @@ def realise(case: Case, seed: int) -> Case:
         for i, fset in enumerate(case.fracture_sets):
             if case.dim == 2:
                 drawn = fracture_network_2d(None, [fset], boundary=case.boundary_polygon,
-                                            seed=_set_seed(seed, i))
+                                            seed=child_seed(seed, i))
             else:
-                box = fracture_network_3d(case.domain_size, [fset], seed=_set_seed(seed, i))
+                box = fracture_network_3d(case.domain_size, [fset], seed=child_seed(seed, i))
                 o = np.asarray(case.origin if case.origin is not None else (0.0,) * 3)
                 drawn = [p + o for p in box]
             lines += drawn
@@ -834,11 +835,6 @@ def realise(case: Case, seed: int) -> Case:
     return dataclasses.replace(
         case, faults=[*case.faults, *lines], fault_names=[*case.fault_names, *names],
         fault_refs=[*case.fault_refs, *names], fracture_sets=[])
-
-
-def _set_seed(seed: int, index: int) -> int:
-    """The seed of fracture set ``index`` of realisation ``seed`` (independent streams)."""
-    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
 def _builder_function(name: str) -> Callable[..., Grid]:

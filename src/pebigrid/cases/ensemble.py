@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .._options import child_seed
 from ..errors import CaseFileError, OptionError, PebigridError
 
 __all__ = ["COLUMNS", "ensemble", "realisation_seed"]
@@ -50,7 +51,7 @@ def realisation_seed(seed: int, k: int) -> int:
     >>> realisation_seed(0, 1) == realisation_seed(0, 1) != realisation_seed(0, 2)
     True
     """
-    return int(np.random.SeedSequence([int(seed), int(k)]).generate_state(1)[0])
+    return child_seed(seed, k)
 
 
 def _run_realisation(case_path: str, overrides: dict, k: int, seed: int, out_dir: str,

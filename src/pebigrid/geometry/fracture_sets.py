@@ -177,7 +177,7 @@ def fracture_network_2d(domain_size: ArrayLike | None, sets: list[FractureSet], 
     area = poly.area
     x0, y0, x1, y1 = poly.bounds
     out: list[NDArray[np.float64]] = []
-    for s in sets:
+    for index, s in enumerate(sets):
         if len(s.orientation) != 2:
             raise OptionError(f"a 2D FractureSet orientation is (strike, kappa), got "
                               f"{s.orientation!r}")
@@ -186,11 +186,11 @@ def fracture_network_2d(domain_size: ArrayLike | None, sets: list[FractureSet], 
         target = s.density * area
         # (an estimate from a generator of its own: the network's stream is untouched)
         mean = float(np.mean(s.lengths(np.random.default_rng(0), 4096)))
-        _expected_draws(s, sets.index(s), target, mean,
+        _expected_draws(s, index, target, mean,
                         area / ((x1 - x0 + 2 * grow) * (y1 - y0 + 2 * grow)), "P21")
         total, drawn = 0.0, 0
         while total < target:
-            _within_budget(s, sets.index(s), drawn, total / area, "P21")
+            _within_budget(s, index, drawn, total / area, "P21")
             n = int(min(max(8, 1.2 * (target - total) / max(np.mean(s.lengths(rng, 32)),
                                                             1e-300)), 4096))
             drawn += n
@@ -289,7 +289,7 @@ def fracture_network_3d(domain_size: ArrayLike, sets: list[FractureSet], *,
     t = np.linspace(0.0, 2.0 * np.pi, int(vertices), endpoint=False)
     ring = np.column_stack([np.cos(t), np.sin(t), np.zeros_like(t)])
     out: list[NDArray[np.float64]] = []
-    for s in sets:
+    for index, s in enumerate(sets):
         if len(s.orientation) != 3:
             raise OptionError(f"a 3D FractureSet orientation is (dip_direction, dip, kappa), "
                               f"got {s.orientation!r}")
@@ -302,11 +302,11 @@ def fracture_network_3d(domain_size: ArrayLike, sets: list[FractureSet], *,
         target = s.density * volume
         d = s.lengths(np.random.default_rng(0), 4096)
         mean = float(np.mean(0.125 * len(t) * d ** 2 * np.sin(2 * np.pi / len(t))))
-        _expected_draws(s, sets.index(s), target, mean, volume / float(np.prod(size + 2 * grow)),
+        _expected_draws(s, index, target, mean, volume / float(np.prod(size + 2 * grow)),
                         "P32")
         total, drawn = 0.0, 0
         while total < target:
-            _within_budget(s, sets.index(s), drawn, total / volume, "P32")
+            _within_budget(s, index, drawn, total / volume, "P32")
             n = 64
             drawn += n
             centre = rng.uniform(lo - grow, hi + grow, (n, 3))
