@@ -33,6 +33,7 @@ from .._options import flags
 from .._deprecation import renamed
 from ..errors import ConstraintConflictError, OptionError
 from ..geometry.graph import lowest_in_component
+from .ladders import Arm, ladder
 from .spread import circle_sites, spread_near_cocircular
 
 __all__ = ["SurfaceSites2D", "surface_sites_2d", "EdgeNetwork", "edge_network"]
@@ -202,10 +203,11 @@ class SurfaceSites2D:
         Rows of ``sites`` that are tip sites (at free ends).
     site_constraint : (num_sites,) int
         Constraint each site belongs to.
-    site_circles : (num_sites, 3) int
+    site_circles : (num_sites, 4) int
         The vertex circles each site lies on by construction (-1 pads): two for a site
         of one 1D cell, three for the site a merged acute wedge shares between two arms
-        (the node's and both first vertices'), one for a tip site.
+        (the node's and both first vertices'), four for a ladder's rung site (two
+        vertices on each arm, see :mod:`pebigrid.sites.ladders`), one for a tip site.
     traced : list of (k, 2) float
         Per user constraint, the 1D cells actually traced (corners are cut where the
         constraint was interpolated), as an array of segments (k, 2, 2).
@@ -524,6 +526,7 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
     for merging in (True, False):
         near_count = np.zeros(len(net.nodes), np.int64)
         no_merge = np.full(len(net.nodes), not merging)
+        no_ladder = np.zeros(len(net.nodes), bool)
         if plain_nodes is not None and len(plain_nodes):
             # nodes where an earlier placement of the same network had to give up the
             # merged wedges: plain from the start (the merged arrangement conflicts there
@@ -538,7 +541,7 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
         for attempt in range(budget + 1):
             try:
                 fs = _place(net, (samp, samp_s, lfs), field_, options,
-                            fine_cache=fine_cache, no_merge=no_merge)
+                            fine_cache=fine_cache, no_merge=no_merge, no_ladder=no_ladder)
             except _Retry as r:
                 field_.add(r.where[None], 0.5 * field_(r.where[None]))
                 continue
@@ -554,6 +557,15 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
             d, n = node_tree.query(where)
             hit = np.zeros(len(net.nodes), bool)
             hit[n[d <= 4.0 * local_h]] = True
+            # a ladder next to a conflict: its wedge's one shared site again, at the same
+            # sizes (before anything is halved)
+            lad_pts, lad_node = getattr(fs, "_ladders", (np.zeros((0, 2)), None))
+            if len(lad_pts):
+                d_l, k_l = cKDTree(lad_pts).query(where)
+                lad = np.unique(lad_node[k_l[d_l <= tol]])
+                if lad.size:
+                    no_ladder[lad] = True
+                    continue
             if merging:
                 # a merged wedge next to a conflict for the second time: the plain
                 # arrangement there at the same sizes (a wedge whose arrangement still
@@ -625,7 +637,8 @@ class _PlaceOptions(NamedTuple):
     of a node's sites ``alpha_u``, the feature factor ``kappa``, the gradation ``g``, the
     domain ``bnd`` and tolerance ``tol``, the number of constraints, the feature-index
     step ``g_step``; ``symmetric`` arms mirror each other, ``merge_wedges`` gives acute
-    wedges one shared site."""
+    wedges one shared site, ``ladders`` gives those still narrower than a cell beyond it
+    one row of cells spanning them (see :mod:`pebigrid.sites.ladders`)."""
 
     cf: float
     alpha_u: float
@@ -637,9 +650,11 @@ class _PlaceOptions(NamedTuple):
     g_step: float
     symmetric: bool = True
     merge_wedges: bool = True
+    ladders: bool = True
 
 
-def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merge=None):
+def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merge=None,
+           no_ladder=None):
     """Tessellate every edge and place the sites (one attempt).
 
     ``samples`` are the edges' sample points, their arc lengths and feature sizes;
@@ -651,10 +666,12 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     ``opt.merge_wedges``: an acute wedge between two arms of a node gets one site on its
     bisector, shared by both arms' first 1D cells (see :func:`_merged_wedges`), instead
     of one site per arm -- one cell spanning the wedge instead of two needles; not at
-    the nodes flagged in ``no_merge``.
+    the nodes flagged in ``no_merge``; ``opt.ladders``: such a wedge still narrower
+    than a cell beyond its first vertices gets a ladder (not at the nodes flagged in
+    ``no_ladder``).
     """
     samp, samp_s, lfs = samples
-    cf, alpha_u, kappa, g, bnd, tol, nlines, g_step, symmetric, _ = opt
+    cf, alpha_u, kappa, g, bnd, tol, nlines, g_step, symmetric = opt[:9]
     nodes = net.nodes
     en = net.edge_nodes
     ne = len(en)
@@ -665,7 +682,15 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     first_dir, alpha, merged = _node_arms(net, h_node, elen, first_stop, alpha_u,
                                           opt.merge_wedges, no_merge)
     h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
+    laddered = [w for w in merged if no_ladder is None or
+                not no_ladder[en[w[0][0], w[0][1]]]] if opt.ladders else []
+    if laddered:
+        h_node = _graded_first_vertices(_ladder_apex_sizes(net, laddered, alpha, alpha_u, cf,
+                                                           h_node), alpha, alpha_u, cf, g,
+                                        en, elen)
     R_node = cf * h_node
+    ladders = _wedge_ladders(net, laddered, alpha, alpha_u, R_node, elen, first_stop,
+                             field_) if laddered else {}
     # first vertices next to the nodes, then fine evaluation points along every edge
     plan = []
     fine_pts, fine_edge, fine_known = [], [], []
@@ -684,10 +709,14 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
         # its circle still passes through the node circle's sites at angle aA ("short"
         # with a relative margin: a stop at L / 2 and a node size of L / 3 tie exactly,
         # and round-off -- map coordinates -- must not break the tie)
-        if first_stop[e, 0] - d1A < 0.5 * R1A / cf * (1 + 1e-9):
+        if (e, 0) in ladders:   # the arm's 1D cells start where its wedge's ladder ends
+            d1A, R1A = ladders[e, 0][0][-1], ladders[e, 0][1][-1]
+        elif first_stop[e, 0] - d1A < 0.5 * R1A / cf * (1 + 1e-9):
             d1A = first_stop[e, 0]
             R1A = float(np.sqrt(RA * RA + d1A * d1A - 2 * RA * d1A * np.cos(aA)))
-        if first_stop[e, 1] - d1B < 0.5 * R1B / cf * (1 + 1e-9):
+        if (e, 1) in ladders:
+            d1B, R1B = ladders[e, 1][0][-1], ladders[e, 1][1][-1]
+        elif first_stop[e, 1] - d1B < 0.5 * R1B / cf * (1 + 1e-9):
             d1B = first_stop[e, 1]
             R1B = float(np.sqrt(RB * RB + d1B * d1B - 2 * RB * d1B * np.cos(aB)))
         sA, sB = d1A, L - d1B
@@ -741,6 +770,7 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     segs = []
     seg_con = []
     edge_segs = np.zeros((ne, 2), np.int64)  # first and last 1D cell of every edge
+    lad_pts, lad_node = [np.zeros((0, 2))], [np.zeros(0, np.int64)]   # ladders' vertices
     nv = nn
     # sizes along every edge: cones from both first vertices, then graded
     sizes = []
@@ -771,6 +801,15 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
             pos = _march(s, sizes[e], sA, sB, lock[e][0], lock[e][1], elen[e])
         else:
             pos = _equidistribute(s, sizes[e], sA, sB)
+        n_lad = [0, 0]     # ladder vertices before the march's first vertex, per end
+        if (e, 0) in ladders:
+            d_l = ladders[e, 0][0][:-1]
+            pos = np.r_[d_l, pos]
+            n_lad[0] = len(d_l)
+        if (e, 1) in ladders:
+            d_l = ladders[e, 1][0][:-1]
+            pos = np.r_[pos, (elen[e] - d_l)[::-1]]
+            n_lad[1] = len(d_l)
         m = len(pos) - 1
         pts = _point_at(cv, cum, pos)
         if len(cv) > 2 and not len(stops[e]):
@@ -785,8 +824,18 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
         seglen = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         r = np.empty(m + 1)
         r[1:-1] = cf * np.maximum(seglen[:-1], seglen[1:])
-        r[0] = R1A
-        r[-1] = R1B
+        if (e, 0) in ladders:
+            r[:n_lad[0] + 1] = ladders[e, 0][1]
+        else:
+            r[0] = R1A
+        if (e, 1) in ladders:
+            r[m - n_lad[1]:] = ladders[e, 1][1][::-1]
+        else:
+            r[-1] = R1B
+        for side, k in ((0, n_lad[0]), (1, n_lad[1])):
+            if (e, side) in ladders:
+                lad_pts.append(pts[:k + 1] if side == 0 else pts[m - k:])
+                lad_node.append(np.full(k + 1, en[e, side]))
         verts.append(pts)
         vrad.append(r)
         nv += m + 1
@@ -799,29 +848,30 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     S = np.vstack(segs)
     SC = np.concatenate(seg_con)
     if merged:
-        R = _wedge_radii(merged, edge_segs, V, R, S, en)
+        R = _wedge_radii([w for w in merged if w[0] not in ladders], edge_segs, V, R, S, en)
     # sites at circle intersections
     left, right, ok = circle_sites(V, R, S)
     ns = len(S)
     sites = [left, right]
     pairs = np.column_stack([np.arange(ns), ns + np.arange(ns)])
-    circles = np.column_stack([np.vstack([S, S]), np.full(2 * ns, -1)])
+    circles = np.column_stack([np.vstack([S, S]), np.full((2 * ns, 2), -1)])
     # tips
     tips = []
     tip_circ = []
     for n in np.flatnonzero(net.node_free):
         e, side = np.argwhere(en == n)[0]
         tips.append(nodes[n] - R[n] * first_dir[e, side])
-        tip_circ.append([n, -1, -1])
+        tip_circ.append([n, -1, -1, -1])
     tips = np.array(tips).reshape(-1, 2)
     allsites = np.vstack(sites + [tips])
     site_con = np.concatenate([SC, SC, [net.edge_constraint[np.argwhere(en == n)[0][0]]
                                         for n in np.flatnonzero(net.node_free)]]).astype(np.int64)
-    site_circ = np.vstack([circles, np.array(tip_circ, dtype=np.int64).reshape(-1, 3)])
+    site_circ = np.vstack([circles, np.array(tip_circ, dtype=np.int64).reshape(-1, 4)])
     num_tips = len(tips)
     if merged:
         allsites, pairs, site_con, site_circ, tip_rows = _share_wedge_sites(
-            merged, edge_segs, allsites, pairs, site_con, site_circ, S, 2 * ns)
+            _wedge_cells(merged, ladders, edge_segs), allsites, pairs, site_con, site_circ,
+            S, 2 * ns)
     else:
         tip_rows = 2 * ns + np.arange(num_tips)
     traced = []
@@ -833,6 +883,7 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
         object.__setattr__(fs, "_bad_pairs", np.flatnonzero(~ok))
     if dev_pts:
         object.__setattr__(fs, "_deviation", (np.vstack(dev_pts), np.concatenate(dev_h)))
+    object.__setattr__(fs, "_ladders", (np.vstack(lad_pts), np.concatenate(lad_node)))
     return fs
 
 
@@ -963,6 +1014,96 @@ def _merged_wedges(ang, num_arms, alpha_u):
     return out
 
 
+def _arm_from_node(net, e, side):
+    """Edge ``e``'s curve and arc lengths measured from its end ``side``."""
+    cv = net.edge_curve[e]
+    cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cv, axis=0), axis=1))])
+    if side == 1:
+        cv, cum = cv[::-1], cum[-1] - cum[::-1]
+    return cv, cum
+
+
+def _first_distance(R, a, alpha_u):
+    """Distance from a node (circle radius ``R``) of the first vertex of an arm whose
+    node sites lie at angle ``a``."""
+    return R * np.cos(a) + R * np.sin(a) / np.sin(alpha_u) * np.cos(alpha_u)
+
+
+def _elongation(poly):
+    """Diameter^2 / area of a polygon, a regular hexagon being 1 (as
+    :func:`pebigrid.checks.metrics.cell_elongations`)."""
+    x, y = poly[:, 0], poly[:, 1]
+    area = 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    diam2 = float((((poly[:, None, :] - poly[None]) ** 2).sum(-1)).max())
+    return diam2 / max(area, 1e-300) / (8.0 / (3.0 * np.sqrt(3.0)))
+
+
+def _ladder_apex_sizes(net, merged, alpha, alpha_u, cf, h_node, shrink=0.75, rounds=4):
+    """Node sizes lowered where a narrow wedge's apex cell (the triangle between the node
+    and the arms' first vertices, which a ladder closes with a straight face) would reach
+    past a bend that narrows the wedge: while its elongation exceeds that of the
+    wedge's first stretches (30% of the way) by more than 10%, the node's size shrinks by
+    ``shrink`` (at most ``rounds`` times).  A straight wedge of angle theta gives about
+    ``1.3 / sin(theta)`` at any size."""
+    h = h_node.copy()
+    for (e1, s1), (e2, s2) in merged:
+        if e1 == e2:
+            continue
+        n = int(net.edge_nodes[e1, s1])
+        arms = [_arm_from_node(net, e, side) for e, side in ((e1, s1), (e2, s2))]
+        angles = (alpha[e1, s1], alpha[e2, s2])
+        for _ in range(rounds):
+            d = [_first_distance(cf * h[n], a, alpha_u) for a in angles]
+            if not all(di < cum[-1] for di, (_, cum) in zip(d, arms)):
+                break
+            # (the traced faces are the chords from the node to the first vertices)
+            apex = np.vstack([net.nodes[n]] + [_point_at(cv, cum, np.array([di]))
+                                               for di, (cv, cum) in zip(d, arms)])
+            near = [_point_at(cv, cum, np.array([0.3 * di]))[0] - cv[0]
+                    for di, (cv, cum) in zip(d, arms)]
+            sin_t = abs(near[0][0] * near[1][1] - near[0][1] * near[1][0]) / (
+                np.linalg.norm(near[0]) * np.linalg.norm(near[1]))
+            if not _elongation(apex) > 1.1 * 1.3 / max(sin_t, 1e-3):
+                break
+            h[n] *= shrink
+    return h
+
+
+#: Merged wedges narrower than this [rad] may get a ladder; wider ones have room for two
+#: rows of cells soon after their shared site.
+LADDER_MAX_WEDGE = np.deg2rad(25.0)
+
+
+def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_):
+    """The ladders of the merged wedges that are narrower than a cell beyond their first
+    vertices (see :mod:`pebigrid.sites.ladders`), as ``{(edge, side): (distances from the
+    node, circle radii)}`` of the ladder's 1D vertices on that arm; the last one is where
+    the arm's ordinary 1D cells start.  Wedges whose arms take part in another merged
+    wedge, or stop (meet another constraint) right after their first vertex, keep their
+    one shared site, and so do wedges wider than ``LADDER_MAX_WEDGE``."""
+    arms = [w for pair in merged for w in pair]
+    out = {}
+    for (e1, s1), (e2, s2) in merged:
+        if e1 == e2 or arms.count((e1, s1)) > 1 or arms.count((e2, s2)) > 1 or \
+                alpha[e1, s1] + alpha[e2, s2] > LADDER_MAX_WEDGE:
+            continue
+        n = int(net.edge_nodes[e1, s1])
+        firsts, sides = [], []
+        for e, side in ((e1, s1), (e2, s2)):
+            cv, cum = _arm_from_node(net, e, side)
+            firsts.append(_first_distance(R_node[n], alpha[e, side], alpha_u))
+            sides.append(Arm(cv, cum, min(0.4 * elen[e], 0.8 * first_stop[e, side])))
+        if not all(d < arm.limit for d, arm in zip(firsts, sides)):
+            continue
+        lad = ladder(net.nodes[n], sides[0], sides[1], firsts[0], firsts[1], R_node[n],
+                     lambda x: float(field_(np.asarray(x, float)[None])[0]))
+        if lad is None:
+            continue
+        out[e1, s1] = (lad.dist_a, lad.radius_a)
+        out[e2, s2] = (lad.dist_b, lad.radius_b)
+    return out
+
+
 def _wedge_radii(merged, edge_segs, V, R, S, en):
     """Radii of the first vertices of merged wedges' arms set so that both arms' wedge
     sites are one point: on the node circle, on the bisector of the two first 1D cells
@@ -982,17 +1123,29 @@ def _wedge_radii(merged, edge_segs, V, R, S, en):
     return R
 
 
-def _share_wedge_sites(merged, edge_segs, sites, pairs, site_con, site_circ, S, num_pair_sites):
-    """One site per merged wedge: of the two arms' first 1D cells, the two sites in the
-    wedge (they coincide to round-off) become the first one; the site lies on three
-    circles (the node's and both first vertices').  Returns the compacted ``sites,
-    pairs, site_con, site_circ`` and the rows of the tip sites."""
+def _wedge_cells(merged, ladders, edge_segs):
+    """The pairs of 1D cells (one on each arm) whose sites in the wedge are one site:
+    the arms' first 1D cells of every merged wedge, and of a wedge with a ladder its
+    first ``K + 1`` (one per rung site)."""
+    out = []
+    for (e1, s1), (e2, s2) in merged:
+        rungs = len(ladders[e1, s1][0]) if (e1, s1) in ladders else 1
+        for k in range(rungs):
+            out.append((edge_segs[e1, s1] + (k if s1 == 0 else -k),
+                        edge_segs[e2, s2] + (k if s2 == 0 else -k)))
+    return out
+
+
+def _share_wedge_sites(cell_pairs, sites, pairs, site_con, site_circ, S, num_pair_sites):
+    """One site per pair of 1D cells in ``cell_pairs``: of the two cells' sites, the two in
+    the wedge (they coincide to round-off) become the first one; the site lies on three
+    circles (the node's and both first vertices') or, a ladder's rung site, on four.
+    Returns the compacted ``sites, pairs, site_con, site_circ`` and the rows of the tip
+    sites."""
     pairs = pairs.copy()
     site_circ = site_circ.copy()
     gone = np.zeros(len(sites), bool)
-    for (e1, s1), (e2, s2) in merged:
-        c1 = edge_segs[e1, s1]
-        c2 = edge_segs[e2, s2]
+    for c1, c2 in cell_pairs:
         a, b = pairs[c1], pairs[c2]
         d = np.linalg.norm(sites[a][:, None, :] - sites[b][None, :, :], axis=-1)
         i, j = np.unravel_index(np.argmin(d), d.shape)
@@ -1002,7 +1155,7 @@ def _share_wedge_sites(merged, edge_segs, sites, pairs, site_con, site_circ, S, 
         pairs[c2, j] = keep
         gone[drop] = True
         own = set(int(v) for v in S[c1]) | set(int(v) for v in S[c2])
-        site_circ[keep] = sorted(own)[:3] + [-1] * (3 - min(3, len(own)))
+        site_circ[keep] = sorted(own)[:4] + [-1] * (4 - min(4, len(own)))
     new = np.cumsum(~gone) - 1
     rows = np.flatnonzero(~gone)
     tips = new[np.arange(num_pair_sites, len(sites))]

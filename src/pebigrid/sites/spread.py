@@ -227,8 +227,9 @@ def spread_near_cocircular(sites, vertices, radii, segments, site_circles, movab
         Vertex circles.
     segments : (k, 2) int
         1D cells (the pairs: sites ``i`` and ``k + i``).
-    site_circles : (n, 2) or (n, 3) int
-        The two circles of every site (``-1`` for the second circle of a tip).
+    site_circles : (n, 2) to (n, 4) int
+        The circles of every site by construction, ``-1`` padded (one for a tip, three
+        for a merged wedge's site, four for a ladder's rung site).
     movable : (m,) bool
         Vertices whose radius may change (not the constraint nodes, whose circles carry
         the sites of several arms).
