@@ -476,3 +476,19 @@ def test_v_junction_just_above_the_merged_wedge_limit(angle):
     assert_valid_grid(G, domain_measure=9.0)
     assert_face_conformity(G, lines, boundary=box)
     assert pebigrid.quality(G, cell_size=0.1).min_cell_volume_relative > 1e-4
+
+
+@pytest.mark.slow
+def test_statistical_fractures_apex_cells_near_the_bound_of_their_sharpest_junction():
+    # the set's 4.8-degree T junction (fractures 18 and 21) cannot have an apex cell
+    # below 1.3 / sin(4.8 deg) = 15.5 with both faults exact; one shared site and a ladder
+    # come within 10% of that (two sites per arm gave 31)
+    fr = pebigrid.load_example("fractures")
+    G = _quiet(pebigrid.composite_pebi_grid_2d, 3.75, fr["domain"],
+               face_constraints=fr["fractures"])
+    W, H = fr["domain"]
+    assert_face_conformity(G, G.info.get("joined_face_constraints", fr["fractures"]),
+                           boundary=[[0, 0], [W, 0], [W, H], [0, H]])
+    q = pebigrid.quality(G, cell_size=3.75)
+    assert q.max_elongation <= 1.1 * 1.3 / np.sin(np.radians(4.8))
+    assert q.max_neighbour_volume_ratio < 16.0 and q.num_nonconvex_cells == 0

@@ -609,8 +609,9 @@ def _spread(fs, num_nodes, cf, bnd, tol, base):
     deg = np.bincount(S.ravel(), minlength=len(V))
     movable = (np.arange(len(V)) >= num_nodes) & (deg == 2)
     sc = fs.site_circles
-    shared = sc[:, 2] >= 0      # a merged wedge's site: its three circles stay as they are
-    movable[sc[shared].ravel()] = False
+    shared = sc[:, 2] >= 0      # a merged wedge's or a ladder's site: its circles stay
+    fixed = sc[shared].ravel()
+    movable[fixed[fixed >= 0]] = False
     r_site = np.where(sc >= 0, R[np.maximum(sc, 0)], np.inf).min(axis=1)
     inside = None if bnd is None else \
         (lambda p: shapely.intersects_xy(bnd.polygon, p[:, 0], p[:, 1]))
@@ -887,9 +888,6 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     return fs
 
 
-#: Wedges between two arms of a node narrower than this [rad] but at least
-#: ``MIN_MERGE_WEDGE`` share one site (see :func:`_merged_wedges`); narrower wedges are
-#: refined instead (one shared site there makes the first vertices' circles too tight).
 def _unique_positions(s, tol):
     """Sorted distinct arc lengths of ``s`` and the index in ``s`` each comes from:
     values within ``tol`` of each other are one (the first listed), so that rounding --
@@ -967,8 +965,12 @@ def _node_arms(net, h_node, elen, first_stop, alpha_u, merge_wedges, no_merge):
     return first_dir, alpha, merged
 
 
+#: Wedges between two arms of a node narrower than this [rad] but at least
+#: ``MIN_MERGE_WEDGE`` share one site (see :func:`_merged_wedges`), and those narrower
+#: than ``LADDER_MAX_WEDGE`` a ladder beyond it; narrower wedges are refined instead (the
+#: first vertices' circles there are too tight for one shared site).
 MERGE_WEDGE = np.deg2rad(60.0)
-MIN_MERGE_WEDGE = np.deg2rad(12.0)
+MIN_MERGE_WEDGE = np.deg2rad(4.0)
 
 
 def _merged_wedges(ang, num_arms, alpha_u):
@@ -1092,8 +1094,12 @@ def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_
         for e, side in ((e1, s1), (e2, s2)):
             cv, cum = _arm_from_node(net, e, side)
             firsts.append(_first_distance(R_node[n], alpha[e, side], alpha_u))
-            sides.append(Arm(cv, cum, min(0.4 * elen[e], 0.8 * first_stop[e, side])))
-        if not all(d < arm.limit for d, arm in zip(firsts, sides)):
+            st = net.edge_stops[e] if net.edge_stops else np.zeros(0)
+            st = st if side == 0 else (elen[e] - st)[::-1]
+            sides.append(Arm(cv, cum, 0.4 * elen[e], st))
+        # (the first vertices stay well short of the first stops)
+        if not all(d < min(arm.limit, 0.8 * first_stop[e, side]) for d, arm, (e, side) in
+                   zip(firsts, sides, ((e1, s1), (e2, s2)))):
             continue
         lad = ladder(net.nodes[n], sides[0], sides[1], firsts[0], firsts[1], R_node[n],
                      lambda x: float(field_(np.asarray(x, float)[None])[0]))

@@ -45,11 +45,25 @@ MAX_RUNGS = 256
 
 class Arm(NamedTuple):
     """A fault leaving the junction: its curve from the junction, the arc length at every
-    curve point, and the largest arc length a ladder vertex may take."""
+    curve point, the largest arc length a ladder vertex may take, and the arc lengths of
+    the arm's mandatory vertices (corners of an exact polyline, where it meets other
+    constraints): a rung line passes through each one it reaches."""
 
     curve: NDArray[np.float64]
     cum: NDArray[np.float64]
     limit: float
+    stops: NDArray[np.float64] = np.zeros(0)
+
+
+def _next_stop(arm: Arm, d: float):
+    st = arm.stops[arm.stops > d * (1 + 1e-12)]
+    return float(st[0]) if st.size else None
+
+
+#: A stop less than this fraction of the rung spacing beyond a rung line (or before it)
+#: takes the line (the rung cell grows by at most that much; a stop just past the next
+#: rung site would squeeze its cell).
+_SNAP = 0.75
 
 
 class Ladder(NamedTuple):
@@ -98,6 +112,11 @@ def _crossing(arm: Arm, d_from: float, point, direction):
 
 def _cross(u, v) -> float:
     return float(u[0] * v[1] - u[1] * v[0])
+
+
+def _line_distance(p, a, b) -> float:
+    """Distance of ``p`` from the line through ``a`` and ``b``."""
+    return abs(_cross(b - a, p - a)) / float(np.linalg.norm(b - a))
 
 
 def _reflect(p, a, b):
@@ -165,11 +184,28 @@ def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_ra
         yb = _crossing(arm_b, db[-1], mid, bis)
         if ya is None or yb is None:
             break
+        # a mandatory vertex reached (or nearly): the rung line goes through it, along
+        # the bisector's direction
+        sa, sb = _next_stop(arm_a, da[-1]), _next_stop(arm_b, db[-1])
+        if sa is not None and sa <= ya + _SNAP * spacing:
+            ya = sa
+            yb = _crossing(arm_b, db[-1], _point(arm_a, sa), bis)
+            if yb is None or (sb is not None and yb > sb * (1 + 1e-12)):
+                break
+        elif sb is not None and sb <= yb + _SNAP * spacing:
+            yb = sb
+            ya = _crossing(arm_a, da[-1], _point(arm_b, sb), bis)
+            if ya is None or (sa is not None and ya > sa * (1 + 1e-12)):
+                break
         pa, pb = _point(arm_a, ya), _point(arm_b, yb)
-        # q must lie between its two faces (the rung lines a-b and pa-pb), inside the wedge
+        nxt = _reflect(q, pa, pb)
+        # q must lie between its two faces (the rung lines a-b and pa-pb), inside the
+        # wedge, and not much nearer to the next than to the last
         side_prev = _cross(b - a, q - a) * _cross(b - a, sites[-1] - a)
         side_next = _cross(pb - pa, q - pa) * _cross(pb - pa, nxt - pa)
         if not (side_prev < 0 and side_next < 0):
+            break
+        if _line_distance(q, pa, pb) < 0.3 * _line_distance(q, a, b):
             break
         sites.append(q)
         va.append(pa)
@@ -187,7 +223,9 @@ def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_ra
     bis = np.array([-ahead[1], ahead[0]])
     ya = _crossing(arm_a, da[-2], mid, bis)
     yb = _crossing(arm_b, db[-2], mid, bis)
-    if ya is not None and yb is not None:
+    sa, sb = _next_stop(arm_a, da[-2]), _next_stop(arm_b, db[-2])
+    if ya is not None and yb is not None and (sa is None or ya < sa) and \
+            (sb is None or yb < sb) and ya < da[-1] and yb < db[-1]:
         va[-1], vb[-1] = _point(arm_a, ya), _point(arm_b, yb)
         da[-1], db[-1] = ya, yb
     P = np.array(sites)
