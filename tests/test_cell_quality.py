@@ -153,6 +153,25 @@ def test_join_gaps_extends_trims_and_snaps():
     assert join_gaps_2d(lines, bnd, 0.004)[1] == []
 
 
+def test_join_gaps_moves_an_end_on_the_outline_onto_a_corner_beside_it():
+    # a fault ending on the top side 2.6e-4 from the corner (1, 1) (random 25-fracture
+    # network seed 6): cells of 4e-7 h^2 there; now it ends at the corner
+    bnd = as_boundary(UNIT)
+    fault = np.array([[0.655, 0.961], [0.99974, 1.0]])
+    out, joins = join_gaps_2d([fault], bnd, 0.01)
+    assert [(j.action, j.target) for j in joins] == [("snapped", "boundary")]
+    assert out[0][-1].tolist() == [1.0, 1.0] and out[0][0].tolist() == fault[0].tolist()
+    assert joins[0].gap == pytest.approx(2.6e-4)
+    # farther from the corner than the tolerance, or than a quarter of the last segment
+    # (the end would turn too much): left alone
+    assert join_gaps_2d([fault], bnd, 1e-4)[1] == []
+    short = np.array([[0.7, 0.9], [0.99935, 0.9995], [0.99974, 1.0]])
+    assert join_gaps_2d([short], bnd, 0.01)[1] == []
+    # two faults meeting there both move: they still meet, at the corner
+    out, joins = join_gaps_2d([fault, np.array([[0.99974, 1.0], [0.9, 0.5]])], bnd, 0.01)
+    assert len(joins) == 2 and out[0][-1].tolist() == out[1][0].tolist() == [1.0, 1.0]
+
+
 def test_join_gaps_cuts_stubs_back_and_keeps_off_the_target():
     """Regressions of the random sweep (issue 15): a stub poking 1e-4 into the domain
     (seed 61), a landing point snapped along the outline onto a crossing 6.75 m away

@@ -163,7 +163,8 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance, *, owner=None,
     ray meets none, continued to the nearest point of one within the tolerance if that
     lies ahead of it (within 60 degrees of its direction).  An end outside the
     domain that leaves it within the tolerance of a corner of the outline ends at that
-    corner.  An end inside the domain whose line leaves it within the tolerance is cut
+    corner; so does an end on the outline within the tolerance (and a quarter of its
+    last segment) of a corner.  An end inside the domain whose line leaves it within the tolerance is cut
     back to the outline (the stub inside would need cells as small as itself).  A
     landing point within the tolerance of a vertex of the target, or of a point where a
     third constraint crosses it, moves there unless that turns the end by more than 45
@@ -219,7 +220,8 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
     a, b = segs.a[cand], segs.b[cand]
     _, _, dist = _nearest_on_segments(p, a, b)
     if dist.min() <= touch:
-        return None  # already on something: a junction
+        # already on something: a junction -- unless on the outline a hair from a corner
+        return _snap_to_corner(lines, i, end, ln, tol, touch, segs, cand, dist)
     # 1. overshoot: the end's last stretch (arc length <= tol) crosses another line, or
     # the boundary (a stub poking into the domain: cut back to the outline)
     arc = 0.0
@@ -290,6 +292,27 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
 
 def _cross(a, b):
     return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _snap_to_corner(lines, i, end, ln, tol, touch, segs: _Segments, cand, dist):
+    """An end on the outline within ``tol`` of a corner of it: moved along the outline
+    onto the corner (a node that close to a corner would need cells as small as their
+    distance), where that turns its last segment by less than 15 degrees (a move of at
+    most a quarter of the segment)."""
+    p = ln[-1]
+    room = min(tol, 0.25 * float(np.linalg.norm(ln[-1] - ln[-2])))
+    best = None
+    for j in cand[(dist <= touch) & (segs.owner[cand] < 0)]:
+        for v in (segs.a[j], segs.b[j]):
+            d = float(np.linalg.norm(v - p))
+            if touch < d <= room and (best is None or d < best[0]):
+                best = (d, v.copy(), int(j))
+    if best is None:
+        return None
+    _, v, j = best
+    new = ln.copy()
+    new[-1] = v
+    return _finish(lines, i, end, new, "snapped", j, segs, p, v)
 
 
 def _snap_exit(lines, i, end, ln, tol, segs: _Segments, bnd):
