@@ -538,7 +538,9 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
         # (merged wedges get a few rounds only: what they cannot settle quickly the
         # plain arrangement does, with the whole budget)
         budget = min(max_refinements, 6) if merging else max_refinements
-        for attempt in range(budget + 1):
+        attempt = -1
+        while attempt < budget:
+            attempt += 1
             try:
                 fs = _place(net, (samp, samp_s, lfs), field_, options,
                             fine_cache=fine_cache, no_merge=no_merge, no_ladder=no_ladder)
@@ -563,8 +565,9 @@ def surface_sites_2d(face_constraints, cell_size, *, circle_factor: float = 0.6,
             if len(lad_pts):
                 d_l, k_l = cKDTree(lad_pts).query(where)
                 lad = np.unique(lad_node[k_l[d_l <= tol]])
-                if lad.size:
+                if lad.size:   # (not a refinement: no attempt spent, once per node)
                     no_ladder[lad] = True
+                    attempt -= 1
                     continue
             if merging:
                 # a merged wedge next to a conflict for the second time: the plain
@@ -683,7 +686,7 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     first_dir, alpha, merged = _node_arms(net, h_node, elen, first_stop, alpha_u,
                                           opt.merge_wedges, no_merge)
     h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
-    laddered = [w for w in merged if no_ladder is None or
+    laddered = [w for w in _ladder_candidates(merged, alpha) if no_ladder is None or
                 not no_ladder[en[w[0][0], w[0][1]]]] if opt.ladders else []
     if laddered:
         h_node = _graded_first_vertices(_ladder_apex_sizes(net, laddered, alpha, alpha_u, cf,
@@ -1049,8 +1052,6 @@ def _ladder_apex_sizes(net, merged, alpha, alpha_u, cf, h_node, shrink=0.75, rou
     ``1.3 / sin(theta)`` at any size."""
     h = h_node.copy()
     for (e1, s1), (e2, s2) in merged:
-        if e1 == e2:
-            continue
         n = int(net.edge_nodes[e1, s1])
         arms = [_arm_from_node(net, e, side) for e, side in ((e1, s1), (e2, s2))]
         angles = (alpha[e1, s1], alpha[e2, s2])
@@ -1076,19 +1077,24 @@ def _ladder_apex_sizes(net, merged, alpha, alpha_u, cf, h_node, shrink=0.75, rou
 LADDER_MAX_WEDGE = np.deg2rad(25.0)
 
 
-def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_):
-    """The ladders of the merged wedges that are narrower than a cell beyond their first
-    vertices (see :mod:`pebigrid.sites.ladders`), as ``{(edge, side): (distances from the
-    node, circle radii)}`` of the ladder's 1D vertices on that arm; the last one is where
-    the arm's ordinary 1D cells start.  Wedges whose arms take part in another merged
-    wedge, or stop (meet another constraint) right after their first vertex, keep their
-    one shared site, and so do wedges wider than ``LADDER_MAX_WEDGE``."""
+def _ladder_candidates(merged, alpha):
+    """The merged wedges that may get a ladder: narrower than ``LADDER_MAX_WEDGE``,
+    between two edges, neither arm in another merged wedge."""
     arms = [w for pair in merged for w in pair]
+    return [((e1, s1), (e2, s2)) for (e1, s1), (e2, s2) in merged
+            if e1 != e2 and arms.count((e1, s1)) == 1 and arms.count((e2, s2)) == 1
+            and alpha[e1, s1] + alpha[e2, s2] <= LADDER_MAX_WEDGE]
+
+
+def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_):
+    """The ladders of the candidate wedges (:func:`_ladder_candidates`) that are
+    narrower than a cell beyond their first vertices (see :mod:`pebigrid.sites.ladders`),
+    as ``{(edge, side): (distances from the node, circle radii)}`` of the ladder's 1D
+    vertices on that arm; the last one is where the arm's ordinary 1D cells start.
+    Wedges whose arms stop (meet another constraint) right after their first vertex keep
+    their one shared site."""
     out = {}
     for (e1, s1), (e2, s2) in merged:
-        if e1 == e2 or arms.count((e1, s1)) > 1 or arms.count((e2, s2)) > 1 or \
-                alpha[e1, s1] + alpha[e2, s2] > LADDER_MAX_WEDGE:
-            continue
         n = int(net.edge_nodes[e1, s1])
         firsts, sides = [], []
         for e, side in ((e1, s1), (e2, s2)):
