@@ -257,6 +257,28 @@ def test_narrow_wedge_gets_a_ladder_of_cells_spanning_it():
     assert q.min_cell_volume_relative > 0.05 and q.num_nonconvex_cells == 0
 
 
+def test_fault_meeting_the_boundary_at_an_acute_angle_gets_a_ladder():
+    # a fault leaving the side x = 0 at 15 degrees: in the wedge between them one row of
+    # cells, each with a face on the fault and one on the boundary, instead of cells
+    # squeezed between the fault's sites and the outline
+    a = np.radians(15.0)
+    fault = [[0.0, 0.3], [0.6 * np.sin(a), 0.3 + 0.6 * np.cos(a)]]
+    G = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=[fault])
+    assert_face_conformity(G, [fault], boundary=UNIT)
+    N, fcen, cc = G.neighbors, G.geometry.face_centroids, G.geometry.cell_centroids
+    cells = np.unique(N[G.face_constraint >= 0].ravel())
+    cells = cells[cells >= 0]
+    d = np.subtract(fault[1], fault[0])
+    wedge = cells[(d[0] * (cc[cells, 1] - 0.3) - d[1] * cc[cells, 0] > 0) &
+                  (cc[cells, 1] < 0.45)]
+    on_side = np.unique(N[(N < 0).any(axis=1) & (np.abs(fcen[:, 0]) < 1e-12)].max(axis=1))
+    assert len(wedge) >= 4 and np.isin(wedge, on_side).all()
+    q = pebigrid.quality(G, cell_size=0.05)
+    # the apex cell is a triangle, 1.3 / sin(15 deg) = 5.0
+    assert q.max_elongation < 1.3 / np.sin(a) * 1.05
+    assert q.min_cell_volume_relative > 0.05 and q.num_nonconvex_cells == 0
+
+
 def test_node_arms_do_not_shrink_their_own_node():
     # a Y junction: node 0 (size 6) with two arms whose vertices are small because the
     # arms face each other; a foreign vertex near the node keeps its own size

@@ -688,6 +688,12 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
     laddered = [w for w in _ladder_candidates(merged, alpha) if no_ladder is None or
                 not no_ladder[en[w[0][0], w[0][1]]]] if opt.ladders else []
+    # faults meeting the boundary at 4-25 degrees: the node's sites on the wedge's
+    # bisector, a ladder beyond them
+    edge_wedges = [w for w in _boundary_wedges(net, first_dir) if no_ladder is None or
+                   not no_ladder[en[w[0], w[1]]]] if opt.ladders and bnd is not None else []
+    for e, side, _, theta in edge_wedges:
+        alpha[e, side] = 0.5 * theta
     if laddered:
         h_node = _graded_first_vertices(_ladder_apex_sizes(net, laddered, alpha, alpha_u, cf,
                                                            h_node), alpha, alpha_u, cf, g,
@@ -695,6 +701,9 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     R_node = cf * h_node
     ladders = _wedge_ladders(net, laddered, alpha, alpha_u, R_node, elen, first_stop,
                              field_) if laddered else {}
+    if edge_wedges:
+        ladders.update(_boundary_ladders(net, edge_wedges, bnd, alpha_u, R_node, elen,
+                                         first_stop, field_))
     # first vertices next to the nodes, then fine evaluation points along every edge
     plan = []
     fine_pts, fine_edge, fine_known = [], [], []
@@ -1113,6 +1122,77 @@ def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_
             continue
         out[e1, s1] = (lad.dist_a, lad.radius_a)
         out[e2, s2] = (lad.dist_b, lad.radius_b)
+    return out
+
+
+def _boundary_wedges(net, first_dir):
+    """Faults ending on the boundary at an acute angle: ``(edge, side, tangent, theta)``
+    for every node on the boundary with one arm whose angle ``theta`` to a boundary
+    direction there lies between ``MIN_MERGE_WEDGE`` and ``LADDER_MAX_WEDGE``."""
+    out = []
+    en = net.edge_nodes
+    for n in np.flatnonzero(net.node_boundary):
+        inc = np.argwhere(en == n)
+        tang = np.asarray(net.node_tangents[n]).reshape(-1, 2)
+        if len(inc) != 1 or not len(tang):
+            continue
+        e, side = (int(v) for v in inc[0])
+        u = first_dir[e, side]
+        theta = np.arccos(np.clip(tang @ u, -1.0, 1.0))
+        k = int(np.argmin(theta))
+        if MIN_MERGE_WEDGE <= theta[k] <= LADDER_MAX_WEDGE:
+            out.append((e, side, tang[k], float(theta[k])))
+    return out
+
+
+def _boundary_arm(bnd, node, tangent, length):
+    """The boundary from ``node`` along ``tangent`` for ``length`` (at most its ring), as
+    an :class:`~pebigrid.sites.ladders.Arm` a ladder's rung lines may cross anywhere."""
+    from shapely.ops import substring
+
+    poly = bnd.polygon
+    rings = [poly.exterior] + list(poly.interiors)
+    pt = shapely.Point(node)
+    ring = min(rings, key=lambda r: r.distance(pt))
+    c = np.asarray(ring.coords)
+    L = float(ring.length)
+    s0 = float(ring.project(pt)) + L
+    tri = shapely.LineString(np.vstack([c, c[1:], c[1:]]))
+    length = min(float(length), L)
+    fwd = np.asarray(substring(tri, s0, s0 + length).coords)
+    if len(fwd) >= 2 and np.dot(fwd[1] - fwd[0], tangent) < 0:
+        rev = shapely.LineString(np.asarray(tri.coords)[::-1])
+        fwd = np.asarray(substring(rev, 3 * L - s0, 3 * L - s0 + length).coords)
+    fwd[0] = node
+    cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(fwd, axis=0), axis=1))])
+    return Arm(fwd, cum, float(cum[-1]))
+
+
+def _boundary_ladders(net, wedges, bnd, alpha_u, R_node, elen, first_stop, field_):
+    """Ladders of faults meeting the boundary at an acute angle (``wedges`` from
+    :func:`_boundary_wedges`), as :func:`_wedge_ladders` gives them, for the fault's
+    arm only: the rung sites are the fault's own sites on the wedge's side."""
+    out = {}
+    for e, side, tangent, theta in wedges:
+        n = int(net.edge_nodes[e, side])
+        cv, cum = _arm_from_node(net, e, side)
+        st = net.edge_stops[e] if net.edge_stops else np.zeros(0)
+        st = st if side == 0 else (elen[e] - st)[::-1]
+        arm = Arm(cv, cum, 0.4 * elen[e], st)
+        d1 = _first_distance(R_node[n], 0.5 * theta, alpha_u)
+        if not d1 < min(arm.limit, 0.8 * first_stop[e, side]):
+            continue
+        node = net.nodes[n]
+        a1 = _point_at(cv, cum, np.array([d1]))[0]
+        u = (a1 - node) / np.linalg.norm(a1 - node)
+        turn = 0.5 * theta * np.sign(u[0] * tangent[1] - u[1] * tangent[0])
+        c, s_ = np.cos(turn), np.sin(turn)
+        p0 = node + R_node[n] * np.array([c * u[0] - s_ * u[1], s_ * u[0] + c * u[1]])
+        lad = ladder(node, arm, _boundary_arm(bnd, node, tangent, arm.limit / np.cos(theta)
+                                              + d1), d1, d1, R_node[n],
+                     lambda x: float(field_(np.asarray(x, float)[None])[0]), first_site=p0)
+        if lad is not None:
+            out[e, side] = (lad.dist_a, lad.radius_a)
     return out
 
 

@@ -8,6 +8,9 @@ part with one row of cells instead, each touching both faults:
 * the rung sites ``p_0, p_1, ...`` run along the middle of the wedge; ``p_0`` is the
   wedge's shared site on the junction's circle (the merged wedge of
   :func:`pebigrid.sites.face_sites.surface_sites_2d`);
+* a fault meeting the domain's boundary at an acute angle gets a ladder too, in the
+  wedge between them: there the rung lines need only reach the boundary, which clips
+  the cells;
 * the faces between consecutive rung sites are their perpendicular bisectors; where a
   bisector crosses the two faults it gives one 1D vertex on each, ``a_k`` and ``b_k``;
 * each vertex's circle passes through the two rung sites it lies between
@@ -127,7 +130,7 @@ def _reflect(p, a, b):
 
 
 def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_radius: float,
-           size: Callable[[NDArray[np.float64]], float]) -> Ladder | None:
+           size: Callable[[NDArray[np.float64]], float], first_site=None) -> Ladder | None:
     """The ladder of the wedge between ``arm_a`` and ``arm_b`` at the junction ``node``.
 
     Parameters
@@ -143,6 +146,10 @@ def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_ra
         vertices' directions.
     size : callable
         ``size(xy) -> float``: the cell size wanted at a point [m].
+    first_site : (2,) float [m], optional
+        ``p_0`` itself (on the junction's circle).  Where ``arm_b`` is the domain's
+        boundary (a fault meeting it at an acute angle) the rung lines only need to
+        reach it: ``dist_b`` and ``radius_b`` are then where they do, not 1D vertices.
 
     Returns
     -------
@@ -151,7 +158,8 @@ def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_ra
     """
     node = np.asarray(node, float)
     a, b = _point(arm_a, first_a), _point(arm_b, first_b)
-    p0 = node + node_radius * _unit(_unit(a - node) + _unit(b - node))
+    p0 = node + node_radius * _unit(_unit(a - node) + _unit(b - node)) \
+        if first_site is None else np.asarray(first_site, float)
     sites = [p0]
     da, db = [first_a], [first_b]
     va, vb = [a], [b]
