@@ -3,6 +3,7 @@ next to the previous behaviour and to MRST upr; then the cost as the grid grows.
 
     python benchmarks/bench_cell_quality.py            # the cases (about a minute)
     python benchmarks/bench_cell_quality.py --scaling  # also 1e4, 1e5, 1e6 cells
+    python benchmarks/bench_cell_quality.py --random   # also 10 random 25-fracture networks
 
 Measures (as ../shared/tools/cell_shape.py and pebigrid.checks.metrics): elongation =
 diameter^2 / area (a regular hexagon is 1), neighbour ratio = larger / smaller area of two
@@ -103,9 +104,62 @@ def scaling():
                   f"{1e6 * t / G.num_cells:8.1f} {td:12.2f} {t / td:6.1f}", flush=True)
 
 
+def random_network(seed, n=25):
+    """``n`` straight fractures of length 0.1-0.4 at uniform random centres and
+    orientations in the unit square (clipped to it)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c = rng.random(2)
+        length = rng.uniform(0.1, 0.4)
+        a = rng.random() * np.pi
+        half = 0.5 * length * np.array([np.cos(a), np.sin(a)])
+        out.append(np.clip(np.array([c - half, c + half]), 0.0, 1.0))
+    return out
+
+
+def sharpest_junction(lines):
+    """The smallest angle [deg] at which two of ``lines`` (segments) cross or touch: the
+    apex cell there cannot have an elongation below 1.3 / sin(angle)."""
+    import shapely
+
+    best = 90.0
+    geoms = [shapely.LineString(ln) for ln in lines]
+    for i in range(len(lines)):
+        for j in range(i):
+            if geoms[i].distance(geoms[j]) < 1e-9:
+                u, v = np.diff(lines[i], axis=0)[0], np.diff(lines[j], axis=0)[0]
+                c = abs(u @ v) / np.linalg.norm(u) / np.linalg.norm(v)
+                best = min(best, float(np.degrees(np.arccos(min(c, 1.0)))))
+    return best
+
+
+def random_networks(h=0.05, count=10):
+    print(f"\nrandom networks of 25 fractures in the unit square, h = {h} (bound: the apex "
+          "elongation 1.3 / sin of the sharpest junction)")
+    print(f"{'seed':>4} {'builder':24} {'cells':>6} {'t [s]':>6} {'elong':>6} {'ratio':>6} "
+          f"{'min/h^2':>8} {'sharpest':>8} {'bound':>6}")
+    for seed in range(count):
+        lines = random_network(seed)
+        theta = sharpest_junction(lines)
+        for name, fn in (("pebi_grid_2d", pebigrid.pebi_grid_2d),
+                         ("composite_pebi_grid_2d", pebigrid.composite_pebi_grid_2d)):
+            try:
+                t, G = best_of(lambda: fn(h, (1, 1), face_constraints=lines), 1)
+            except pebigrid.PebigridError as err:
+                print(f"{seed:4d} {name:24} refused: {err}")
+                continue
+            q = pebigrid.quality(G, cell_size=h)
+            print(f"{seed:4d} {name:24} {G.num_cells:6d} {t:6.2f} {q.max_elongation:6.2f} "
+                  f"{q.max_neighbour_volume_ratio:6.2f} {q.min_cell_volume_relative:8.2g} "
+                  f"{theta:8.1f} {1.3 / np.sin(np.radians(theta)):6.2f}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scaling", action="store_true", help="also time 1e4..1e6 cells")
+    ap.add_argument("--random", action="store_true",
+                    help="also 10 random networks of 25 fractures")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     pebigrid.pebi_grid_2d(0.1, (1, 1), face_constraints=EX13)   # warm-up (numba)
@@ -116,6 +170,8 @@ def main() -> None:
     for name, h, fn in cases():
         t, G = best_of(fn, 1)
         _row(name, h, G, t)
+    if args.random:
+        random_networks()
     if args.scaling:
         scaling()
 
