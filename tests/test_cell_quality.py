@@ -167,9 +167,12 @@ def test_join_gaps_moves_an_end_on_the_outline_onto_a_corner_beside_it():
     assert join_gaps_2d([fault], bnd, 1e-4)[1] == []
     short = np.array([[0.7, 0.9], [0.99935, 0.9995], [0.99974, 1.0]])
     assert join_gaps_2d([short], bnd, 0.01)[1] == []
-    # two faults meeting there both move: they still meet, at the corner
-    out, joins = join_gaps_2d([fault, np.array([[0.99974, 1.0], [0.9, 0.5]])], bnd, 0.01)
-    assert len(joins) == 2 and out[0][-1].tolist() == out[1][0].tolist() == [1.0, 1.0]
+    # an end where another fault meets it stays (moving one line would open the
+    # junction), and so does an end already on a corner (not moved to the next one)
+    pair = [fault, np.array([[0.99974, 1.0], [0.9, 0.5]])]
+    assert join_gaps_2d(pair, bnd, 0.01)[1] == []
+    fine = as_boundary([[0, 0], [1, 0], [1, 0.995], [1, 1], [0, 1]])
+    assert join_gaps_2d([np.array([[0.5, 0.5], [1.0, 0.995]])], fine, 0.01)[1] == []
 
 
 def test_join_gaps_cuts_stubs_back_and_keeps_off_the_target():
@@ -257,20 +260,21 @@ def test_narrow_wedge_gets_a_ladder_of_cells_spanning_it():
     assert q.min_cell_volume_relative > 0.05 and q.num_nonconvex_cells == 0
 
 
-def test_fault_meeting_the_boundary_at_an_acute_angle_gets_a_ladder():
+@pytest.mark.parametrize("start", [0.3, 0.0])      # on the side x = 0, at a corner
+def test_fault_meeting_the_boundary_at_an_acute_angle_gets_a_ladder(start):
     # a fault leaving the side x = 0 at 15 degrees: in the wedge between them one row of
     # cells, each with a face on the fault and one on the boundary, instead of cells
     # squeezed between the fault's sites and the outline
     a = np.radians(15.0)
-    fault = [[0.0, 0.3], [0.6 * np.sin(a), 0.3 + 0.6 * np.cos(a)]]
+    fault = [[0.0, start], [0.6 * np.sin(a), start + 0.6 * np.cos(a)]]
     G = _quiet(pebigrid.pebi_grid_2d, 0.05, (1, 1), face_constraints=[fault])
     assert_face_conformity(G, [fault], boundary=UNIT)
     N, fcen, cc = G.neighbors, G.geometry.face_centroids, G.geometry.cell_centroids
     cells = np.unique(N[G.face_constraint >= 0].ravel())
     cells = cells[cells >= 0]
     d = np.subtract(fault[1], fault[0])
-    wedge = cells[(d[0] * (cc[cells, 1] - 0.3) - d[1] * cc[cells, 0] > 0) &
-                  (cc[cells, 1] < 0.45)]
+    wedge = cells[(d[0] * (cc[cells, 1] - start) - d[1] * cc[cells, 0] > 0) &
+                  (cc[cells, 1] < start + 0.15)]
     on_side = np.unique(N[(N < 0).any(axis=1) & (np.abs(fcen[:, 0]) < 1e-12)].max(axis=1))
     assert len(wedge) >= 4 and np.isin(wedge, on_side).all()
     q = pebigrid.quality(G, cell_size=0.05)

@@ -298,11 +298,19 @@ def _snap_to_corner(lines, i, end, ln, tol, touch, segs: _Segments, cand, dist):
     """An end on the outline within ``tol`` of a corner of it: moved along the outline
     onto the corner (a node that close to a corner would need cells as small as their
     distance), where that turns its last segment by less than 15 degrees (a move of at
-    most a quarter of the segment)."""
+    most a quarter of the segment).  Not an end already on a corner, nor one where
+    another constraint meets it (moving one line of a junction would open it)."""
     p = ln[-1]
+    on = dist <= touch
+    if np.any(on & (segs.owner[cand] >= 0)):
+        return None
+    on_b = cand[on & (segs.owner[cand] < 0)]
+    ends = np.vstack([segs.a[on_b], segs.b[on_b]])
+    if len(ends) and np.linalg.norm(ends - p, axis=1).min() <= touch:
+        return None
     room = min(tol, 0.25 * float(np.linalg.norm(ln[-1] - ln[-2])))
     best = None
-    for j in cand[(dist <= touch) & (segs.owner[cand] < 0)]:
+    for j in on_b:
         for v in (segs.a[j], segs.b[j]):
             d = float(np.linalg.norm(v - p))
             if touch < d <= room and (best is None or d < best[0]):

@@ -685,15 +685,15 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
     h_node, first_stop = _node_sizes(net, samp, lfs, field_, kappa, elen, stops)
     first_dir, alpha, merged = _node_arms(net, h_node, elen, first_stop, alpha_u,
                                           opt.merge_wedges, no_merge)
-    h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
-    laddered = [w for w in _ladder_candidates(merged, alpha) if no_ladder is None or
-                not no_ladder[en[w[0][0], w[0][1]]]] if opt.ladders else []
     # faults meeting the boundary at 4-25 degrees: the node's sites on the wedge's
     # bisector, a ladder beyond them
     edge_wedges = [w for w in _boundary_wedges(net, first_dir) if no_ladder is None or
                    not no_ladder[en[w[0], w[1]]]] if opt.ladders and bnd is not None else []
     for e, side, _, theta in edge_wedges:
         alpha[e, side] = 0.5 * theta
+    h_node = _graded_first_vertices(h_node, alpha, alpha_u, cf, g, en, elen)
+    laddered = [w for w in _ladder_candidates(merged, alpha) if no_ladder is None or
+                not no_ladder[en[w[0][0], w[0][1]]]] if opt.ladders else []
     if laddered:
         h_node = _graded_first_vertices(_ladder_apex_sizes(net, laddered, alpha, alpha_u, cf,
                                                            h_node), alpha, alpha_u, cf, g,
@@ -823,6 +823,13 @@ def _place(net, samples, field_, opt: _PlaceOptions, *, fine_cache=None, no_merg
             d_l = ladders[e, 1][0][:-1]
             pos = np.r_[pos, (elen[e] - d_l)[::-1]]
             n_lad[1] = len(d_l)
+        if n_lad[0] + n_lad[1] and len(stops[e]):
+            # (a ladder vertex on a corner is on it exactly: distances from end B
+            # round-trip through ``elen - s``)
+            k = np.clip(np.searchsorted(stops[e], pos), 1, len(stops[e])) - 1
+            for kk in (k, np.minimum(k + 1, len(stops[e]) - 1)):
+                snap = np.abs(pos - stops[e][kk]) <= 1e-9 * elen[e]
+                pos = np.where(snap, stops[e][kk], pos)
         m = len(pos) - 1
         pts = _point_at(cv, cum, pos)
         if len(cv) > 2 and not len(stops[e]):
@@ -1159,10 +1166,16 @@ def _boundary_arm(bnd, node, tangent, length):
     s0 = float(ring.project(pt)) + L
     tri = shapely.LineString(np.vstack([c, c[1:], c[1:]]))
     length = min(float(length), L)
-    fwd = np.asarray(substring(tri, s0, s0 + length).coords)
-    if len(fwd) >= 2 and np.dot(fwd[1] - fwd[0], tangent) < 0:
-        rev = shapely.LineString(np.asarray(tri.coords)[::-1])
-        fwd = np.asarray(substring(rev, 3 * L - s0, 3 * L - s0 + length).coords)
+    rev = shapely.LineString(np.asarray(tri.coords)[::-1])
+    ways = [np.asarray(substring(tri, s0, s0 + length).coords),
+            np.asarray(substring(rev, 3 * L - s0, 3 * L - s0 + length).coords)]
+
+    def along(w):   # how well the way's first stretch follows the tangent
+        if len(w) < 2:
+            return -np.inf
+        d = w[1] - w[0]
+        return float(d @ tangent) / max(float(np.linalg.norm(d)), 1e-300)
+    fwd = max(ways, key=along)
     fwd[0] = node
     cum = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(fwd, axis=0), axis=1))])
     return Arm(fwd, cum, float(cum[-1]))

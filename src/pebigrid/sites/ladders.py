@@ -205,6 +205,11 @@ def ladder(node, arm_a: Arm, arm_b: Arm, first_a: float, first_b: float, node_ra
             ya = _crossing(arm_a, da[-1], _point(arm_b, sb), bis)
             if ya is None or (sa is not None and ya > sa * (1 + 1e-12)):
                 break
+        # (a crossing a rounding error from a stop is on it)
+        if sa is not None and abs(ya - sa) <= 1e-12 * arm_a.cum[-1]:
+            ya = sa
+        if sb is not None and abs(yb - sb) <= 1e-12 * arm_b.cum[-1]:
+            yb = sb
         pa, pb = _point(arm_a, ya), _point(arm_b, yb)
         nxt = _reflect(q, pa, pb)
         # q must lie between its two faces (the rung lines a-b and pa-pb), inside the
