@@ -1044,6 +1044,16 @@ def _arm_from_node(net, e, side):
     return cv, cum
 
 
+def _edge_arm(net, e, side, elen):
+    """Edge ``e`` as a ladder's arm from its end ``side``: its curve, arc lengths and
+    mandatory vertices measured from that end; ladder vertices stay within 0.4 of the
+    edge (the other end keeps room for its own first vertex)."""
+    cv, cum = _arm_from_node(net, e, side)
+    st = net.edge_stops[e] if net.edge_stops else np.zeros(0)
+    st = st if side == 0 else (elen[e] - st)[::-1]
+    return Arm(cv, cum, 0.4 * elen[e], st)
+
+
 def _first_distance(R, a, alpha_u):
     """Distance from a node (circle radius ``R``) of the first vertex of an arm whose
     node sites lie at angle ``a``."""
@@ -1114,11 +1124,8 @@ def _wedge_ladders(net, merged, alpha, alpha_u, R_node, elen, first_stop, field_
         n = int(net.edge_nodes[e1, s1])
         firsts, sides = [], []
         for e, side in ((e1, s1), (e2, s2)):
-            cv, cum = _arm_from_node(net, e, side)
             firsts.append(_first_distance(R_node[n], alpha[e, side], alpha_u))
-            st = net.edge_stops[e] if net.edge_stops else np.zeros(0)
-            st = st if side == 0 else (elen[e] - st)[::-1]
-            sides.append(Arm(cv, cum, 0.4 * elen[e], st))
+            sides.append(_edge_arm(net, e, side, elen))
         # (the first vertices stay well short of the first stops)
         if not all(d < min(arm.limit, 0.8 * first_stop[e, side]) for d, arm, (e, side) in
                    zip(firsts, sides, ((e1, s1), (e2, s2)))):
@@ -1188,10 +1195,8 @@ def _boundary_ladders(net, wedges, bnd, alpha_u, R_node, elen, first_stop, field
     out = {}
     for e, side, tangent, theta in wedges:
         n = int(net.edge_nodes[e, side])
-        cv, cum = _arm_from_node(net, e, side)
-        st = net.edge_stops[e] if net.edge_stops else np.zeros(0)
-        st = st if side == 0 else (elen[e] - st)[::-1]
-        arm = Arm(cv, cum, 0.4 * elen[e], st)
+        arm = _edge_arm(net, e, side, elen)
+        cv, cum = arm.curve, arm.cum
         d1 = _first_distance(R_node[n], 0.5 * theta, alpha_u)
         if not d1 < min(arm.limit, 0.8 * first_stop[e, side]):
             continue
