@@ -411,16 +411,15 @@ CASES = {
     "geothermal": _geothermal,
 }
 # measured: elongation, neighbour ratio, smallest / h^2 -- the bounds leave ~15% margin,
-# except the neighbour ratios of Branets and 1.6.6, held at the issue's bound of 4, and
-# Branets with interpolate_fc: smallest at the issue's 0.02 (0.024 since the narrow
-# wedges' ladders), neighbour ratio 4.09 at a T junction's background cell (was 3.7: the
-# background's L-BFGS path changes with any face site; over the issue's bound of 4)
+# except the neighbour ratios of Branets (3.48 exact, 3.39 interpolate_fc since cells
+# next to a much smaller one are split) and 1.6.6 (3.50), held at the issue's bound of
+# 4, and Branets with interpolate_fc: smallest at the issue's 0.02 (0.024)
 BOUNDS = {
     "ex13-pebi": (3.0, 3.0, 0.1),
     "ex13-composite": (3.0, 3.2, 0.1),
     "fig112": (3.0, 3.2, 0.03),
     "branets-exact": (4.2, 4.0, 0.005),
-    "branets-interpolate": (4.2, 4.2, 0.02),
+    "branets-interpolate": (4.2, 4.0, 0.02),
     "geothermal": (3.7, 4.0, 0.025),
 }
 
@@ -451,6 +450,23 @@ def test_branets_cell_counts_against_upr():
     # upr: 3263 cells with interpolateFC; the issue asks at most 2x exact, 1.5x interpolated
     assert case("branets-exact")[0].num_cells <= 2 * 3263
     assert case("branets-interpolate")[0].num_cells <= 1.5 * 3263
+
+
+def test_a_cell_beside_a_much_smaller_one_is_split(monkeypatch):
+    # Branets with interpolate_fc: a background site dropped for crowding a T junction
+    # left its place to the fault cell beside it, 4.1 times the junction cell's volume
+    import pebigrid.builders.pebi_2d as pebi_2d
+
+    G, h = case("branets-interpolate")
+    assert G.info["num_background_sites_added_to_split_cells"] >= 1
+    assert pebigrid.quality(G, cell_size=h).max_neighbour_volume_ratio <= 4.0
+    monkeypatch.setattr(pebi_2d, "_SPLIT_ROUNDS", 0)
+    G0, _ = _branets(interpolate_fc=True)
+    assert G0.info["num_background_sites_added_to_split_cells"] == 0
+    assert pebigrid.quality(G0, cell_size=h).max_neighbour_volume_ratio > 4.0
+    # the added sites are background sites only: the faults are traced as before
+    for a, b in zip(G.info["traced_face_constraints"], G0.info["traced_face_constraints"]):
+        assert np.array_equal(a, b)
 
 
 def test_geothermal_faults_reach_the_outline():

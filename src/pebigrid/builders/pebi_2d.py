@@ -481,7 +481,7 @@ class _Constraints:
         return out, dict(g.info["cvt"])
 
     def grid(self, bg, bnd, kind, h_bg, extra_info=None, short=2e-2, rounds=6,
-             lattice=None):
+             lattice=None, size_field=None):
         """Clipped PEBI grid of constraint and background sites, labelled and verified.
 
         A background site whose cell carries a face shorter than ``short`` times the
@@ -492,6 +492,8 @@ class _Constraints:
         ``lattice`` (a mask of ``bg``, with the local size ``(mask, size)``): sites still
         on a regular lattice, which make no short faces among themselves -- the first
         look for short faces is then a grid of the other sites' neighbourhoods only.
+        ``size_field``: a cell much larger than a neighbour and than the field asks is
+        split by a background site (:meth:`_split_sites`, up to twice).
         ``extra_info`` joins ``G.info``.
         """
         from ..voronoi.clipped_2d import clipped_pebi_2d
@@ -517,20 +519,54 @@ class _Constraints:
             probe = _probe_grid(sites, bnd, centres, radii)
         if probe is None:
             g = probe = clipped_pebi_2d(sites, bnd.polygon)
-        for attempt in range(rounds + 1):
-            if g is None and (probe is None or attempt == rounds):
+        split_rounds = _SPLIT_ROUNDS if size_field is not None else 0
+        total = rounds + 2 * split_rounds
+        tried = np.zeros((0, 2))
+        added = 0
+        pending = None
+        for attempt in range(total + 1):
+            last = attempt == total
+            if g is None and (probe is None or last):
                 # the probes found nothing more to drop (or the rounds ran out): the
                 # whole grid again, and its own check
                 g = probe = clipped_pebi_2d(sites, bnd.polygon)
+            if pending is not None and not last:
+                # a split site stays only where it lowered the largest neighbour ratio
+                # around it (on crowded ground it can make a small cell of its own)
+                pts, before, reach = pending
+                pending = None
+                undo = _local_max_ratio(probe, pts, reach) > before * (1 + 1e-9)
+                if undo.any():
+                    keep = ~(bg[:, None, :] == pts[undo][None]).all(axis=2).any(axis=1)
+                    added -= int((~keep).sum())
+                    bg = bg[keep]
+                    sites = np.vstack([self.fixed, bg])
+                    g = None
+                    probe = _probe_grid(sites, bnd, pts[undo], 3.0 * reach[undo])
+                    continue
             tiny = _short_faces(probe, short, h_bg)
             if probe is not g:
                 tiny = tiny[probe.info["certified_face"][tiny]]
-            if tiny.size == 0 or attempt == rounds:
-                if g is not None:
-                    break
-                probe = None
+            drop = _crowding_sites(probe, tiny, nfix, h_bg, intrinsic) \
+                if tiny.size and not last else np.zeros(0, np.int64)
+            split = np.zeros((0, 2))
+            if drop.size == 0 and split_rounds and not last:
+                split, split_size = self._split_sites(probe, size_field, tried)
+            if split.size:
+                # a cell several times the volume of a neighbour, and larger than the
+                # size field asks: a background site splits it
+                split_rounds -= 1
+                # (judged within two sizes of the split cell, on a probe that is
+                # certain there)
+                reach = 2.0 * split_size
+                pending = (split, _local_max_ratio(probe, split, reach), reach)
+                tried = np.vstack([tried, split])
+                added += len(split)
+                bg = np.vstack([bg, split])
+                sites = np.vstack([self.fixed, bg])
+                g = None
+                probe = _probe_grid(sites, bnd, split, 3.0 * reach)
                 continue
-            drop = _crowding_sites(probe, tiny, nfix, h_bg, intrinsic)
             if drop.size == 0:
                 if g is not None:
                     break
@@ -566,7 +602,8 @@ class _Constraints:
         info.update(num_face_sites=nfs, num_cell_sites=ncs,
                     num_protection_sites=len(self.prot_sites),
                     num_corner_sites=len(self.corner_sites), num_background_sites=len(bg),
-                    num_background_sites_dropped_for_short_faces=dropped)
+                    num_background_sites_dropped_for_short_faces=dropped,
+                    num_background_sites_added_to_split_cells=added)
         info["joined_gaps"] = [j.as_dict() for j in self.joins]
         info["merged_face_constraints"] = [m.as_dict() for m in self.merges]
         if self.joined_lines is not None:
@@ -587,6 +624,64 @@ class _Constraints:
             out = dataclasses.replace(out, _info=dict(
                 out.info, well_cells=self._well_cells(out), well_paths=self._well_paths()))
         return out
+
+    def _split_sites(self, g, field_, tried):
+        """Background sites that split the cells of ``g`` more than
+        :data:`_SPLIT_RATIO` times the volume of a neighbour and more than
+        :data:`_SPLIT_OVERSIZE` times a hexagon of the size field at their centroid:
+        one per such cell where a background site may go (:meth:`keep_background`):
+        its site's mirror image in its centroid, else its inner corner farthest from its
+        site; none within half a local size of a site tried before (``tried``) or of
+        another one added now.  On a probe grid only its certain faces are judged.
+        Returns ``(sites, size)``: the new sites and the size (square root of the
+        volume) of the cells they split.
+
+        Dropping a site that crowds a constraint (near-cocircular sites) leaves a hole
+        that the constraint cell beside it fills, reaching deep into the background:
+        Branets, 4.1 times the volume of the junction cell next to it."""
+        vol = g.geometry.cell_volumes
+        nb = g.neighbors
+        inner = (nb >= 0).all(axis=1)
+        if "certified_face" in g.info:
+            inner &= g.info["certified_face"]
+        a, b = nb[inner, 0], nb[inner, 1]
+        va, vb = vol[a], vol[b]
+        big = np.where(va >= vb, a, b)
+        ratio = np.maximum(va, vb) / np.maximum(np.minimum(va, vb), 1e-300)
+        none = np.zeros((0, 2)), np.zeros(0)
+        cells = np.unique(big[ratio > _SPLIT_RATIO])
+        if cells.size == 0:
+            return none
+        h = field_(g.geometry.cell_centroids[cells])
+        cells = cells[vol[cells] > _SPLIT_OVERSIZE * 0.5 * np.sqrt(3.0) * h ** 2]
+        if cells.size == 0:
+            return none
+        on_bnd = np.zeros(g.num_nodes, bool)
+        on_bnd[g.face_nodes.indices.reshape(-1, 2)[(nb < 0).any(axis=1)].ravel()] = True
+        cn = g.cell_nodes
+        out, split_size = [], []
+        taken = tried
+        for c in cells:
+            # the site's mirror image in the centroid (the cell's far half becomes the
+            # new cell), else its inner corners, farthest from its site first
+            nodes = cn.row(c)
+            nodes = nodes[~on_bnd[nodes]]
+            centroid = g.geometry.cell_centroids[c]
+            p = g.nodes[nodes]
+            d = np.linalg.norm(p - g.sites[c], axis=1)
+            p = np.vstack([2.0 * centroid - g.sites[c],
+                           p[np.lexsort((nodes, -d))]])
+            size = field_(p)
+            ok = self.keep_background(p, size)
+            if len(taken):
+                dt, _ = cKDTree(taken).query(p)
+                ok &= dt > 0.5 * size
+            if ok.any():
+                k = int(np.flatnonzero(ok)[0])
+                out.append(p[k])
+                split_size.append(np.sqrt(vol[c]))
+                taken = np.vstack([taken, p[k:k + 1]])
+        return np.asarray(out, float).reshape(-1, 2), np.asarray(split_size, float)
 
     def _keep_lost_wells(self, g):
         """A well none of whose sites survived (all inside faults' conformity circles: a
@@ -699,6 +794,36 @@ class _Constraints:
                     cells = cells[np.argsort(along, kind="stable")]
             out.append(cells)
         return out
+
+
+#: A cell more than this times the volume of a neighbour ...
+_SPLIT_RATIO = 3.5
+#: ... and more than this times a hexagon of the size field is split (a background site
+#: inside it, kept where it lowers the ratios around), in up to this many rounds.
+_SPLIT_OVERSIZE = 1.2
+_SPLIT_ROUNDS = 2
+
+
+def _local_max_ratio(g, points, reach):
+    """Per point, the largest neighbour volume ratio of the faces of ``g`` (the certain
+    ones, on a probe grid) whose midpoints are within ``reach`` of it (1 if none)."""
+    vol = g.geometry.cell_volumes
+    nb = g.neighbors
+    inner = (nb >= 0).all(axis=1)
+    if "certified_face" in g.info:
+        inner &= g.info["certified_face"]
+    faces = np.flatnonzero(inner)
+    out = np.ones(len(points))
+    if faces.size == 0:
+        return out
+    va, vb = vol[nb[faces, 0]], vol[nb[faces, 1]]
+    ratio = np.maximum(va, vb) / np.maximum(np.minimum(va, vb), 1e-300)
+    fn = g.face_nodes.indices.reshape(-1, 2)[faces]
+    mid = 0.5 * (g.nodes[fn[:, 0]] + g.nodes[fn[:, 1]])
+    for k, near in enumerate(cKDTree(mid).query_ball_point(points, reach)):
+        if near:
+            out[k] = float(ratio[near].max())
+    return out
 
 
 def _crowding_sites(g, tiny, nfix, h, intrinsic=None):
@@ -1306,7 +1431,7 @@ def composite_pebi_grid_2d(cell_size, domain_size=None, *, boundary=None,
         extra["cvt"] = cvt
     h_bg = float(field_(bg).min()) if len(bg) else float(h.min())
     return cons.grid(bg, bnd, "compositePebiGrid2D", min(h_bg, float(h.min())),
-                     extra_info=extra, lattice=lattice)
+                     extra_info=extra, lattice=lattice, size_field=field_)
 
 
 def _check_iterations(max_iter):
@@ -1557,4 +1682,4 @@ def pebi_grid_2d(cell_size, domain_size=None, *, boundary=None, origin=(0.0, 0.0
         lattice = None
     h_bg = float(field_(bg).min()) if len(bg) else h
     return cons.grid(bg, bnd, "pebiGrid2D", min(h_bg, h), extra_info=extra,
-                     lattice=lattice)
+                     lattice=lattice, size_field=field_)
