@@ -175,6 +175,23 @@ def test_join_gaps_moves_an_end_on_the_outline_onto_a_corner_beside_it():
     assert join_gaps_2d([np.array([[0.5, 0.5], [1.0, 0.995]])], fine, 0.01)[1] == []
 
 
+def test_join_gaps_moves_an_end_short_of_a_corner_onto_it():
+    # Branets fault 1 ends 1.6 m short of a corner of the outline, at 0.45 of the
+    # tolerance: a new 1.6 m segment there (turning by 25 degrees) needed cells of
+    # 0.007 h^2; its end vertex moves onto the corner instead (its last segment turns
+    # by 1.5 degrees)
+    bnd = as_boundary(UNIT)
+    fault = np.array([[0.5, 0.6], [0.97, 0.97]])
+    out, joins = join_gaps_2d([fault], bnd, 0.1)
+    assert [(j.action, j.target) for j in joins] == [("snapped", "boundary")]
+    assert out[0].tolist() == [[0.5, 0.6], [1.0, 1.0]]
+    # farther than a quarter of the last segment: a new segment, the end stays
+    far = np.array([[0.9, 0.92], [0.97, 0.97]])
+    out, joins = join_gaps_2d([far], bnd, 0.1)
+    assert joins[0].action == "extended" and len(out[0]) == 3
+    assert out[0][1].tolist() == [0.97, 0.97]
+
+
 def test_join_gaps_cuts_stubs_back_and_keeps_off_the_target():
     """Regressions of the random sweep (issue 15): a stub poking 1e-4 into the domain
     (seed 61), a landing point snapped along the outline onto a crossing 6.75 m away
@@ -413,12 +430,14 @@ CASES = {
 # measured: elongation, neighbour ratio, smallest / h^2 -- the bounds leave ~15% margin,
 # except the neighbour ratios of Branets (3.48 exact, 3.39 interpolate_fc since cells
 # next to a much smaller one are split) and 1.6.6 (3.50), held at the issue's bound of
-# 4, and Branets with interpolate_fc: smallest at the issue's 0.02 (0.024)
+# 4, and Branets with interpolate_fc: smallest at the issue's 0.02 (0.024); exact
+# Branets' smallest is 0.0129 in the ladder of its 21-degree wedge, through a bend 6 m
+# from the junction (below the issue's 0.02)
 BOUNDS = {
     "ex13-pebi": (3.0, 3.0, 0.1),
     "ex13-composite": (3.0, 3.2, 0.1),
     "fig112": (3.0, 3.2, 0.03),
-    "branets-exact": (4.2, 4.0, 0.005),
+    "branets-exact": (4.2, 4.0, 0.011),
     "branets-interpolate": (4.2, 4.0, 0.02),
     "geothermal": (3.7, 4.0, 0.025),
 }

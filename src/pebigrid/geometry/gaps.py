@@ -44,8 +44,8 @@ class GapJoin:
     action : str
         ``"extended"`` (along its own direction), ``"moved"`` (continued by a short
         segment to the nearest point ahead of it), ``"trimmed"`` (cut back to a crossing
-        it ran past) or ``"snapped"`` (it leaves the domain near a corner of the
-        outline, and now ends at that corner).
+        it ran past) or ``"snapped"`` (it ends near a corner of the outline -- beyond
+        it, on it, or short of it -- and its end vertex moved onto that corner).
     target : str
         What it now ends on: ``"face_constraints[j]"`` or ``"boundary"``.
     gap : float [m]
@@ -273,18 +273,26 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
     # the end vertex itself moves where the new segment would be far shorter than the
     # resolution (a corner that short needs 1D cells that short) and the last segment
     # turns by 15 degrees or less
-    reach = min(0.25 * float(np.linalg.norm(ln[-1] - ln[-2])), 0.1 * tol)
+    # (onto a corner of the outline, as far as _snap_to_corner moves an end: a quarter
+    # of the segment, within the tolerance)
+    seg_len = float(np.linalg.norm(ln[-1] - ln[-2]))
+    reach = min(0.25 * seg_len, 0.1 * tol)
+    corner_reach = min(0.25 * seg_len, tol)
     x = _land(lines, segs, cand[j], x, tol, i, u, float(np.linalg.norm(x - p)),
-              (ln[-2], p, reach))
+              (ln[-2], p, reach, corner_reach))
     if x is None:
         return None
+    at_corner = segs.owner[cand[j]] < 0 and (
+        np.array_equal(x, segs.a[cand[j]]) or np.array_equal(x, segs.b[cand[j]]))
     if action == "extended" and abs(_cross(ln[-1] - ln[-2], x - ln[-2])) <= \
             1e-9 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
         new = ln.copy()       # the last segment, lengthened: still on the user's line
         new[-1] = x
-    elif np.linalg.norm(x - p) <= reach:
+    elif np.linalg.norm(x - p) <= (corner_reach if at_corner else reach):
         new = ln.copy()
         new[-1] = x
+        if at_corner and np.linalg.norm(x - p) > reach:
+            action = "snapped"
     else:
         new = np.vstack([ln, x[None]])  # a new last segment: the user's line is kept
     return _finish(lines, i, end, new, action, cand[j], segs, p, x)
@@ -389,8 +397,11 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
         v = np.atleast_2d(v)
         return np.abs(v[:, 0] * along[1] - v[:, 1] * along[0]) / np.maximum(
             np.linalg.norm(v, axis=1), 1e-300)
-    far, near, reach = bases
+    far, near, reach = bases[:3]
     moves = np.linalg.norm(cand - near, axis=1) <= reach
+    if len(bases) > 3 and owner < 0:
+        # a corner of the outline: the end vertex itself moves there from farther
+        moves[:2] |= np.linalg.norm(cand[:2] - near, axis=1) <= bases[3]
     ahead = cand - np.where(moves[:, None], far, near)
     size = np.linalg.norm(ahead, axis=1)
     x_from = far if np.linalg.norm(x - near) <= reach else near
