@@ -192,6 +192,21 @@ def test_join_gaps_moves_an_end_short_of_a_corner_onto_it():
     assert out[0][1].tolist() == [0.97, 0.97]
 
 
+def test_join_gaps_moves_an_end_onto_a_nearby_end_instead_of_turning():
+    # random 25-fracture network seed 0 (h = 0.05): fault 8 ends 0.0095 from where fault
+    # 23 starts.  A new 0.0095 segment there turned by 18 degrees (a V with cells of
+    # 0.006 h^2 in the network, 0.013 h^2 alone); moving the end vertex turns it by 0.6
+    f8 = np.array([[0.0628, 0.6149], [0.2074, 0.8281]])
+    f23 = np.array([[0.2101, 0.8372], [0.0, 0.8901]])
+    out, joins = join_gaps_2d([f8, f23], as_boundary(UNIT), 0.0125)
+    (j,) = joins
+    assert (j.constraint, j.end, j.target) == (0, 1, "face_constraints[1]")
+    assert out[0].tolist() == [f8[0].tolist(), f23[0].tolist()]
+    G = pebigrid.pebi_grid_2d(0.05, (1, 1), face_constraints=[f8, f23])
+    q = pebigrid.quality(G, cell_size=0.05)
+    assert q.max_neighbour_volume_ratio < 3.0 and q.min_cell_volume_relative > 0.02
+
+
 def test_join_gaps_cuts_stubs_back_and_keeps_off_the_target():
     """Regressions of the random sweep (issue 15): a stub poking 1e-4 into the domain
     (seed 61), a landing point snapped along the outline onto a crossing 6.75 m away

@@ -170,8 +170,9 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance, *, owner=None,
     third constraint crosses it, moves there unless that turns the end by more than 45
     degrees or halves its angle with the target.  Where the end then no longer lies on
     the ray of its last segment, the end vertex itself moves onto the landing point if
-    that is within a tenth of the tolerance and a quarter of the last segment's length
-    (else a segment is added).  A
+    that is within a quarter of the last segment's length (a turn of 15 degrees or less;
+    the landing point is chosen as seen from the vertex before the end if it is within
+    a tenth of the tolerance, else from the end), else a segment is added.  A
     point landing on another constraint is inserted into it as a vertex (snapped to an
     existing vertex closer than 1e-9 of the tolerance), so the junction is exact for the
     splitting that follows.  Ends already touching something are left alone.
@@ -270,29 +271,29 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
         if np.dot(x - p, u) < 0.5 * np.linalg.norm(x - p):
             return None
         action = "moved"
-    # the end vertex itself moves where the new segment would be far shorter than the
-    # resolution (a corner that short needs 1D cells that short) and the last segment
-    # turns by 15 degrees or less
-    # (onto a corner of the outline, as far as _snap_to_corner moves an end: a quarter
-    # of the segment, within the tolerance)
+    # where the end lands is judged from the end itself, or from the vertex before it
+    # where the landing point is far closer than the resolution; then the end vertex
+    # itself moves there wherever that turns the last segment by 15 degrees or less (a
+    # move of at most a quarter of it): a new segment that short, turning, would need
+    # 1D cells that short (Branets: fault 1, 1.6 m short of a corner of the outline,
+    # cells of 0.007 h^2; random networks: an end 0.19 h from another fault's end,
+    # cells of 0.006 h^2 in the V it made)
     seg_len = float(np.linalg.norm(ln[-1] - ln[-2]))
-    reach = min(0.25 * seg_len, 0.1 * tol)
-    corner_reach = min(0.25 * seg_len, tol)
     x = _land(lines, segs, cand[j], x, tol, i, u, float(np.linalg.norm(x - p)),
-              (ln[-2], p, reach, corner_reach))
+              (ln[-2], p, min(0.25 * seg_len, 0.1 * tol)))
     if x is None:
         return None
-    at_corner = segs.owner[cand[j]] < 0 and (
-        np.array_equal(x, segs.a[cand[j]]) or np.array_equal(x, segs.b[cand[j]]))
+    reach = min(0.25 * seg_len, tol)
     if action == "extended" and abs(_cross(ln[-1] - ln[-2], x - ln[-2])) <= \
             1e-9 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
         new = ln.copy()       # the last segment, lengthened: still on the user's line
         new[-1] = x
-    elif np.linalg.norm(x - p) <= (corner_reach if at_corner else reach):
+    elif np.linalg.norm(x - p) <= reach:
         new = ln.copy()
         new[-1] = x
-        if at_corner and np.linalg.norm(x - p) > reach:
-            action = "snapped"
+        if segs.owner[cand[j]] < 0 and (np.array_equal(x, segs.a[cand[j]]) or
+                                        np.array_equal(x, segs.b[cand[j]])):
+            action = "snapped"          # onto a corner of the outline
     else:
         new = np.vstack([ln, x[None]])  # a new last segment: the user's line is kept
     return _finish(lines, i, end, new, action, cand[j], segs, p, x)
@@ -397,11 +398,8 @@ def _land(lines, segs: _Segments, seg, x, tol, mover, direction, gap, bases):
         v = np.atleast_2d(v)
         return np.abs(v[:, 0] * along[1] - v[:, 1] * along[0]) / np.maximum(
             np.linalg.norm(v, axis=1), 1e-300)
-    far, near, reach = bases[:3]
+    far, near, reach = bases
     moves = np.linalg.norm(cand - near, axis=1) <= reach
-    if len(bases) > 3 and owner < 0:
-        # a corner of the outline: the end vertex itself moves there from farther
-        moves[:2] |= np.linalg.norm(cand[:2] - near, axis=1) <= bases[3]
     ahead = cand - np.where(moves[:, None], far, near)
     size = np.linalg.norm(ahead, axis=1)
     x_from = far if np.linalg.norm(x - near) <= reach else near
