@@ -40,6 +40,9 @@ BEFORE = {
     "Branets interpolate_fc": (5039, 54, 1032, 2e-5),
     "statistical fractures": (3352, 31, 465, 0.0),
     "geothermal 1.6.6": (4648, 226, 4067, 2e-5),
+    # (3D: the issue's figures of the day, elongation and neighbour ratio only)
+    "two curved faults 3D": (None, 2.3, 5.2, None),
+    "multilateral well 3D": (None, 2.0, 3.5, None),
 }
 UPR = {
     "Example 1.3 pebi": (590, 2.8, 2.6, 0.16),
@@ -72,6 +75,28 @@ def cases():
             25.0, boundary=geo["boundary"], face_constraints=geo["faults"],
             cell_constraints=geo["wells"], interpolate_fc=True, cc_factor=0.2,
             cc_refinement=True, cc_eps=100.0)),
+    ] + cases_3d()
+
+
+def cases_3d():
+    """The chapter's 3D worked examples at its cell sizes: two curved faults (1.6.4,
+    h = 1/20) and the multilateral well (1.6.5, h = 1/25), as in ``examples/``."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+    from multilateral_well_3d import WELL
+    from two_curved_faults_3d import curved_sheet
+
+    h = 1 / 20
+    sheets = [curved_sheet(lambda y, z: 0.3 + 0.08 * np.sin(np.pi * z) + 0.05 * (y - 0.5), h),
+              curved_sheet(lambda y, z: 0.72 - 0.12 * (y - 0.5) ** 2
+                           - 0.06 * np.cos(np.pi * z), h)]
+    return [
+        ("two curved faults 3D", h, lambda: pebigrid.composite_pebi_grid_3d(
+            h, (1, 1, 1), face_constraints=sheets)),
+        ("multilateral well 3D", 1 / 25, lambda: pebigrid.composite_pebi_grid_3d(
+            1 / 25, (1, 1, 1), cell_constraints=WELL, cc_factor=0.5)),
     ]
 
 

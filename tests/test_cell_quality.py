@@ -503,6 +503,37 @@ def test_a_cell_beside_a_much_smaller_one_is_split(monkeypatch):
         assert np.array_equal(a, b)
 
 
+def _example(stem):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{stem}.py"
+    spec = importlib.util.spec_from_file_location(f"example_{stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_3d_worked_examples_keep_their_cells():
+    # the issue: 3D builders keep or improve the figures of its day -- two curved
+    # faults (1.6.4, h = 1/20) elongation 2.3, neighbour ratio 5.2; the multilateral
+    # well (1.6.5, h = 1/25) 2.0, 3.5 (measured: 2.34 / 5.22 and 1.99 / 3.49)
+    sheet = _example("two_curved_faults_3d").curved_sheet
+    h = 1 / 20
+    faults = [sheet(lambda y, z: 0.3 + 0.08 * np.sin(np.pi * z) + 0.05 * (y - 0.5), h),
+              sheet(lambda y, z: 0.72 - 0.12 * (y - 0.5) ** 2 - 0.06 * np.cos(np.pi * z), h)]
+    G = pebigrid.composite_pebi_grid_3d(h, (1, 1, 1), face_constraints=faults)
+    q = pebigrid.quality(G, cell_size=h)
+    assert q.max_elongation <= 2.35 and q.max_neighbour_volume_ratio <= 5.25
+    assert q.num_nonconvex_cells == 0
+    well = _example("multilateral_well_3d").WELL
+    G = pebigrid.composite_pebi_grid_3d(1 / 25, (1, 1, 1), cell_constraints=well,
+                                        cc_factor=0.5)
+    q = pebigrid.quality(G, cell_size=1 / 25)
+    assert q.max_elongation <= 2.0 and q.max_neighbour_volume_ratio <= 3.5
+    assert q.num_nonconvex_cells == 0
+
+
 def test_geothermal_faults_reach_the_outline():
     G, _ = case("geothermal")
     joined = [j for j in G.info["joined_gaps"] if j["target"] == "boundary"]
