@@ -493,7 +493,8 @@ class _Constraints:
         on a regular lattice, which make no short faces among themselves -- the first
         look for short faces is then a grid of the other sites' neighbourhoods only.
         ``size_field``: a cell much larger than a neighbour and than the field asks is
-        split by a background site (:meth:`_split_sites`, up to twice).
+        split by a background site (:meth:`_split_sites`, up to twice), taken back
+        where the largest neighbour ratio around it went up.
         ``extra_info`` joins ``G.info``.
         """
         from ..voronoi.clipped_2d import clipped_pebi_2d
@@ -520,53 +521,59 @@ class _Constraints:
         if probe is None:
             g = probe = clipped_pebi_2d(sites, bnd.polygon)
         split_rounds = _SPLIT_ROUNDS if size_field is not None else 0
-        total = rounds + 2 * split_rounds
         tried = np.zeros((0, 2))
-        added = 0
         pending = None
-        for attempt in range(total + 1):
-            last = attempt == total
+        # (the rounds count the drops and the looks at the whole grid, as without
+        # splits; a split and its judgement take steps of their own, at most
+        # 2 * _SPLIT_ROUNDS)
+        attempt = 0
+        while attempt <= rounds:
+            last = attempt == rounds
             if g is None and (probe is None or last):
                 # the probes found nothing more to drop (or the rounds ran out): the
                 # whole grid again, and its own check
                 g = probe = clipped_pebi_2d(sites, bnd.polygon)
-            if pending is not None and not last:
-                # a split site stays only where it lowered the largest neighbour ratio
-                # around it (on crowded ground it can make a small cell of its own)
-                pts, before, reach = pending
-                pending = None
-                undo = _local_max_ratio(probe, pts, reach) > before * (1 + 1e-9)
-                if undo.any():
-                    keep = ~(bg[:, None, :] == pts[undo][None]).all(axis=2).any(axis=1)
-                    added -= int((~keep).sum())
-                    bg = bg[keep]
-                    sites = np.vstack([self.fixed, bg])
-                    g = None
-                    probe = _probe_grid(sites, bnd, pts[undo], 3.0 * reach[undo])
-                    continue
             tiny = _short_faces(probe, short, h_bg)
             if probe is not g:
                 tiny = tiny[probe.info["certified_face"][tiny]]
             drop = _crowding_sites(probe, tiny, nfix, h_bg, intrinsic) \
                 if tiny.size and not last else np.zeros(0, np.int64)
+            if drop.size == 0 and pending is not None:
+                # once the drops it caused are done, a split site is taken back where
+                # the largest neighbour ratio around it went up (on crowded ground it
+                # can make a small cell of its own), judged on the same balls as before
+                # (where another pair's ratio stays the largest around, it stays)
+                pts, before, reach, ball = pending
+                pending = None
+                after = _local_max_ratio(_probe_grid(sites, bnd, pts, ball), pts, reach)
+                undo = after > before * (1 + 1e-9)
+                if undo.any():
+                    bg = _without_sites(bg, pts[undo])
+                    sites = np.vstack([self.fixed, bg])
+                    g = None
+                    probe = _probe_grid(sites, bnd, pts[undo], ball[undo])
+                    continue
             split = np.zeros((0, 2))
             if drop.size == 0 and split_rounds and not last:
-                split, split_size = self._split_sites(probe, size_field, tried)
+                split, split_size = self._split_sites(probe, size_field, tried, bnd.polygon)
             if split.size:
                 # a cell several times the volume of a neighbour, and larger than the
-                # size field asks: a background site splits it
+                # size field asks: a background site splits it (judged within two sizes
+                # of the split cell, on probes that are certain there)
                 split_rounds -= 1
-                # (judged within two sizes of the split cell, on a probe that is
-                # certain there)
                 reach = 2.0 * split_size
-                pending = (split, _local_max_ratio(probe, split, reach), reach)
+                # (balls that hold every cell within reach, and its neighbours' nodes)
+                ball = _certain_ball(probe, split, reach)
+                before = _local_max_ratio(_probe_grid(sites, bnd, split, ball), split,
+                                          reach)
+                pending = (split, before, reach, ball)
                 tried = np.vstack([tried, split])
-                added += len(split)
                 bg = np.vstack([bg, split])
                 sites = np.vstack([self.fixed, bg])
                 g = None
-                probe = _probe_grid(sites, bnd, split, 3.0 * reach)
+                probe = _probe_grid(sites, bnd, split, ball)
                 continue
+            attempt += 1
             if drop.size == 0:
                 if g is not None:
                     break
@@ -603,7 +610,7 @@ class _Constraints:
                     num_protection_sites=len(self.prot_sites),
                     num_corner_sites=len(self.corner_sites), num_background_sites=len(bg),
                     num_background_sites_dropped_for_short_faces=dropped,
-                    num_background_sites_added_to_split_cells=added)
+                    num_background_sites_added_to_split_cells=_num_present(bg, tried))
         info["joined_gaps"] = [j.as_dict() for j in self.joins]
         info["merged_face_constraints"] = [m.as_dict() for m in self.merges]
         if self.joined_lines is not None:
@@ -625,14 +632,14 @@ class _Constraints:
                 out.info, well_cells=self._well_cells(out), well_paths=self._well_paths()))
         return out
 
-    def _split_sites(self, g, field_, tried):
+    def _split_sites(self, g, field_, tried, polygon):
         """Background sites that split the cells of ``g`` more than
         :data:`_SPLIT_RATIO` times the volume of a neighbour and more than
         :data:`_SPLIT_OVERSIZE` times a hexagon of the size field at their centroid:
-        one per such cell where a background site may go (:meth:`keep_background`):
-        its site's mirror image in its centroid, else its inner corner farthest from its
-        site; none within half a local size of a site tried before (``tried``) or of
-        another one added now.  On a probe grid only its certain faces are judged.
+        one per such cell where a background site may go (:meth:`keep_background`,
+        inside ``polygon``): its site's mirror image in its centroid, else
+        its inner corner farthest from its site; none within half a local size of a site
+        tried before (``tried``) or of another one added now.  On a probe grid only its certain faces are judged.
         Returns ``(sites, size)``: the new sites and the size (square root of the
         volume) of the cells they split.
 
@@ -673,6 +680,7 @@ class _Constraints:
                            p[np.lexsort((nodes, -d))]])
             size = field_(p)
             ok = self.keep_background(p, size)
+            ok &= shapely.contains_xy(polygon, p[:, 0], p[:, 1])
             if len(taken):
                 dt, _ = cKDTree(taken).query(p)
                 ok &= dt > 0.5 * size
@@ -799,14 +807,48 @@ class _Constraints:
 #: A cell more than this times the volume of a neighbour ...
 _SPLIT_RATIO = 3.5
 #: ... and more than this times a hexagon of the size field is split (a background site
-#: inside it, kept where it lowers the ratios around), in up to this many rounds.
+#: inside it, taken back where the ratios around go up), in up to this many rounds.
 _SPLIT_OVERSIZE = 1.2
 _SPLIT_ROUNDS = 2
 
 
+def _without_sites(bg, points):
+    """``bg`` without the rows equal to one of ``points`` (absent ones ignored)."""
+    if len(points) == 0 or len(bg) == 0:
+        return bg
+    d, j = cKDTree(bg).query(points)
+    keep = np.ones(len(bg), bool)
+    keep[j[d == 0.0]] = False
+    return bg[keep]
+
+
+def _num_present(bg, points):
+    """How many of ``points`` are rows of ``bg``."""
+    if len(points) == 0 or len(bg) == 0:
+        return 0
+    d, _ = cKDTree(bg).query(points)
+    return int((d == 0.0).sum())
+
+
+def _certain_ball(g, points, reach):
+    """Radii of balls about ``points`` whose probe grid (:func:`_probe_grid`) is certain
+    of every face within ``reach``: ``reach`` plus four times the largest cell size
+    (square root of the volume) of ``g`` within twice ``reach``."""
+    size = np.sqrt(g.geometry.cell_volumes)
+    out = 4.0 * np.asarray(reach, float)
+    for k, near in enumerate(cKDTree(g.geometry.cell_centroids).query_ball_point(
+            points, 2.0 * np.asarray(reach, float))):
+        if near:
+            out[k] = max(out[k], 4.0 * float(size[near].max()))
+    return np.asarray(reach, float) + out
+
+
 def _local_max_ratio(g, points, reach):
     """Per point, the largest neighbour volume ratio of the faces of ``g`` (the certain
-    ones, on a probe grid) whose midpoints are within ``reach`` of it (1 if none)."""
+    ones, on a probe grid) whose midpoints are within ``reach`` of it (1 if none, or if
+    ``g`` is None)."""
+    if g is None:
+        return np.ones(len(points))
     vol = g.geometry.cell_volumes
     nb = g.neighbors
     inner = (nb >= 0).all(axis=1)

@@ -45,7 +45,8 @@ class GapJoin:
         ``"extended"`` (along its own direction), ``"moved"`` (continued by a short
         segment to the nearest point ahead of it), ``"trimmed"`` (cut back to a crossing
         it ran past) or ``"snapped"`` (it ends near a corner of the outline -- beyond
-        it, on it, or short of it -- and its end vertex moved onto that corner).
+        it, on it, or short of it, not on its own ray to it -- and its end vertex moved
+        onto that corner).
     target : str
         What it now ends on: ``"face_constraints[j]"`` or ``"boundary"``.
     gap : float [m]
@@ -170,9 +171,10 @@ def join_gaps_2d(lines, boundary: Boundary | None, tolerance, *, owner=None,
     third constraint crosses it, moves there unless that turns the end by more than 45
     degrees or halves its angle with the target.  Where the end then no longer lies on
     the ray of its last segment, the end vertex itself moves onto the landing point if
-    that is within a quarter of the last segment's length (a turn of 15 degrees or less;
-    the landing point is chosen as seen from the vertex before the end if it is within
-    a tenth of the tolerance, else from the end), else a segment is added.  A
+    that is within a quarter of the last segment's length and the tolerance (a turn of
+    15 degrees or less; the landing point is chosen as seen from the vertex before the
+    end if it is within a tenth of the tolerance, else from the end) and the moved
+    segment does not run along a third line, else a segment is added.  A
     point landing on another constraint is inserted into it as a vertex (snapped to an
     existing vertex closer than 1e-9 of the tolerance), so the junction is exact for the
     splitting that follows.  Ends already touching something are left alone.
@@ -288,7 +290,8 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
             1e-9 * np.linalg.norm(ln[-1] - ln[-2]) * np.linalg.norm(x - ln[-2]):
         new = ln.copy()       # the last segment, lengthened: still on the user's line
         new[-1] = x
-    elif np.linalg.norm(x - p) <= reach:
+    elif np.linalg.norm(x - p) <= reach and not _runs_along(segs, ln[-2], x, i,
+                                                            int(segs.owner[cand[j]])):
         new = ln.copy()
         new[-1] = x
         if segs.owner[cand[j]] < 0 and (np.array_equal(x, segs.a[cand[j]]) or
@@ -301,6 +304,22 @@ def _join_end(lines, i, end, tol, touch, segs: _Segments, bnd):
 
 def _cross(a, b):
     return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _runs_along(segs: _Segments, a, b, mover, target):
+    """Whether the segment ``a b`` would run along a constraint other than ``mover``
+    and ``target`` (or the outline): one within 15 degrees of its direction passes
+    within 5% of its length of its middle (lines crossing it there do not count)."""
+    d = b - a
+    length = float(np.linalg.norm(d))
+    close = segs.near(0.5 * (a + b), 0.05 * length, exclude=mover)
+    close = close[segs.owner[close] != target]
+    if close.size == 0:
+        return False
+    e = segs.b[close] - segs.a[close]
+    sin = np.abs(e[:, 0] * d[1] - e[:, 1] * d[0]) / np.maximum(
+        np.linalg.norm(e, axis=1) * length, 1e-300)
+    return bool(np.any(sin < np.sin(np.radians(15.0))))
 
 
 def _snap_to_corner(lines, i, end, ln, tol, touch, segs: _Segments, cand, dist):
