@@ -46,7 +46,8 @@ class GapJoin:
         segment to the nearest point ahead of it), ``"trimmed"`` (cut back to a crossing
         it ran past) or ``"snapped"`` (it ends near a corner of the outline -- beyond
         it, on it, or short of it, not on its own ray to it -- and its end vertex moved
-        onto that corner).
+        onto that corner).  Where an extended or moved end's last segment turns by 15
+        degrees or less, its end vertex moved instead of a segment being added.
     target : str
         What it now ends on: ``"face_constraints[j]"`` or ``"boundary"``.
     gap : float [m]
