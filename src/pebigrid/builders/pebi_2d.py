@@ -610,7 +610,8 @@ class _Constraints:
                     num_protection_sites=len(self.prot_sites),
                     num_corner_sites=len(self.corner_sites), num_background_sites=len(bg),
                     num_background_sites_dropped_for_short_faces=dropped,
-                    num_background_sites_added_to_split_cells=_num_present(bg, tried))
+                    num_background_sites_added_to_split_cells=len(bg) - len(
+                        _without_sites(bg, tried)))
         info["joined_gaps"] = [j.as_dict() for j in self.joins]
         info["merged_face_constraints"] = [m.as_dict() for m in self.merges]
         if self.joined_lines is not None:
@@ -639,24 +640,18 @@ class _Constraints:
         one per such cell where a background site may go (:meth:`keep_background`,
         inside ``polygon``): its site's mirror image in its centroid, else
         its inner corner farthest from its site; none within half a local size of a site
-        tried before (``tried``) or of another one added now.  On a probe grid only its certain faces are judged.
-        Returns ``(sites, size)``: the new sites and the size (square root of the
-        volume) of the cells they split.
+        tried before (``tried``) or of another one added now.  On a probe grid only
+        its certain faces are judged.  Returns ``(sites, size)``: the new sites and the
+        size (square root of the volume) of the cells they split.
 
         Dropping a site that crowds a constraint (near-cocircular sites) leaves a hole
         that the constraint cell beside it fills, reaching deep into the background:
         Branets, 4.1 times the volume of the junction cell next to it."""
         vol = g.geometry.cell_volumes
         nb = g.neighbors
-        inner = (nb >= 0).all(axis=1)
-        if "certified_face" in g.info:
-            inner &= g.info["certified_face"]
-        a, b = nb[inner, 0], nb[inner, 1]
-        va, vb = vol[a], vol[b]
-        big = np.where(va >= vb, a, b)
-        ratio = np.maximum(va, vb) / np.maximum(np.minimum(va, vb), 1e-300)
+        a, b = nb[_certain_face_ratios(g) > _SPLIT_RATIO].T
         none = np.zeros((0, 2)), np.zeros(0)
-        cells = np.unique(big[ratio > _SPLIT_RATIO])
+        cells = np.unique(np.where(vol[a] >= vol[b], a, b))
         if cells.size == 0:
             return none
         h = field_(g.geometry.cell_centroids[cells])
@@ -822,14 +817,6 @@ def _without_sites(bg, points):
     return bg[keep]
 
 
-def _num_present(bg, points):
-    """How many of ``points`` are rows of ``bg``."""
-    if len(points) == 0 or len(bg) == 0:
-        return 0
-    d, _ = cKDTree(bg).query(points)
-    return int((d == 0.0).sum())
-
-
 def _certain_ball(g, points, reach):
     """Radii of balls about ``points`` whose probe grid (:func:`_probe_grid`) is certain
     of every face within ``reach``: ``reach`` plus four times the largest cell size
@@ -843,24 +830,27 @@ def _certain_ball(g, points, reach):
     return np.asarray(reach, float) + out
 
 
+def _certain_face_ratios(g):
+    """Per face of ``g``, the neighbour volume ratio
+    (:func:`pebigrid.checks.metrics.neighbour_volume_ratios`; 1 on the boundary and,
+    on a probe grid, on the faces it is not certain of)."""
+    from ..checks.metrics import neighbour_volume_ratios
+
+    ratio = neighbour_volume_ratios(g)
+    if "certified_face" in g.info:
+        ratio = np.where(g.info["certified_face"], ratio, 1.0)
+    return ratio
+
+
 def _local_max_ratio(g, points, reach):
     """Per point, the largest neighbour volume ratio of the faces of ``g`` (the certain
     ones, on a probe grid) whose midpoints are within ``reach`` of it (1 if none, or if
     ``g`` is None)."""
-    if g is None:
-        return np.ones(len(points))
-    vol = g.geometry.cell_volumes
-    nb = g.neighbors
-    inner = (nb >= 0).all(axis=1)
-    if "certified_face" in g.info:
-        inner &= g.info["certified_face"]
-    faces = np.flatnonzero(inner)
     out = np.ones(len(points))
-    if faces.size == 0:
+    if g is None or g.num_faces == 0:
         return out
-    va, vb = vol[nb[faces, 0]], vol[nb[faces, 1]]
-    ratio = np.maximum(va, vb) / np.maximum(np.minimum(va, vb), 1e-300)
-    fn = g.face_nodes.indices.reshape(-1, 2)[faces]
+    ratio = _certain_face_ratios(g)
+    fn = g.face_nodes.indices.reshape(-1, 2)
     mid = 0.5 * (g.nodes[fn[:, 0]] + g.nodes[fn[:, 1]])
     for k, near in enumerate(cKDTree(mid).query_ball_point(points, reach)):
         if near:
